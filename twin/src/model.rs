@@ -1,0 +1,1243 @@
+//! The coupled EVDP model (seed Step 3, MODEL.md section 3) and its fixed-step integrator.
+//!
+//! # Structure
+//! One mechanical degree of freedom (the motor angle; gearbox, ball screw, bar and swashplate are
+//! rigidly coupled through the kinematics of MODEL.md 3.2.2, so the stiff spring-dampers of seed
+//! Step 3.2.6 are eliminated), the motor's electrical state, five fluid volumes with pressure
+//! (Eq. 12) and temperature (Eq. 14), a heat-sink fluid node (pressure = boost boundary) and
+//! three solid thermal nodes (Eq. 13). The triple-loop controller runs at its own sample rates.
+//!
+//! # Integrator (why)
+//! Fixed step `dt` (default 50 us = the current-loop sample period, so one step = one drive
+//! interrupt). Multirate split:
+//! * fast clock (every step): controller, motor current by the exact exponential solution of
+//!   the RL circuit over the step (stable at any step), mechanics by semi-implicit Euler with
+//!   the viscous terms implicit, pressures by backward Euler solved exactly for the
+//!   piecewise-linear valve characteristics (check valves, load valve) and Gauss-Seidel along
+//!   the leakage path. Backward Euler makes the port volumes (time constants of 0.1-5 ms against
+//!   stiff valves) unconditionally stable at the real-time step; piecewise-exact solution avoids
+//!   chattering at the valve kinks.
+//! * slow clock (every `thermal.decimation` steps, default 1 ms): the thermal network, with
+//!   flows averaged over the interval (so mass and energy are consistent), each node implicit in
+//!   its own temperature (Gauss-Seidel along the flow path), then fluid properties, Eq. 9 heat
+//!   transfer and the winding resistance are refreshed. Properties are never evaluated on the
+//!   fast path.
+//!
+//! No heap allocation happens inside [`Evdp::step`] (tested with a counting allocator); the state
+//! is a plain `Copy` struct that serialises with serde, so a run can be snapshot and resumed
+//! bit-for-bit.
+
+use crate::fluid::Fluid;
+use crate::params::{LoadMomentModel, ModelParams, MotorModel, ParamError};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// Boundary conditions and commands for one step (SI).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Inputs {
+    /// Commanded swashplate angle, rad.
+    pub angle_cmd_rad: f64,
+    /// Pump shaft speed, rad/s.
+    pub shaft_speed_rad_s: f64,
+    /// Load-valve set pressure (absolute), Pa.
+    pub load_pressure_pa: f64,
+    /// Boost / heat-sink pressure (absolute), Pa.
+    pub boost_pressure_pa: f64,
+    /// Ambient temperature, K.
+    pub ambient_k: f64,
+    /// Freeze the thermal states (frequency-response runs at fixed temperature).
+    pub hold_temperatures: bool,
+}
+
+/// Errors of model construction and stepping.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error(transparent)]
+    Param(#[from] ParamError),
+    #[error("parameter `{name}` = {value} {unit}: {expected}")]
+    BadParam { name: &'static str, value: f64, unit: &'static str, expected: String },
+    #[error("state `{state}` became non-finite ({value}) at t = {t_s:.6} s (step {step}); inputs: angle_cmd {angle_cmd_rad} rad, shaft {shaft_speed_rad_s} rad/s, load {load_pressure_pa} Pa")]
+    NonFinite {
+        state: &'static str,
+        value: f64,
+        t_s: f64,
+        step: u64,
+        angle_cmd_rad: f64,
+        shaft_speed_rad_s: f64,
+        load_pressure_pa: f64,
+    },
+    #[error("input `{name}` = {value} {unit} is not usable: {expected}")]
+    BadInput { name: &'static str, value: f64, unit: &'static str, expected: &'static str },
+}
+
+/// Fluid nodes, in the order used by arrays in [`State`].
+pub const FLUID_NODES: [&str; 6] = ["port_a", "port_b", "drain", "transmission", "motor_volume", "heat_sink"];
+/// Solid nodes.
+pub const SOLID_NODES: [&str; 3] = ["winding", "motor_shell", "pump_housing"];
+
+const A: usize = 0;
+const B: usize = 1;
+const DR: usize = 2;
+const TR: usize = 3;
+const MV: usize = 4;
+const SK: usize = 5;
+const WD: usize = 0;
+const SH: usize = 1;
+const HS: usize = 2;
+
+/// Controller state (integrators, held outputs, references).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ControllerState {
+    pub int_position: f64,
+    pub int_speed: f64,
+    pub int_current: f64,
+    pub int_current_d: f64,
+    pub prev_angle_rad: f64,
+    pub speed_ref_rad_s: f64,
+    pub current_ref_a: f64,
+    pub voltage_v: f64,
+    pub voltage_d_v: f64,
+    pub saturated_voltage: bool,
+    pub saturated_current: bool,
+    pub saturated_speed: bool,
+}
+
+/// Quantities accumulated over one thermal interval (volumes in m^3, energies in J).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Accum {
+    pub n: u32,
+    pub v_th: f64,
+    pub v_leak: [f64; 2],
+    pub v_cv: [f64; 2],
+    pub v_lv: [f64; 2],
+    pub v_dt: f64,
+    pub v_tm: f64,
+    pub v_ms: f64,
+    pub e_cu: f64,
+    pub e_mr: f64,
+    pub e_pm: f64,
+    pub e_g: f64,
+    pub e_s: f64,
+    pub e_sw: f64,
+    pub abs_motor_speed: f64,
+    pub abs_nut_speed: f64,
+    pub shaft_speed: f64,
+}
+
+/// Derived quantities cached in the state, refreshed on every thermal update (kept in the state
+/// so that a restored snapshot continues bit-for-bit).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Cache {
+    /// Effective bulk modulus per fluid node, Pa.
+    pub bulk_pa: [f64; 6],
+    /// Density per fluid node, kg/m^3.
+    pub rho: [f64; 6],
+    /// Viscosity per fluid node, Pa s.
+    pub mu: [f64; 6],
+    /// Conductivity per fluid node, W/(m K).
+    pub lambda: [f64; 6],
+    /// Specific heat per fluid node, J/(kg K).
+    pub cp: [f64; 6],
+    /// Viscosity in the leakage gaps of port A and B (case temperature, mean gap pressure), Pa s.
+    pub mu_gap: [f64; 2],
+    /// Motor terminal resistance at winding temperature, ohm.
+    pub r_motor_ohm: f64,
+    /// exp(-dt R/L) for the electrical update.
+    pub decay: f64,
+    /// Pressures at the last thermal update, Pa.
+    pub p_prev: [f64; 6],
+}
+
+/// The full model state (serde snapshot-able).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct State {
+    pub t_s: f64,
+    pub step: u64,
+    /// DC-equivalent current, or q-axis current in the dq model, A.
+    pub current_a: f64,
+    /// d-axis current (dq model only), A.
+    pub current_d_a: f64,
+    /// Motor angle measured from the alpha = 0 position, rad.
+    pub motor_angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    /// Swash angle of `motor_angle_rad` (derived, kept to avoid recomputing atan), rad.
+    pub angle_rad: f64,
+    /// Pump shaft angle (for the per-piston load moment), rad, wrapped to [0, 2 pi).
+    pub shaft_angle_rad: f64,
+    pub shaft_speed_prev_rad_s: f64,
+    /// Fluid node pressures (see [`FLUID_NODES`]; heat sink = boost boundary), Pa.
+    pub p_pa: [f64; 6],
+    /// Fluid node temperatures, K.
+    pub t_fluid_k: [f64; 6],
+    /// Solid node temperatures (see [`SOLID_NODES`]), K.
+    pub t_solid_k: [f64; 3],
+    pub ctrl: ControllerState,
+    pub acc: Accum,
+    pub cache: Cache,
+}
+
+/// What one step reports (SI). Powers in W; flows in m^3/s.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Outputs {
+    pub t_s: f64,
+    pub angle_cmd_rad: f64,
+    pub angle_rad: f64,
+    pub motor_speed_rad_s: f64,
+    pub current_a: f64,
+    pub voltage_v: f64,
+    pub nut_position_m: f64,
+    pub screw_force_n: f64,
+    pub load_moment_nm: f64,
+    pub displacement_m3_rev: f64,
+    pub shaft_speed_rad_s: f64,
+    pub shaft_torque_nm: f64,
+    pub p_a_pa: f64,
+    pub p_b_pa: f64,
+    pub p_drain_pa: f64,
+    pub p_transmission_pa: f64,
+    pub p_motor_volume_pa: f64,
+    /// Ideal (geometric) flow from port B to port A, m^3/s.
+    pub flow_ideal_m3_s: f64,
+    /// Net flow out of the pump to the circuit at port A, m^3/s.
+    pub flow_a_m3_s: f64,
+    /// Net flow out of the pump to the circuit at port B, m^3/s.
+    pub flow_b_m3_s: f64,
+    /// Flow through the load valve, m^3/s.
+    pub flow_load_m3_s: f64,
+    /// Internal leakage to the case, m^3/s.
+    pub flow_leak_m3_s: f64,
+    pub power_shaft_w: f64,
+    pub power_electric_w: f64,
+    /// Fluid power out = (p_delivery - p_suction) x load-valve flow, W.
+    pub power_hydraulic_w: f64,
+    pub loss_copper_w: f64,
+    pub loss_rotor_w: f64,
+    pub loss_volumetric_w: f64,
+    pub loss_mechanical_w: f64,
+    pub loss_gear_w: f64,
+    pub loss_screw_w: f64,
+    pub loss_swash_w: f64,
+    pub t_fluid_k: [f64; 6],
+    pub t_solid_k: [f64; 3],
+}
+
+impl Outputs {
+    /// Sum of the Eq. 10 losses plus swash friction, W.
+    pub fn losses_total_w(&self) -> f64 {
+        self.loss_copper_w
+            + self.loss_rotor_w
+            + self.loss_volumetric_w
+            + self.loss_mechanical_w
+            + self.loss_gear_w
+            + self.loss_screw_w
+            + self.loss_swash_w
+    }
+}
+
+/// Pump steady characteristic at one operating point (Eq. 4-5 and the theoretical node).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PumpPoint {
+    pub flow_ideal_m3_s: f64,
+    pub flow_leak_m3_s: f64,
+    pub torque_ideal_nm: f64,
+    pub torque_loss_nm: f64,
+}
+
+impl PumpPoint {
+    /// Volumetric efficiency (delivered / ideal flow).
+    pub fn eta_v(&self) -> f64 {
+        (self.flow_ideal_m3_s.abs() - self.flow_leak_m3_s) / self.flow_ideal_m3_s.abs()
+    }
+    /// Mechanical (hydro-mechanical) efficiency.
+    pub fn eta_m(&self) -> f64 {
+        self.torque_ideal_nm.abs() / (self.torque_ideal_nm.abs() + self.torque_loss_nm)
+    }
+}
+
+/// All constants the step needs, read once from the parameter set.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evdp {
+    pub fluid: Fluid,
+    pub motor_model: MotorModel,
+    pub load_moment: LoadMomentModel,
+    pub dt: f64,
+    n_cur: u64,
+    n_spd: u64,
+    n_pos: u64,
+    n_th: u32,
+    // pump
+    pub z: f64,
+    pub d_max: f64,
+    pub alpha_max: f64,
+    tan_alpha_max: f64,
+    zapr: f64,
+    piston_area: f64,
+    piston_mass: f64,
+    pitch_radius: f64,
+    sin_delta: f64,
+    delta: f64,
+    pivot_offset: f64,
+    pub e_pv: f64,
+    pub e_pm: f64,
+    k_v: f64,
+    k_m: f64,
+    c_f: f64,
+    t_c: f64,
+    j_pump: f64,
+    // motor
+    pub kt: f64,
+    r_tt: f64,
+    l_tt: f64,
+    alpha_cu: f64,
+    t_r_ref: f64,
+    t0: f64,
+    w_smooth: f64,
+    pole_pairs: f64,
+    // drivetrain
+    j_fixed: f64,
+    k_lin: f64,
+    l_arm: f64,
+    j_sw: f64,
+    f_g: f64,
+    f_s: f64,
+    c_sw: f64,
+    m_c: f64,
+    sw_smooth: f64,
+    theta_stop: f64,
+    // controller
+    kp_i: f64,
+    ki_i: f64,
+    kp_w: f64,
+    ki_w: f64,
+    kp_a: f64,
+    ki_a: f64,
+    kd_a: f64,
+    i_lim: f64,
+    w_lim: f64,
+    u_lim: f64,
+    backemf_ff: f64,
+    // hydraulics
+    vol: [f64; 6],
+    g_cv: f64,
+    g_lv: f64,
+    e_dt: f64,
+    e_tm: f64,
+    e_ms: f64,
+    p_min: f64,
+    // thermal
+    port_len: f64,
+    port_dia: f64,
+    case_area: f64,
+    block_dia: f64,
+    trans_area: f64,
+    trans_len: f64,
+    rotor_dia: f64,
+    motor_area: f64,
+    ua_shell: f64,
+    ua_sink: f64,
+    h_min: f64,
+    c_winding: f64,
+    c_shell: f64,
+    c_housing: f64,
+    r_sst: f64,
+}
+
+fn ratio_of(period_s: f64, dt: f64, name: &'static str) -> Result<u64, ModelError> {
+    let r = period_s / dt;
+    let n = r.round();
+    if !(n >= 1.0 && (r - n).abs() < 1e-6 * n) {
+        return Err(ModelError::BadParam {
+            name,
+            value: 1.0 / period_s,
+            unit: "Hz",
+            expected: format!("its period must be a whole multiple of the step {dt} s"),
+        });
+    }
+    Ok(n as u64)
+}
+
+/// Smooth replacement of sgn(x) used for Coulomb-type friction: x / sqrt(1 + x^2)
+/// [assumption: avoids the discontinuity at a fixed step; cheaper than tanh].
+#[inline]
+fn smooth_sign(x: f64) -> f64 {
+    x / (1.0 + x * x).sqrt()
+}
+
+/// Nusselt number of Eq. 9 for the three geometries (MODEL.md 2.4 tables).
+fn nusselt_plate(re: f64, pr: f64) -> f64 {
+    let re = re.max(1.0);
+    if re < 5e5 {
+        0.664 * re.sqrt() * pr.cbrt()
+    } else {
+        0.037 * re.powf(0.8) * pr.cbrt()
+    }
+}
+
+fn nusselt_cylinder(re: f64, pr: f64) -> f64 {
+    // Hilpert constants (Incropera ch. 7)
+    let re = re.clamp(0.4, 4e5);
+    let (c, m) = if re < 4.0 {
+        (0.989, 0.330)
+    } else if re < 40.0 {
+        (0.911, 0.385)
+    } else if re < 4000.0 {
+        (0.683, 0.466)
+    } else if re < 40000.0 {
+        (0.193, 0.618)
+    } else {
+        (0.027, 0.805)
+    };
+    c * re.powf(m) * pr.cbrt()
+}
+
+/// Solve backward Euler for a port volume with the piecewise-linear suction check valve and
+/// load valve exactly (the residual is monotone in the new pressure, so the root is unique).
+/// `c` = V/(B dt) (m^3/(s Pa)); `q` = source flow; `g_l`, `p_dr` leakage to the case.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn solve_port(p: f64, c: f64, q: f64, g_l: f64, p_dr: f64, g_cv: f64, p_s: f64, g_lv: f64, p_set: f64) -> f64 {
+    let lin = |cv: f64, lv: f64| {
+        (c * p + q + g_l * p_dr + cv * g_cv * p_s + lv * g_lv * p_set) / (c + g_l + cv * g_cv + lv * g_lv)
+    };
+    let resid = |x: f64| {
+        c * (x - p) - (q + g_l * (p_dr - x) + g_cv * (p_s - x).max(0.0) - g_lv * (x - p_set).max(0.0))
+    };
+    let (b1, b2) = if p_s <= p_set { (p_s, p_set) } else { (p_set, p_s) };
+    if resid(b1) >= 0.0 {
+        lin(1.0, 0.0)
+    } else if resid(b2) <= 0.0 {
+        lin(0.0, 1.0)
+    } else if p_s <= p_set {
+        lin(0.0, 0.0)
+    } else {
+        lin(1.0, 1.0)
+    }
+}
+
+impl Evdp {
+    /// Build the model from a generated parameter set.
+    pub fn new(p: &ModelParams) -> Result<Self, ModelError> {
+        let g = |n: &str| p.get(n);
+        let dt = g("numerics.step_s")?;
+        if !(dt.is_finite() && dt > 0.0 && dt <= 1e-3) {
+            return Err(ModelError::BadParam { name: "numerics.step_s", value: dt, unit: "s", expected: "> 0 and <= 1e-3 s".into() });
+        }
+        let n_cur = ratio_of(1.0 / g("controller.current_sample_hz")?, dt, "controller.current_sample_hz")?;
+        let n_spd = ratio_of(1.0 / g("controller.speed_sample_hz")?, dt, "controller.speed_sample_hz")?;
+        let n_pos = ratio_of(1.0 / g("controller.position_sample_hz")?, dt, "controller.position_sample_hz")?;
+        let n_th_f = g("thermal.decimation")?;
+        if !(n_th_f >= 1.0 && n_th_f <= 1e5 && n_th_f.fract() == 0.0) {
+            return Err(ModelError::BadParam { name: "thermal.decimation", value: n_th_f, unit: "-", expected: "an integer from 1 to 100000".into() });
+        }
+        let z = g("pump.pistons")?;
+        let d_max = g("pump.displacement_max_m3_per_rev")?;
+        let alpha_max = g("pump.swash_angle_max_rad")?;
+        let i_g = g("gear.ratio")?;
+        let lead = g("screw.lead_m")?;
+        let k_lin = lead / (2.0 * PI * i_g);
+        let l_arm = g("swash.lever_arm_m")?;
+        let m_nut = g("screw.nut_mass_kg")? + g("swash.bar_mass_kg")?;
+        let j_fixed = g("motor.inertia_kgm2")?
+            + g("gear.inertia_input_kgm2")?
+            + g("screw.shaft_inertia_kgm2")? / (i_g * i_g)
+            + m_nut * k_lin * k_lin;
+        let stop = g("swash.stop_angle_rad")?;
+        for (name, v, unit) in [
+            ("swash.lever_arm_m", l_arm, "m"),
+            ("motor.kt", g("motor.kt")?, "N m/A"),
+            ("motor.resistance_ohm", g("motor.resistance_ohm")?, "ohm"),
+            ("motor.inductance_h", g("motor.inductance_h")?, "H"),
+            ("pump.pistons", z, "-"),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(ModelError::BadParam { name, value: v, unit, expected: "must be > 0".into() });
+            }
+        }
+        Ok(Self {
+            fluid: p.fluid_model(),
+            motor_model: p.options.motor_model,
+            load_moment: p.options.load_moment,
+            dt,
+            n_cur,
+            n_spd,
+            n_pos,
+            n_th: n_th_f as u32,
+            z,
+            d_max,
+            alpha_max,
+            tan_alpha_max: alpha_max.tan(),
+            zapr: d_max / (2.0 * alpha_max.tan()),
+            piston_area: g("pump.piston_area_m2")?,
+            piston_mass: g("pump.piston_mass_kg")?,
+            pitch_radius: g("pump.pitch_radius_m")?,
+            sin_delta: g("pump.timing_delta_rad")?.sin(),
+            delta: g("pump.timing_delta_rad")?,
+            pivot_offset: g("pump.pivot_offset_m")?,
+            e_pv: g("pump.leakage_coefficient_m3")?,
+            e_pm: g("pump.friction_coefficient_m3")?,
+            k_v: g("pump.leakage_displacement_slope")?,
+            k_m: g("pump.friction_displacement_slope")?,
+            c_f: g("pump.friction_pressure_coeff")?,
+            t_c: g("pump.friction_constant_nm")?,
+            j_pump: g("pump.inertia_kgm2")?,
+            kt: g("motor.kt")?,
+            r_tt: g("motor.resistance_ohm")?,
+            l_tt: g("motor.inductance_h")?,
+            alpha_cu: g("motor.copper_temp_coeff_per_k")?,
+            t_r_ref: g("motor.resistance_ref_temperature_k")?,
+            t0: g("motor.friction_torque_nm")?,
+            w_smooth: g("motor.rotor_smoothing_speed_rad_s")?.max(1e-9),
+            pole_pairs: g("motor.pole_pairs")?.max(1.0),
+            j_fixed,
+            k_lin,
+            l_arm,
+            j_sw: g("swash.inertia_kgm2")?,
+            f_g: g("gear.viscous_nms_rad")?,
+            f_s: g("screw.viscous_ns_m")?,
+            c_sw: g("swash.viscous_nms_rad")?,
+            m_c: g("swash.coulomb_nm")?,
+            sw_smooth: g("swash.coulomb_smoothing_rad_s")?.max(1e-12),
+            theta_stop: l_arm * stop.tan() / k_lin,
+            kp_i: g("controller.kp_current_v_a")?,
+            ki_i: g("controller.ki_current_v_as")?,
+            kp_w: g("controller.kp_speed_a_s_rad")?,
+            ki_w: g("controller.ki_speed_a_rad")?,
+            kp_a: g("controller.kp_position_1_s")?,
+            ki_a: g("controller.ki_position_1_s2")?,
+            kd_a: g("controller.kd_position")?,
+            i_lim: g("controller.current_limit_a")?,
+            w_lim: g("controller.speed_limit_rad_s")?,
+            u_lim: g("controller.voltage_limit_v")?,
+            backemf_ff: 1.0,
+            vol: [
+                g("hyd.volume_port_a_m3")?,
+                g("hyd.volume_port_b_m3")?,
+                g("hyd.volume_drain_m3")?,
+                g("hyd.volume_transmission_m3")?,
+                g("hyd.volume_motor_m3")?,
+                g("hyd.volume_sink_m3")?,
+            ],
+            g_cv: g("hyd.check_valve_conductance_m3_s_pa")?,
+            g_lv: g("hyd.load_valve_conductance_m3_s_pa")?,
+            e_dt: g("hyd.path_drain_transmission_m3")?,
+            e_tm: g("hyd.path_transmission_motor_m3")?,
+            e_ms: g("hyd.path_motor_sink_m3")?,
+            p_min: g("hyd.pressure_min_pa")?,
+            port_len: g("thermal.port_length_m")?,
+            port_dia: g("thermal.port_diameter_m")?,
+            case_area: g("thermal.case_wall_area_m2")?,
+            block_dia: g("thermal.block_diameter_m")?,
+            trans_area: g("thermal.transmission_area_m2")?,
+            trans_len: g("thermal.transmission_length_m")?,
+            rotor_dia: g("thermal.motor_rotor_diameter_m")?,
+            motor_area: g("thermal.motor_fluid_area_m2")?,
+            ua_shell: g("thermal.h_shell_ambient_w_m2_k")? * g("thermal.shell_area_m2")?,
+            ua_sink: g("thermal.h_sink_ambient_w_m2_k")? * g("thermal.sink_area_m2")?,
+            h_min: g("thermal.h_min_w_m2_k")?,
+            c_winding: g("motor.winding_capacity_j_k")?,
+            c_shell: g("motor.shell_capacity_j_k")?,
+            c_housing: g("thermal.housing_capacity_j_k")?,
+            r_sst: g("thermal.rsst_winding_shell_k_w")?,
+        })
+    }
+
+    /// Number of fast steps per thermal update.
+    pub fn thermal_decimation(&self) -> u32 {
+        self.n_th
+    }
+
+    /// Swash angle from the motor angle (MODEL.md 3.2.2: tan alpha = x_nut / L_arm).
+    #[inline]
+    pub fn angle_of(&self, motor_angle_rad: f64) -> f64 {
+        (self.k_lin * motor_angle_rad / self.l_arm).atan()
+    }
+
+    /// Motor angle for a swash angle.
+    pub fn motor_angle_for(&self, angle_rad: f64) -> f64 {
+        self.l_arm * angle_rad.tan() / self.k_lin
+    }
+
+    /// Displacement (signed, over-centre), m^3/rev (MODEL.md 3.2.3 item 1).
+    #[inline]
+    pub fn displacement(&self, angle_rad: f64) -> f64 {
+        self.d_max * angle_rad.tan() / self.tan_alpha_max
+    }
+
+    /// Steady pump characteristic (Eq. 4, Eq. 5, theoretical node) at displacement `d`
+    /// (m^3/rev), speed `w` (rad/s), high-side/low-side pressure difference `dp` (Pa) and gap
+    /// viscosity `mu` (Pa s). Leakage from the high-pressure port to a case at the low pressure.
+    pub fn pump_point(&self, d: f64, w: f64, dp: f64, mu: f64) -> PumpPoint {
+        let x = (d / self.d_max).abs();
+        let gv = 1.0 + self.k_v * (x - 1.0);
+        let hm = 1.0 + self.k_m * (x - 1.0);
+        PumpPoint {
+            flow_ideal_m3_s: d * w / (2.0 * PI),
+            flow_leak_m3_s: self.e_pv * dp / mu * gv,
+            torque_ideal_nm: d * dp / (2.0 * PI),
+            torque_loss_nm: self.e_pm * mu * w.abs() * hm + self.c_f * d.abs() * dp.abs() / (2.0 * PI) + self.t_c,
+        }
+    }
+
+    /// Revolution-averaged swashplate load moment (MODEL.md 3.2.4), N m, positive = strokes.
+    #[inline]
+    pub fn load_moment_averaged(&self, angle_rad: f64, p_a: f64, p_b: f64, w_p: f64) -> f64 {
+        self.load_moment_averaged_tan(angle_rad.tan(), p_a, p_b, w_p)
+    }
+
+    /// [`Self::load_moment_averaged`] from tan(alpha).
+    #[inline]
+    pub fn load_moment_averaged_tan(&self, t: f64, p_a: f64, p_b: f64, w_p: f64) -> f64 {
+        let c2 = 1.0 / (1.0 + t * t);
+        let m_p = -self.zapr * (p_a - p_b) * self.sin_delta / (PI * c2);
+        let r = self.pitch_radius;
+        let m_i = self.z * self.piston_mass * r * r * w_p * w_p * t / (2.0 * c2);
+        let m_e = -self.pivot_offset * t * self.z * self.piston_area * 0.5 * (p_a + p_b);
+        m_p + m_i + m_e
+    }
+
+    /// Per-piston swashplate moment at shaft angle `phi` (MODEL.md 3.2.4), N m.
+    pub fn load_moment_per_piston(&self, angle_rad: f64, p_a: f64, p_b: f64, w_p: f64, phi: f64) -> f64 {
+        let t = angle_rad.tan();
+        let c2 = 1.0 / (1.0 + t * t);
+        let r = self.pitch_radius;
+        let zi = self.z.round() as usize;
+        let step = 2.0 * PI / self.z.round();
+        let (sd, cd) = step.sin_cos();
+        let (mut s, mut c) = phi.sin_cos();
+        let mut sum = 0.0;
+        let mut sum_f = 0.0;
+        for k in 0..zi {
+            let phik = phi + step * k as f64;
+            let in_a = (phik - self.delta).rem_euclid(2.0 * PI) < PI;
+            let pk = if in_a { p_a } else { p_b };
+            let f = pk * self.piston_area + self.piston_mass * r * w_p * w_p * t * c;
+            sum += f * r * c;
+            sum_f += f;
+            let c_new = c * cd - s * sd;
+            s = s * cd + c * sd;
+            c = c_new;
+        }
+        sum / c2 - self.pivot_offset * t * sum_f
+    }
+
+    /// A state at rest on the operating point of `inputs`: angle at the command, pressures at
+    /// their quasi-steady values, all temperatures at `temperature_k`, controller integrators
+    /// pre-loaded with the holding current (a warm start).
+    pub fn initial_state(&self, inputs: &Inputs, temperature_k: f64) -> State {
+        let alpha = inputs.angle_cmd_rad.clamp(-self.alpha_max, self.alpha_max);
+        let ps = inputs.boost_pressure_pa;
+        let pset = inputs.load_pressure_pa.max(ps);
+        let (pa, pb) = if alpha >= 0.0 { (pset, ps) } else { (ps, pset) };
+        let mut st = State {
+            t_s: 0.0,
+            step: 0,
+            current_a: 0.0,
+            current_d_a: 0.0,
+            motor_angle_rad: self.motor_angle_for(alpha),
+            motor_speed_rad_s: 0.0,
+            angle_rad: 0.0,
+            shaft_angle_rad: 0.0,
+            shaft_speed_prev_rad_s: inputs.shaft_speed_rad_s,
+            p_pa: [pa, pb, ps + 0.1e6, ps + 0.05e6, ps + 0.02e6, ps],
+            t_fluid_k: [temperature_k; 6],
+            t_solid_k: [temperature_k; 3],
+            ctrl: ControllerState { prev_angle_rad: alpha, ..Default::default() },
+            acc: Accum::default(),
+            cache: Cache::default(),
+        };
+        st.angle_rad = self.angle_of(st.motor_angle_rad);
+        self.refresh_cache(&mut st);
+        st.cache.p_prev = st.p_pa;
+        // warm start: holding current against the load moment
+        let m = self.load_moment_averaged(alpha, pa, pb, inputs.shaft_speed_rad_s);
+        let t = alpha.tan();
+        let k = self.k_lin / (self.l_arm * (1.0 + t * t));
+        let i_hold = (-m * k / self.kt).clamp(-self.i_lim, self.i_lim);
+        st.current_a = i_hold;
+        st.ctrl.current_ref_a = i_hold;
+        if self.ki_w > 0.0 {
+            st.ctrl.int_speed = i_hold / self.ki_w;
+        }
+        let r = st.cache.r_motor_ohm;
+        let r_ctrl = match self.motor_model {
+            MotorModel::Dc => r,
+            MotorModel::Dq => 0.5 * r,
+        };
+        st.ctrl.voltage_v = r_ctrl * i_hold;
+        if self.ki_i > 0.0 {
+            let ki = match self.motor_model {
+                MotorModel::Dc => self.ki_i,
+                MotorModel::Dq => 0.5 * self.ki_i,
+            };
+            st.ctrl.int_current = r_ctrl * i_hold / ki;
+        }
+        st
+    }
+
+    fn refresh_cache(&self, st: &mut State) {
+        let f = &self.fluid;
+        for n in 0..6 {
+            let (p, t) = (st.p_pa[n], st.t_fluid_k[n]);
+            st.cache.bulk_pa[n] = f.bulk_modulus(p, t);
+            st.cache.rho[n] = f.density(p, t);
+            st.cache.mu[n] = f.viscosity(p, t);
+            st.cache.lambda[n] = f.conductivity(t);
+            st.cache.cp[n] = f.specific_heat(t);
+        }
+        let t_dr = st.t_fluid_k[DR];
+        st.cache.mu_gap[0] = f.viscosity(0.5 * (st.p_pa[A] + st.p_pa[DR]), t_dr);
+        st.cache.mu_gap[1] = f.viscosity(0.5 * (st.p_pa[B] + st.p_pa[DR]), t_dr);
+        let r = self.r_tt * (1.0 + self.alpha_cu * (st.t_solid_k[WD] - self.t_r_ref));
+        st.cache.r_motor_ohm = r.max(1e-6);
+        st.cache.decay = (-self.dt * st.cache.r_motor_ohm / self.l_tt).exp();
+    }
+
+    /// Advance the state by one fixed step `self.dt`. Allocation-free.
+    pub fn step(&self, inp: &Inputs, st: &mut State) -> Result<Outputs, ModelError> {
+        if !(inp.angle_cmd_rad.is_finite()
+            && inp.shaft_speed_rad_s.is_finite()
+            && inp.load_pressure_pa.is_finite()
+            && inp.boost_pressure_pa.is_finite()
+            && inp.ambient_k.is_finite())
+        {
+            return Err(self.bad_input(inp));
+        }
+        let dt = self.dt;
+        let w_p = inp.shaft_speed_rad_s;
+        let p_s = inp.boost_pressure_pa.max(self.p_min);
+        let p_set = inp.load_pressure_pa.max(self.p_min);
+        st.p_pa[SK] = p_s;
+
+        // ------------------------------------------------ kinematics (MODEL.md 3.2.2)
+        let x_nut = self.k_lin * st.motor_angle_rad;
+        let tan_a = x_nut / self.l_arm;
+        let alpha = st.angle_rad;
+        let cos2 = 1.0 / (1.0 + tan_a * tan_a);
+        let k_a = self.k_lin * cos2 / self.l_arm; // dalpha/dtheta_m
+
+        // ------------------------------------------------ controller (MODEL.md 3.2.5)
+        let s = st.step;
+        let c = &mut st.ctrl;
+        if s % self.n_pos == 0 {
+            let ts = self.n_pos as f64 * dt;
+            let e = inp.angle_cmd_rad - alpha;
+            let d_meas = (alpha - c.prev_angle_rad) / ts;
+            c.prev_angle_rad = alpha;
+            let raw = self.kp_a * e + self.ki_a * c.int_position - self.kd_a * d_meas;
+            let out = raw.clamp(-self.w_lim, self.w_lim);
+            c.saturated_speed = out != raw;
+            if !c.saturated_speed || raw.signum() != e.signum() {
+                c.int_position += e * ts;
+            }
+            c.speed_ref_rad_s = out;
+        }
+        if s % self.n_spd == 0 {
+            let ts = self.n_spd as f64 * dt;
+            let e = c.speed_ref_rad_s - st.motor_speed_rad_s;
+            let raw = self.kp_w * e + self.ki_w * c.int_speed;
+            let out = raw.clamp(-self.i_lim, self.i_lim);
+            c.saturated_current = out != raw;
+            if !c.saturated_current || raw.signum() != e.signum() {
+                c.int_speed += e * ts;
+            }
+            c.current_ref_a = out;
+        }
+        if s % self.n_cur == 0 {
+            let ts = self.n_cur as f64 * dt;
+            match self.motor_model {
+                MotorModel::Dc => {
+                    let e = c.current_ref_a - st.current_a;
+                    let raw = self.kp_i * e + self.ki_i * c.int_current + self.backemf_ff * self.kt * st.motor_speed_rad_s;
+                    let out = raw.clamp(-self.u_lim, self.u_lim);
+                    c.saturated_voltage = out != raw;
+                    if !c.saturated_voltage || raw.signum() != e.signum() {
+                        c.int_current += e * ts;
+                    }
+                    c.voltage_v = out;
+                }
+                MotorModel::Dq => {
+                    // phase values: R_s = R_tt/2, L_s = L_tt/2, psi = (2/3) Kt / p (MODEL.md 3.2.1)
+                    let ls = 0.5 * self.l_tt;
+                    let pw = self.pole_pairs * st.motor_speed_rad_s;
+                    let psi = 2.0 * self.kt / (3.0 * self.pole_pairs);
+                    let (kp, ki) = (0.5 * self.kp_i, 0.5 * self.ki_i);
+                    let eq = c.current_ref_a - st.current_a;
+                    let ed = -st.current_d_a;
+                    let vq_raw = kp * eq + ki * c.int_current + pw * (ls * st.current_d_a + psi);
+                    let vd_raw = kp * ed + ki * c.int_current_d - pw * ls * st.current_a;
+                    // voltage limit |v| <= U_dc / sqrt(3) (linear SVPWM range), d axis first
+                    let vmax = self.u_lim / 3f64.sqrt();
+                    let vd = vd_raw.clamp(-vmax, vmax);
+                    let vq_max = (vmax * vmax - vd * vd).max(0.0).sqrt();
+                    let vq = vq_raw.clamp(-vq_max, vq_max);
+                    c.saturated_voltage = vq != vq_raw || vd != vd_raw;
+                    if vq == vq_raw || vq_raw.signum() != eq.signum() {
+                        c.int_current += eq * ts;
+                    }
+                    if vd == vd_raw || vd_raw.signum() != ed.signum() {
+                        c.int_current_d += ed * ts;
+                    }
+                    c.voltage_v = vq;
+                    c.voltage_d_v = vd;
+                }
+            }
+        }
+        let u = st.ctrl.voltage_v;
+
+        // ------------------------------------------------ motor electrical (MODEL.md 3.2.1)
+        let w_m = st.motor_speed_rad_s;
+        let r = st.cache.r_motor_ohm;
+        let a = st.cache.decay;
+        let (torque_e, p_elec, q_cu, i_out);
+        match self.motor_model {
+            MotorModel::Dc => {
+                // exact solution of L di/dt = u - R i - Kt w over the step (w held)
+                let i0 = st.current_a;
+                let i_inf = (u - self.kt * w_m) / r;
+                let i1 = a * i0 + (1.0 - a) * i_inf;
+                // mean current over the step (exact for the exponential)
+                let tau = self.l_tt / r;
+                let i_mean = i_inf + (i0 - i_inf) * tau * (1.0 - a) / dt;
+                st.current_a = i1;
+                torque_e = self.kt * i_mean;
+                p_elec = u * i_mean;
+                q_cu = r * i_mean * i_mean;
+                i_out = i1;
+            }
+            MotorModel::Dq => {
+                let rs = 0.5 * r;
+                let ls = 0.5 * self.l_tt;
+                let pw = self.pole_pairs * w_m;
+                let psi = 2.0 * self.kt / (3.0 * self.pole_pairs);
+                let (iq0, id0) = (st.current_a, st.current_d_a);
+                let vd = st.ctrl.voltage_d_v;
+                let iq_inf = (u - pw * (ls * id0 + psi)) / rs;
+                let id_inf = (vd + pw * ls * iq0) / rs;
+                let iq1 = a * iq0 + (1.0 - a) * iq_inf;
+                let id1 = a * id0 + (1.0 - a) * id_inf;
+                let tau = ls / rs;
+                let f = tau * (1.0 - a) / dt;
+                let iq_m = iq_inf + (iq0 - iq_inf) * f;
+                let id_m = id_inf + (id0 - id_inf) * f;
+                st.current_a = iq1;
+                st.current_d_a = id1;
+                torque_e = 1.5 * self.pole_pairs * psi * iq_m;
+                p_elec = 1.5 * (u * iq_m + vd * id_m);
+                q_cu = 1.5 * rs * (iq_m * iq_m + id_m * id_m);
+                i_out = iq1;
+            }
+        }
+
+        // ------------------------------------------------ load moment and mechanics
+        let p_a = st.p_pa[A];
+        let p_b = st.p_pa[B];
+        let m_sw = match self.load_moment {
+            LoadMomentModel::Averaged => self.load_moment_averaged_tan(tan_a, p_a, p_b, w_p),
+            LoadMomentModel::PerPiston => self.load_moment_per_piston(alpha, p_a, p_b, w_p, st.shaft_angle_rad),
+        };
+        let j_eff = self.j_fixed + self.j_sw * k_a * k_a;
+        let b_lin = self.f_g + self.f_s * self.k_lin * self.k_lin + self.c_sw * k_a * k_a;
+        let t_rotor = self.t0 * smooth_sign(w_m / self.w_smooth);
+        let t_coul = self.m_c * k_a * smooth_sign(k_a * w_m / self.sw_smooth);
+        let drive = torque_e - t_rotor - t_coul + m_sw * k_a;
+        let mut w_new = (j_eff * w_m + dt * drive) / (j_eff + dt * b_lin);
+        let mut th_new = st.motor_angle_rad + dt * w_new;
+        if th_new > self.theta_stop {
+            th_new = self.theta_stop;
+            w_new = w_new.min(0.0);
+        } else if th_new < -self.theta_stop {
+            th_new = -self.theta_stop;
+            w_new = w_new.max(0.0);
+        }
+        st.motor_speed_rad_s = w_new;
+        st.motor_angle_rad = th_new;
+        st.angle_rad = (self.k_lin * th_new / self.l_arm).atan();
+        let v_nut = self.k_lin * w_new;
+        let a_dot = k_a * w_new;
+        let q_g = self.f_g * w_new * w_new;
+        let q_s = self.f_s * v_nut * v_nut;
+        let q_sw = self.c_sw * a_dot * a_dot + self.m_c * smooth_sign(a_dot / self.sw_smooth) * a_dot;
+        let q_mr = t_rotor * w_new;
+
+        // ------------------------------------------------ pump node (MODEL.md 3.2.3)
+        let mut phi = st.shaft_angle_rad + w_p * dt;
+        if !(0.0..2.0 * PI).contains(&phi) {
+            phi = phi.rem_euclid(2.0 * PI);
+        }
+        st.shaft_angle_rad = phi;
+        let d_p = self.d_max * tan_a / self.tan_alpha_max;
+        let q_th = d_p * w_p / (2.0 * PI);
+        let x = (d_p / self.d_max).abs();
+        let gv = 1.0 + self.k_v * (x - 1.0);
+        let hm = 1.0 + self.k_m * (x - 1.0);
+        let mu_pm = st.cache.mu_gap[0].min(st.cache.mu_gap[1]);
+        let t_pm = self.e_pm * mu_pm * w_p.abs() * hm + self.c_f * d_p.abs() * (p_a - p_b).abs() / (2.0 * PI) + self.t_c;
+        let dwp = (w_p - st.shaft_speed_prev_rad_s) / dt;
+        st.shaft_speed_prev_rad_s = w_p;
+        let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
+        let q_pm = t_pm * w_p.abs();
+
+        // ------------------------------------------------ pressures (Eq. 12, Eq. 4 orifices)
+        let g_la = self.e_pv * gv / st.cache.mu_gap[0];
+        let g_lb = self.e_pv * gv / st.cache.mu_gap[1];
+        let p_dr0 = st.p_pa[DR];
+        let c_a = self.vol[A] / (st.cache.bulk_pa[A] * dt);
+        let c_b = self.vol[B] / (st.cache.bulk_pa[B] * dt);
+        let pa1 = solve_port(p_a, c_a, q_th, g_la, p_dr0, self.g_cv, p_s, self.g_lv, p_set).max(self.p_min);
+        let pb1 = solve_port(p_b, c_b, -q_th, g_lb, p_dr0, self.g_cv, p_s, self.g_lv, p_set).max(self.p_min);
+        let g_dt = self.e_dt / st.cache.mu[DR];
+        let g_tm = self.e_tm / st.cache.mu[TR];
+        let g_ms = self.e_ms / st.cache.mu[MV];
+        let c_d = self.vol[DR] / (st.cache.bulk_pa[DR] * dt);
+        let pd1 = ((c_d * p_dr0 + g_la * pa1 + g_lb * pb1 + g_dt * st.p_pa[TR]) / (c_d + g_la + g_lb + g_dt)).max(self.p_min);
+        let c_t = self.vol[TR] / (st.cache.bulk_pa[TR] * dt);
+        let pt1 = ((c_t * st.p_pa[TR] + g_dt * pd1 + g_tm * st.p_pa[MV]) / (c_t + g_dt + g_tm)).max(self.p_min);
+        let c_m = self.vol[MV] / (st.cache.bulk_pa[MV] * dt);
+        let pm1 = ((c_m * st.p_pa[MV] + g_tm * pt1 + g_ms * p_s) / (c_m + g_tm + g_ms)).max(self.p_min);
+        st.p_pa[A] = pa1;
+        st.p_pa[B] = pb1;
+        st.p_pa[DR] = pd1;
+        st.p_pa[TR] = pt1;
+        st.p_pa[MV] = pm1;
+        let q_la = g_la * (pa1 - pd1);
+        let q_lb = g_lb * (pb1 - pd1);
+        let q_cva = self.g_cv * (p_s - pa1).max(0.0);
+        let q_cvb = self.g_cv * (p_s - pb1).max(0.0);
+        let q_lva = self.g_lv * (pa1 - p_set).max(0.0);
+        let q_lvb = self.g_lv * (pb1 - p_set).max(0.0);
+        let q_dt = g_dt * (pd1 - pt1);
+        let q_tm = g_tm * (pt1 - pm1);
+        let q_ms = g_ms * (pm1 - p_s);
+        let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
+
+        // ------------------------------------------------ accumulate for the thermal clock
+        let ac = &mut st.acc;
+        ac.n += 1;
+        ac.v_th += q_th * dt;
+        ac.v_leak[0] += q_la * dt;
+        ac.v_leak[1] += q_lb * dt;
+        ac.v_cv[0] += q_cva * dt;
+        ac.v_cv[1] += q_cvb * dt;
+        ac.v_lv[0] += q_lva * dt;
+        ac.v_lv[1] += q_lvb * dt;
+        ac.v_dt += q_dt * dt;
+        ac.v_tm += q_tm * dt;
+        ac.v_ms += q_ms * dt;
+        ac.e_cu += q_cu * dt;
+        ac.e_mr += q_mr * dt;
+        ac.e_pm += q_pm * dt;
+        ac.e_g += q_g * dt;
+        ac.e_s += q_s * dt;
+        ac.e_sw += q_sw * dt;
+        ac.abs_motor_speed += w_new.abs() * dt;
+        ac.abs_nut_speed += v_nut.abs() * dt;
+        ac.shaft_speed += w_p.abs() * dt;
+
+        st.step += 1;
+        st.t_s = st.step as f64 * dt;
+        if st.acc.n >= self.n_th {
+            self.thermal_update(inp, st);
+        }
+        self.check_finite(inp, st)?;
+
+        let (p_del, p_suc) = if q_lva >= q_lvb { (pa1, pb1) } else { (pb1, pa1) };
+        let q_load = q_lva + q_lvb;
+        Ok(Outputs {
+            t_s: st.t_s,
+            angle_cmd_rad: inp.angle_cmd_rad,
+            angle_rad: st.angle_rad,
+            motor_speed_rad_s: w_new,
+            current_a: i_out,
+            voltage_v: u,
+            nut_position_m: self.k_lin * st.motor_angle_rad,
+            screw_force_n: -(m_sw - self.c_sw * a_dot) * cos2 / self.l_arm,
+            load_moment_nm: m_sw,
+            displacement_m3_rev: d_p,
+            shaft_speed_rad_s: w_p,
+            shaft_torque_nm: t_shaft,
+            p_a_pa: pa1,
+            p_b_pa: pb1,
+            p_drain_pa: pd1,
+            p_transmission_pa: pt1,
+            p_motor_volume_pa: pm1,
+            flow_ideal_m3_s: q_th,
+            flow_a_m3_s: q_lva - q_cva,
+            flow_b_m3_s: q_lvb - q_cvb,
+            flow_load_m3_s: q_load,
+            flow_leak_m3_s: q_la + q_lb,
+            power_shaft_w: t_shaft * w_p,
+            power_electric_w: p_elec,
+            power_hydraulic_w: (p_del - p_suc) * q_load,
+            loss_copper_w: q_cu,
+            loss_rotor_w: q_mr,
+            loss_volumetric_w: q_pv,
+            loss_mechanical_w: q_pm,
+            loss_gear_w: q_g,
+            loss_screw_w: q_s,
+            loss_swash_w: q_sw,
+            t_fluid_k: st.t_fluid_k,
+            t_solid_k: st.t_solid_k,
+        })
+    }
+
+    #[cold]
+    fn bad_input(&self, inp: &Inputs) -> ModelError {
+        let (name, value, unit) = if !inp.angle_cmd_rad.is_finite() {
+            ("angle_cmd_rad", inp.angle_cmd_rad, "rad")
+        } else if !inp.shaft_speed_rad_s.is_finite() {
+            ("shaft_speed_rad_s", inp.shaft_speed_rad_s, "rad/s")
+        } else if !inp.load_pressure_pa.is_finite() {
+            ("load_pressure_pa", inp.load_pressure_pa, "Pa")
+        } else if !inp.boost_pressure_pa.is_finite() {
+            ("boost_pressure_pa", inp.boost_pressure_pa, "Pa")
+        } else {
+            ("ambient_k", inp.ambient_k, "K")
+        };
+        ModelError::BadInput { name, value, unit, expected: "a finite number" }
+    }
+
+    #[inline]
+    fn check_finite(&self, inp: &Inputs, st: &State) -> Result<(), ModelError> {
+        let sum = st.current_a
+            + st.current_d_a
+            + st.motor_angle_rad
+            + st.motor_speed_rad_s
+            + st.p_pa[0]
+            + st.p_pa[1]
+            + st.p_pa[2]
+            + st.p_pa[3]
+            + st.p_pa[4]
+            + st.t_fluid_k.iter().sum::<f64>()
+            + st.t_solid_k.iter().sum::<f64>()
+            + st.ctrl.int_position
+            + st.ctrl.int_speed
+            + st.ctrl.int_current;
+        if sum.is_finite() {
+            return Ok(());
+        }
+        Err(self.name_nonfinite(inp, st))
+    }
+
+    #[cold]
+    fn name_nonfinite(&self, inp: &Inputs, st: &State) -> ModelError {
+        let mut list: [(&'static str, f64); 23] = [
+            ("current_a", st.current_a),
+            ("current_d_a", st.current_d_a),
+            ("motor_angle_rad", st.motor_angle_rad),
+            ("motor_speed_rad_s", st.motor_speed_rad_s),
+            ("p_port_a_pa", st.p_pa[0]),
+            ("p_port_b_pa", st.p_pa[1]),
+            ("p_drain_pa", st.p_pa[2]),
+            ("p_transmission_pa", st.p_pa[3]),
+            ("p_motor_volume_pa", st.p_pa[4]),
+            ("t_port_a_k", st.t_fluid_k[0]),
+            ("t_port_b_k", st.t_fluid_k[1]),
+            ("t_drain_k", st.t_fluid_k[2]),
+            ("t_transmission_k", st.t_fluid_k[3]),
+            ("t_motor_volume_k", st.t_fluid_k[4]),
+            ("t_heat_sink_k", st.t_fluid_k[5]),
+            ("t_winding_k", st.t_solid_k[0]),
+            ("t_motor_shell_k", st.t_solid_k[1]),
+            ("t_pump_housing_k", st.t_solid_k[2]),
+            ("ctrl.int_position", st.ctrl.int_position),
+            ("ctrl.int_speed", st.ctrl.int_speed),
+            ("ctrl.int_current", st.ctrl.int_current),
+            ("p_heat_sink_pa", st.p_pa[5]),
+            ("t_s", st.t_s),
+        ];
+        let (state, value) = list.iter_mut().find(|(_, v)| !v.is_finite()).map(|x| *x).unwrap_or(("unknown", f64::NAN));
+        ModelError::NonFinite {
+            state,
+            value,
+            t_s: st.t_s,
+            step: st.step,
+            angle_cmd_rad: inp.angle_cmd_rad,
+            shaft_speed_rad_s: inp.shaft_speed_rad_s,
+            load_pressure_pa: inp.load_pressure_pa,
+        }
+    }
+
+    /// Thermal network update over the accumulated interval (Eq. 13, 14, 15, 16; MODEL.md 3.6).
+    fn thermal_update(&self, inp: &Inputs, st: &mut State) {
+        let ac = st.acc;
+        let tau = ac.n as f64 * self.dt;
+        st.acc = Accum::default();
+        if inp.hold_temperatures {
+            st.cache.p_prev = st.p_pa;
+            self.refresh_cache(st);
+            return;
+        }
+        let f = &self.fluid;
+        let inv = 1.0 / tau;
+        let q_th = ac.v_th * inv;
+        let q_leak = [ac.v_leak[0] * inv, ac.v_leak[1] * inv];
+        let q_cv = [ac.v_cv[0] * inv, ac.v_cv[1] * inv];
+        let q_lv = [ac.v_lv[0] * inv, ac.v_lv[1] * inv];
+        let (q_dt, q_tm, q_ms) = (ac.v_dt * inv, ac.v_tm * inv, ac.v_ms * inv);
+        let p = st.p_pa;
+        let rho = st.cache.rho;
+        let t_amb = inp.ambient_k;
+
+        // Eq. 9 conductances (W/K) from the interval-mean velocities
+        let cc = st.cache;
+        // properties from the last refresh (lagged by one thermal interval)
+        let props = |n: usize, _t: &[f64; 6]| crate::fluid::FluidState {
+            rho_kg_m3: cc.rho[n],
+            cp_j_kg_k: cc.cp[n],
+            mu_pa_s: cc.mu[n],
+            lambda_w_m_k: cc.lambda[n],
+            bulk_modulus_pa: cc.bulk_pa[n],
+            alpha_p_per_k: f.c.alpha_p_per_k,
+        };
+        let h_of = |nu: f64, lambda: f64, l: f64| (nu * lambda / l).max(self.h_min);
+        let tf = st.t_fluid_k;
+        let ua_port = |n: usize| {
+            let s = props(n, &tf);
+            let area_flow = PI * 0.25 * self.port_dia * self.port_dia;
+            let v = q_th.abs() / area_flow;
+            let re = s.rho_kg_m3 * v * self.port_len / s.mu_pa_s;
+            h_of(nusselt_plate(re, s.prandtl()), s.lambda_w_m_k, self.port_len) * PI * self.port_dia * self.port_len
+        };
+        let ua_a = ua_port(A);
+        let ua_b = ua_port(B);
+        let ua_dr = {
+            let s = props(DR, &tf);
+            let v = ac.shaft_speed * inv * 0.5 * self.block_dia;
+            let re = s.rho_kg_m3 * v * self.block_dia / s.mu_pa_s;
+            h_of(nusselt_cylinder(re, s.prandtl()), s.lambda_w_m_k, self.block_dia) * self.case_area
+        };
+        let ua_tr = {
+            let s = props(TR, &tf);
+            let v = ac.abs_nut_speed * inv;
+            let re = s.rho_kg_m3 * v * self.trans_len / s.mu_pa_s;
+            h_of(nusselt_plate(re, s.prandtl()), s.lambda_w_m_k, self.trans_len) * self.trans_area
+        };
+        let ua_mv = {
+            let s = props(MV, &tf);
+            let v = ac.abs_motor_speed * inv * 0.5 * self.rotor_dia;
+            let re = s.rho_kg_m3 * v * self.rotor_dia / s.mu_pa_s;
+            h_of(nusselt_cylinder(re, s.prandtl()), s.lambda_w_m_k, self.rotor_dia) * self.motor_area
+        };
+
+        let cp = |t: f64| f.specific_heat(t);
+        let h = |n: usize, t: f64| f.enthalpy(p[n], t, rho[n]);
+        let th_hs = st.t_solid_k[HS];
+        // fluid node: returns new T. inflows: (mass flow kg/s, specific enthalpy J/kg)
+        let node = |n: usize, t: f64, inflows: &[(f64, f64)], walls: &[(f64, f64)], q_direct: f64| -> f64 {
+            let m = rho[n] * self.vol[n];
+            let c = m * cp(t);
+            let hn = h(n, t);
+            let mut num = q_direct + f.c.alpha_p_per_k * t * self.vol[n] * (p[n] - st.cache.p_prev[n]) * inv;
+            let mut den = c * inv;
+            for &(md, hin) in inflows {
+                if md > 0.0 {
+                    num += md * (hin - hn);
+                    den += md * cp(t);
+                }
+            }
+            for &(ua, tw) in walls {
+                num += ua * (tw - t);
+                den += ua;
+            }
+            t + num / den
+        };
+        let mut t = st.t_fluid_k;
+        // suction and delivery ports (Eq. 16 enthalpy transport of the pump node)
+        let (suc, del) = if q_th >= 0.0 { (B, A) } else { (A, B) };
+        let md_th = q_th.abs() * rho[suc];
+        let sink_h = h(SK, t[SK]);
+        let ua_port_of = |n: usize| if n == A { ua_a } else { ua_b };
+        // reverse leakage (case into a port) enters the port at drain enthalpy
+        let rev = |q: f64| if q < 0.0 { -q * rho[DR] } else { 0.0 };
+        t[suc] = node(
+            suc,
+            t[suc],
+            &[(q_cv[suc] * rho[SK], sink_h), (rev(q_leak[suc]), h(DR, t[DR]))],
+            &[(ua_port_of(suc), th_hs)],
+            0.0,
+        );
+        let h_pump_out = h(suc, t[suc]) + (p[del] - p[suc]) / rho[suc];
+        t[del] = node(
+            del,
+            t[del],
+            &[(md_th, h_pump_out), (q_cv[del] * rho[SK], sink_h), (rev(q_leak[del]), h(DR, t[DR]))],
+            &[(ua_port_of(del), th_hs)],
+            0.0,
+        );
+        // drain: leakage in (Eq. 15 throttling appears through the enthalpy), friction heat
+        let ha = h(A, t[A]);
+        let hb = h(B, t[B]);
+        t[DR] = node(
+            DR,
+            t[DR],
+            &[(q_leak[A].max(0.0) * rho[A], ha), (q_leak[B].max(0.0) * rho[B], hb), ((-q_dt).max(0.0) * rho[TR], h(TR, t[TR]))],
+            &[(ua_dr, th_hs)],
+            (ac.e_pm + ac.e_sw) * inv,
+        );
+        t[TR] = node(
+            TR,
+            t[TR],
+            &[(q_dt.max(0.0) * rho[DR], h(DR, t[DR])), ((-q_tm).max(0.0) * rho[MV], h(MV, t[MV]))],
+            &[(ua_tr, th_hs)],
+            (ac.e_g + ac.e_s) * inv,
+        );
+        let t_sh = st.t_solid_k[SH];
+        t[MV] = node(
+            MV,
+            t[MV],
+            &[(q_tm.max(0.0) * rho[TR], h(TR, t[TR])), ((-q_ms).max(0.0) * rho[SK], sink_h)],
+            &[(ua_mv, t_sh)],
+            0.0,
+        );
+        t[SK] = node(
+            SK,
+            t[SK],
+            &[(q_lv[A] * rho[A], h(A, t[A])), (q_lv[B] * rho[B], h(B, t[B])), (q_ms.max(0.0) * rho[MV], h(MV, t[MV]))],
+            &[(self.ua_sink, t_amb)],
+            0.0,
+        );
+        // solids (Eq. 13), implicit in their own temperature
+        let mut ts = st.t_solid_k;
+        let solid = |c: f64, t0: f64, q: f64, links: &[(f64, f64)]| -> f64 {
+            let mut num = q;
+            let mut den = c * inv;
+            for &(g, tw) in links {
+                num += g * (tw - t0);
+                den += g;
+            }
+            t0 + num / den
+        };
+        let g_ws = 1.0 / self.r_sst;
+        ts[WD] = solid(self.c_winding, ts[WD], ac.e_cu * inv, &[(g_ws, ts[SH])]);
+        ts[SH] = solid(self.c_shell, ts[SH], ac.e_mr * inv, &[(g_ws, ts[WD]), (ua_mv, t[MV])]);
+        ts[HS] = solid(
+            self.c_housing,
+            ts[HS],
+            0.0,
+            &[(ua_dr, t[DR]), (ua_a, t[A]), (ua_b, t[B]), (ua_tr, t[TR]), (self.ua_shell, t_amb)],
+        );
+        st.t_fluid_k = t;
+        st.t_solid_k = ts;
+        st.cache.p_prev = st.p_pa;
+        self.refresh_cache(st);
+    }
+
+    /// Energy stored in the thermal network relative to `t_ref_k`, J: fluid nodes as
+    /// rho V (h - h_ref) at their pressure, solids as C (T - T_ref). Used by conservation tests.
+    pub fn stored_thermal_energy_j(&self, st: &State, t_ref_k: f64) -> f64 {
+        let f = &self.fluid;
+        let mut e = 0.0;
+        for n in 0..6 {
+            let cp0 = f.c.cp0_j_kg_k;
+            let b01 = f.c.b01_per_k;
+            let x1 = st.t_fluid_k[n] - f.c.t0_k;
+            let x0 = t_ref_k - f.c.t0_k;
+            let du = cp0 * ((x1 - x0) + 0.5 * b01 * (x1 * x1 - x0 * x0));
+            e += st.cache.rho[n] * self.vol[n] * du;
+        }
+        e += self.c_winding * (st.t_solid_k[WD] - t_ref_k);
+        e += self.c_shell * (st.t_solid_k[SH] - t_ref_k);
+        e += self.c_housing * (st.t_solid_k[HS] - t_ref_k);
+        e
+    }
+}
