@@ -9,3 +9,5 @@ pub mod life;
 pub mod rainflow;
 pub mod params;
 pub mod model;
+pub mod sim;
+pub mod study;

@@ -1,0 +1,1 @@
+//! Design studies (placeholder, being written).
