@@ -41,7 +41,7 @@ pub struct SimulateArgs {
     pub quiet: bool,
 }
 
-pub const CSV_HEADER: &str = "t_s,angle_cmd_rad,angle_rad,motor_speed_rad_s,current_a,voltage_v,nut_position_m,screw_force_n,load_moment_nm,displacement_m3_rev,shaft_speed_rad_s,shaft_torque_nm,p_a_pa,p_b_pa,p_drain_pa,p_transmission_pa,p_motor_volume_pa,flow_ideal_m3_s,flow_a_m3_s,flow_b_m3_s,flow_load_m3_s,flow_leak_m3_s,power_shaft_w,power_electric_w,power_hydraulic_w,loss_copper_w,loss_rotor_w,loss_volumetric_w,loss_mechanical_w,loss_gear_w,loss_screw_w,loss_swash_w,losses_total_w,efficiency_total";
+pub const CSV_HEADER: &str = "t_s,angle_cmd_rad,angle_rad,motor_speed_rad_s,current_a,voltage_v,nut_position_m,screw_force_n,load_moment_nm,displacement_m3_rev,shaft_speed_rad_s,shaft_torque_nm,p_a_pa,p_b_pa,p_drain_pa,p_transmission_pa,p_motor_volume_pa,flow_ideal_m3_s,flow_a_m3_s,flow_b_m3_s,flow_load_m3_s,flow_leak_m3_s,power_shaft_w,power_electric_w,power_hydraulic_w,loss_copper_w,loss_rotor_w,loss_volumetric_w,loss_mechanical_w,loss_gear_w,loss_screw_w,loss_swash_w,loss_compression_w,losses_total_w,efficiency_total";
 
 fn csv_row(o: &Outputs) -> String {
     let pin = o.power_shaft_w + o.power_electric_w;
@@ -52,7 +52,7 @@ fn csv_row(o: &Outputs) -> String {
         o.p_b_pa, o.p_drain_pa, o.p_transmission_pa, o.p_motor_volume_pa, o.flow_ideal_m3_s, o.flow_a_m3_s,
         o.flow_b_m3_s, o.flow_load_m3_s, o.flow_leak_m3_s, o.power_shaft_w, o.power_electric_w, o.power_hydraulic_w,
         o.loss_copper_w, o.loss_rotor_w, o.loss_volumetric_w, o.loss_mechanical_w, o.loss_gear_w, o.loss_screw_w,
-        o.loss_swash_w, o.losses_total_w(), eff,
+        o.loss_swash_w, o.loss_compression_w, o.losses_total_w(), eff,
     ];
     let mut s = String::with_capacity(600);
     for (i, x) in v.iter().chain(o.t_fluid_k.iter()).chain(o.t_solid_k.iter()).enumerate() {

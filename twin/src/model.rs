@@ -102,7 +102,7 @@ pub struct ControllerState {
     pub saturated_speed: bool,
 }
 
-/// Quantities accumulated over one thermal interval (volumes in m^3, energies in J).
+/// Quantities accumulated over one thermal interval (`v_*`: masses in kg, `e_*`: energies in J).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Accum {
     pub n: u32,
@@ -217,6 +217,8 @@ pub struct Outputs {
     pub loss_gear_w: f64,
     pub loss_screw_w: f64,
     pub loss_swash_w: f64,
+    /// Compression loss of the pump node (ideal work not delivered as volume x dp), W.
+    pub loss_compression_w: f64,
     pub t_fluid_k: [f64; 6],
     pub t_solid_k: [f64; 3],
 }
@@ -231,6 +233,7 @@ impl Outputs {
             + self.loss_gear_w
             + self.loss_screw_w
             + self.loss_swash_w
+            + self.loss_compression_w
     }
 }
 
@@ -276,6 +279,7 @@ pub struct Evdp {
     pitch_radius: f64,
     sin_delta: f64,
     delta: f64,
+    inv_transition: f64,
     pivot_offset: f64,
     pub e_pv: f64,
     pub e_pm: f64,
@@ -472,6 +476,7 @@ impl Evdp {
             pitch_radius: g("pump.pitch_radius_m")?,
             sin_delta: g("pump.timing_delta_rad")?.sin(),
             delta: g("pump.timing_delta_rad")?,
+            inv_transition: 1.0 / g("pump.port_transition_rad")?.max(1e-6),
             pivot_offset: g("pump.pivot_offset_m")?,
             e_pv: g("pump.leakage_coefficient_m3")?,
             e_pm: g("pump.friction_coefficient_m3")?,
@@ -608,8 +613,12 @@ impl Evdp {
         let mut sum_f = 0.0;
         for k in 0..zi {
             let phik = phi + step * k as f64;
-            let in_a = (phik - self.delta).rem_euclid(2.0 * PI) < PI;
-            let pk = if in_a { p_a } else { p_b };
+            // kidney A spans [delta, pi + delta]; the pressure changes over a transition of
+            // `port_transition` around each switch (relief grooves), linearly
+            let psi = (phik - self.delta).rem_euclid(2.0 * PI);
+            let dist = if psi < PI { psi.min(PI - psi) } else { -(psi - PI).min(2.0 * PI - psi) };
+            let w_a = (0.5 + dist * self.inv_transition).clamp(0.0, 1.0);
+            let pk = p_b + w_a * (p_a - p_b);
             let f = pk * self.piston_area + self.piston_mass * r * w_p * w_p * t * c;
             sum += f * r * c;
             sum_f += f;
@@ -877,52 +886,70 @@ impl Evdp {
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
         let q_pm = t_pm * w_p.abs();
 
-        // ------------------------------------------------ pressures (Eq. 12, Eq. 4 orifices)
+        // ------------------------------------------------ pressures (Eq. 12 in mass flows, Eq. 4 orifices)
+        // Every branch carries a mass flow rho_upstream * G * dp; node equations are
+        // dp/dt = B/(rho V) (sum m_in - sum m_out), solved by backward Euler (densities frozen
+        // over the step). Mass flows make the thermal network conserve energy exactly: the pump
+        // delivers the mass it draws, so at 28 MPa the delivered volume is ~2 % below the
+        // geometric flow (compressibility), and the ideal work that does not reach the delivered
+        // volume is the compression loss.
+        let rho = st.cache.rho;
         let g_la = self.e_pv * gv / st.cache.mu_gap[0];
         let g_lb = self.e_pv * gv / st.cache.mu_gap[1];
         let p_dr0 = st.p_pa[DR];
-        let c_a = self.vol[A] / (st.cache.bulk_pa[A] * dt);
-        let c_b = self.vol[B] / (st.cache.bulk_pa[B] * dt);
-        let pa1 = solve_port(p_a, c_a, q_th, g_la, p_dr0, self.g_cv, p_s, self.g_lv, p_set).max(self.p_min);
-        let pb1 = solve_port(p_b, c_b, -q_th, g_lb, p_dr0, self.g_cv, p_s, self.g_lv, p_set).max(self.p_min);
-        let g_dt = self.e_dt / st.cache.mu[DR];
-        let g_tm = self.e_tm / st.cache.mu[TR];
-        let g_ms = self.e_ms / st.cache.mu[MV];
-        let c_d = self.vol[DR] / (st.cache.bulk_pa[DR] * dt);
-        let pd1 = ((c_d * p_dr0 + g_la * pa1 + g_lb * pb1 + g_dt * st.p_pa[TR]) / (c_d + g_la + g_lb + g_dt)).max(self.p_min);
-        let c_t = self.vol[TR] / (st.cache.bulk_pa[TR] * dt);
+        let m_th = if q_th >= 0.0 { rho[B] * q_th } else { rho[A] * q_th }; // B -> A, kg/s
+        let c_a = self.vol[A] * rho[A] / (st.cache.bulk_pa[A] * dt);
+        let c_b = self.vol[B] * rho[B] / (st.cache.bulk_pa[B] * dt);
+        let (ka, kb, ks) = (rho[A], rho[B], rho[SK]);
+        let pa1 = solve_port(p_a, c_a, m_th, ka * g_la, p_dr0, ks * self.g_cv, p_s, ka * self.g_lv, p_set).max(self.p_min);
+        let pb1 = solve_port(p_b, c_b, -m_th, kb * g_lb, p_dr0, ks * self.g_cv, p_s, kb * self.g_lv, p_set).max(self.p_min);
+        let g_dt = rho[DR] * self.e_dt / st.cache.mu[DR];
+        let g_tm = rho[TR] * self.e_tm / st.cache.mu[TR];
+        let g_ms = rho[MV] * self.e_ms / st.cache.mu[MV];
+        let (gma, gmb) = (ka * g_la, kb * g_lb);
+        let c_d = self.vol[DR] * rho[DR] / (st.cache.bulk_pa[DR] * dt);
+        let pd1 = ((c_d * p_dr0 + gma * pa1 + gmb * pb1 + g_dt * st.p_pa[TR]) / (c_d + gma + gmb + g_dt)).max(self.p_min);
+        let c_t = self.vol[TR] * rho[TR] / (st.cache.bulk_pa[TR] * dt);
         let pt1 = ((c_t * st.p_pa[TR] + g_dt * pd1 + g_tm * st.p_pa[MV]) / (c_t + g_dt + g_tm)).max(self.p_min);
-        let c_m = self.vol[MV] / (st.cache.bulk_pa[MV] * dt);
+        let c_m = self.vol[MV] * rho[MV] / (st.cache.bulk_pa[MV] * dt);
         let pm1 = ((c_m * st.p_pa[MV] + g_tm * pt1 + g_ms * p_s) / (c_m + g_tm + g_ms)).max(self.p_min);
         st.p_pa[A] = pa1;
         st.p_pa[B] = pb1;
         st.p_pa[DR] = pd1;
         st.p_pa[TR] = pt1;
         st.p_pa[MV] = pm1;
-        let q_la = g_la * (pa1 - pd1);
-        let q_lb = g_lb * (pb1 - pd1);
-        let q_cva = self.g_cv * (p_s - pa1).max(0.0);
-        let q_cvb = self.g_cv * (p_s - pb1).max(0.0);
-        let q_lva = self.g_lv * (pa1 - p_set).max(0.0);
-        let q_lvb = self.g_lv * (pb1 - p_set).max(0.0);
-        let q_dt = g_dt * (pd1 - pt1);
-        let q_tm = g_tm * (pt1 - pm1);
-        let q_ms = g_ms * (pm1 - p_s);
+        // mass flows, kg/s
+        let m_la = gma * (pa1 - pd1);
+        let m_lb = gmb * (pb1 - pd1);
+        let m_cva = ks * self.g_cv * (p_s - pa1).max(0.0);
+        let m_cvb = ks * self.g_cv * (p_s - pb1).max(0.0);
+        let m_lva = ka * self.g_lv * (pa1 - p_set).max(0.0);
+        let m_lvb = kb * self.g_lv * (pb1 - p_set).max(0.0);
+        let m_dt = g_dt * (pd1 - pt1);
+        let m_tm = g_tm * (pt1 - pm1);
+        let m_ms = g_ms * (pm1 - p_s);
+        // volume flows at the conditions of the node they leave
+        let (q_la, q_lb) = (m_la / ka, m_lb / kb);
+        let (q_cva, q_cvb) = (m_cva / ka, m_cvb / kb); // as measured in the port
+        let (q_lva, q_lvb) = (m_lva / ka, m_lvb / kb);
         let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
+        // compression loss: ideal work m dp / rho_suction minus delivered volume x dp
+        let (rho_suc, rho_del) = if q_th >= 0.0 { (rho[B], rho[A]) } else { (rho[A], rho[B]) };
+        let q_comp = m_th.abs() * (pa1 - pb1).abs() * (1.0 / rho_suc - 1.0 / rho_del);
 
-        // ------------------------------------------------ accumulate for the thermal clock
+        // ------------------------------------------------ accumulate for the thermal clock (kg, J)
         let ac = &mut st.acc;
         ac.n += 1;
-        ac.v_th += q_th * dt;
-        ac.v_leak[0] += q_la * dt;
-        ac.v_leak[1] += q_lb * dt;
-        ac.v_cv[0] += q_cva * dt;
-        ac.v_cv[1] += q_cvb * dt;
-        ac.v_lv[0] += q_lva * dt;
-        ac.v_lv[1] += q_lvb * dt;
-        ac.v_dt += q_dt * dt;
-        ac.v_tm += q_tm * dt;
-        ac.v_ms += q_ms * dt;
+        ac.v_th += m_th * dt;
+        ac.v_leak[0] += m_la * dt;
+        ac.v_leak[1] += m_lb * dt;
+        ac.v_cv[0] += m_cva * dt;
+        ac.v_cv[1] += m_cvb * dt;
+        ac.v_lv[0] += m_lva * dt;
+        ac.v_lv[1] += m_lvb * dt;
+        ac.v_dt += m_dt * dt;
+        ac.v_tm += m_tm * dt;
+        ac.v_ms += m_ms * dt;
         ac.e_cu += q_cu * dt;
         ac.e_mr += q_mr * dt;
         ac.e_pm += q_pm * dt;
@@ -975,6 +1002,7 @@ impl Evdp {
             loss_gear_w: q_g,
             loss_screw_w: q_s,
             loss_swash_w: q_sw,
+            loss_compression_w: q_comp,
             t_fluid_k: st.t_fluid_k,
             t_solid_k: st.t_solid_k,
         })
@@ -1069,6 +1097,7 @@ impl Evdp {
         }
         let f = &self.fluid;
         let inv = 1.0 / tau;
+        // interval-mean mass flows, kg/s
         let q_th = ac.v_th * inv;
         let q_leak = [ac.v_leak[0] * inv, ac.v_leak[1] * inv];
         let q_cv = [ac.v_cv[0] * inv, ac.v_cv[1] * inv];
@@ -1094,7 +1123,7 @@ impl Evdp {
         let ua_port = |n: usize| {
             let s = props(n, &tf);
             let area_flow = PI * 0.25 * self.port_dia * self.port_dia;
-            let v = q_th.abs() / area_flow;
+            let v = q_th.abs() / (cc.rho[n] * area_flow);
             let re = s.rho_kg_m3 * v * self.port_len / s.mu_pa_s;
             h_of(nusselt_plate(re, s.prandtl()), s.lambda_w_m_k, self.port_len) * PI * self.port_dia * self.port_len
         };
@@ -1144,15 +1173,15 @@ impl Evdp {
         let mut t = st.t_fluid_k;
         // suction and delivery ports (Eq. 16 enthalpy transport of the pump node)
         let (suc, del) = if q_th >= 0.0 { (B, A) } else { (A, B) };
-        let md_th = q_th.abs() * rho[suc];
+        let md_th = q_th.abs();
         let sink_h = h(SK, t[SK]);
         let ua_port_of = |n: usize| if n == A { ua_a } else { ua_b };
         // reverse leakage (case into a port) enters the port at drain enthalpy
-        let rev = |q: f64| if q < 0.0 { -q * rho[DR] } else { 0.0 };
+        let rev = |q: f64| if q < 0.0 { -q } else { 0.0 };
         t[suc] = node(
             suc,
             t[suc],
-            &[(q_cv[suc] * rho[SK], sink_h), (rev(q_leak[suc]), h(DR, t[DR]))],
+            &[(q_cv[suc], sink_h), (rev(q_leak[suc]), h(DR, t[DR]))],
             &[(ua_port_of(suc), th_hs)],
             0.0,
         );
@@ -1160,7 +1189,7 @@ impl Evdp {
         t[del] = node(
             del,
             t[del],
-            &[(md_th, h_pump_out), (q_cv[del] * rho[SK], sink_h), (rev(q_leak[del]), h(DR, t[DR]))],
+            &[(md_th, h_pump_out), (q_cv[del], sink_h), (rev(q_leak[del]), h(DR, t[DR]))],
             &[(ua_port_of(del), th_hs)],
             0.0,
         );
@@ -1170,14 +1199,14 @@ impl Evdp {
         t[DR] = node(
             DR,
             t[DR],
-            &[(q_leak[A].max(0.0) * rho[A], ha), (q_leak[B].max(0.0) * rho[B], hb), ((-q_dt).max(0.0) * rho[TR], h(TR, t[TR]))],
+            &[(q_leak[A].max(0.0), ha), (q_leak[B].max(0.0), hb), ((-q_dt).max(0.0), h(TR, t[TR]))],
             &[(ua_dr, th_hs)],
             (ac.e_pm + ac.e_sw) * inv,
         );
         t[TR] = node(
             TR,
             t[TR],
-            &[(q_dt.max(0.0) * rho[DR], h(DR, t[DR])), ((-q_tm).max(0.0) * rho[MV], h(MV, t[MV]))],
+            &[(q_dt.max(0.0), h(DR, t[DR])), ((-q_tm).max(0.0), h(MV, t[MV]))],
             &[(ua_tr, th_hs)],
             (ac.e_g + ac.e_s) * inv,
         );
@@ -1185,14 +1214,14 @@ impl Evdp {
         t[MV] = node(
             MV,
             t[MV],
-            &[(q_tm.max(0.0) * rho[TR], h(TR, t[TR])), ((-q_ms).max(0.0) * rho[SK], sink_h)],
+            &[(q_tm.max(0.0), h(TR, t[TR])), ((-q_ms).max(0.0), sink_h)],
             &[(ua_mv, t_sh)],
             0.0,
         );
         t[SK] = node(
             SK,
             t[SK],
-            &[(q_lv[A] * rho[A], h(A, t[A])), (q_lv[B] * rho[B], h(B, t[B])), (q_ms.max(0.0) * rho[MV], h(MV, t[MV]))],
+            &[(q_lv[A], h(A, t[A])), (q_lv[B], h(B, t[B])), (q_ms.max(0.0), h(MV, t[MV]))],
             &[(self.ua_sink, t_amb)],
             0.0,
         );

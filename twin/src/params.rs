@@ -505,6 +505,7 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     let d_p = (4.0 * a_p / PI).sqrt();
     b.put("pump.piston_mass_kg", 7850.0 * a_p * 3.2 * d_p, "kg", Empirical, "[estimate] steel piston + slipper, length 3.2 bores");
     b.put("pump.timing_delta_rad", 4f64.to_radians(), "rad", Empirical, "[estimate] port-switch delay after dead centre, 3-5 deg (MODEL.md 3.2.4)");
+    b.put("pump.port_transition_rad", 10f64.to_radians(), "rad", Empirical, "[estimate] shaft angle over which a cylinder's pressure changes at a kidney switch (relief grooves); per-piston load moment only");
     b.put("pump.pivot_offset_m", 0.0, "m", Empirical, "[estimate] tilt-axis offset e_s from the slipper plane (MODEL.md 3.2.4), 0 = none");
     b.put("swash.inertia_kgm2", 2.0e-4 * (d_max / 12.3e-6).powf(5.0 / 3.0), "kg m^2", Driven, "[estimate] 2e-4 kg m^2 at 12.3 cc, scaled D*^(5/3) (MODEL.md 3.2.2)");
     b.put("swash.viscous_nms_rad", 0.02, "N m s/rad", Empirical, "[estimate] cradle viscous coefficient c_sw, small");

@@ -43,6 +43,7 @@ pub struct PowerLevels {
     pub loss_gear_w: f64,
     pub loss_screw_w: f64,
     pub loss_swash_w: f64,
+    pub loss_compression_w: f64,
 }
 
 /// Pair of full-load / part-load figures (None when the duty has no such window).
@@ -190,6 +191,7 @@ impl WindowAcc {
         p.loss_gear_w += o.loss_gear_w;
         p.loss_screw_w += o.loss_screw_w;
         p.loss_swash_w += o.loss_swash_w;
+        p.loss_compression_w += o.loss_compression_w;
     }
     fn mean(&self) -> Option<PowerLevels> {
         if self.n == 0 {
@@ -209,6 +211,7 @@ impl WindowAcc {
             loss_gear_w: p.loss_gear_w * k,
             loss_screw_w: p.loss_screw_w * k,
             loss_swash_w: p.loss_swash_w * k,
+            loss_compression_w: p.loss_compression_w * k,
         };
         // total loss = power in - fluid power out (seed definition), which also contains the
         // small leakage-return and check-valve terms not in Eq. 10
