@@ -28,7 +28,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 0.01)]
     pub csv_interval: f64,
     /// Stop after this simulated time, s (default: the whole duty).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub duration: Option<f64>,
     /// Print the specification table (seed Table 3) to standard error.
     #[arg(long)]

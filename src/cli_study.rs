@@ -1,10 +1,828 @@
-//! `evdp study` (placeholder, being written).
-use crate::CliResult;
-use clap::Args;
+//! `evdp study`: design studies of seed Step 5.1.4.
+//!
+//! * `evdp study sensitivity --param gear_ratio --values 1,2,3` (seed Table 4): one case per
+//!   gear ratio with the servo motor re-sized by a stated criterion (default: equal peak actuator
+//!   moment at the swashplate; see `twin::study`), solved numerically with the scaling laws, the
+//!   catalogue and a re-derived controller. Any other `[active]` key is a plain sweep.
+//! * `evdp study uncertainty --param motor.kt,motor.inertia --spread 0.2` (seed Table 5): the
+//!   plant is perturbed after generation (controller tuned to the nominal); corners, or a seeded
+//!   Monte Carlo with `--samples N`.
+//!
+//! Every case runs the `sweep-8-20hz` stepped sine (7.4 s, plus a bandwidth probe beyond 20 Hz)
+//! and one 10 s cycle of `evdp37kw-reference`. Cases run in parallel (rayon) behind one progress
+//! bar; results are in case order whatever the scheduling. Output: a table on standard output
+//! (engineering units), JSON (`--json FILE` and/or `--out DIR/summary.json`, SI units) and, with
+//! `--out DIR`, `DIR/index.html` with SVG plots.
+
+use crate::{bad_input, CliResult, Failure, ModelSource};
+use anyhow::Context;
+use clap::{Args, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use serde_json::{json, Value};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use twin::duty::DutyCycle;
+use twin::params::{estimate, Config, ModelParams};
+use twin::study::{self, CaseMetrics, CaseRuns, Perturbation, SizingCriterion, Sizing, METRICS};
+
+/// Default Monte Carlo seed (the seed article's number, JoVE e63593).
+pub const DEFAULT_SEED: u64 = 63593;
+/// Simulated time of the reference duty per case, s.
+const REFERENCE_TIME_S: f64 = 10.0;
+const SWEEP_DUTY: &str = "sweep-8-20hz";
+const REFERENCE_DUTY: &str = "evdp37kw-reference";
 
 #[derive(Args, Debug)]
-pub struct StudyArgs {}
+pub struct StudyArgs {
+    #[command(subcommand)]
+    pub kind: StudyKind,
+}
 
-pub fn cmd_study(_a: &StudyArgs) -> CliResult<()> {
-    Err(crate::bad_input(anyhow::anyhow!("evdp study is not implemented yet")))
+#[derive(Subcommand, Debug)]
+pub enum StudyKind {
+    /// Sweep one active parameter (seed Table 4). `--param gear_ratio` re-sizes the servo motor
+    /// for each ratio (see --sizing); any other `[active]` key is a plain sweep.
+    Sensitivity(SensitivityArgs),
+    /// Perturb generated plant parameters around the nominal with the controller kept (seed
+    /// Table 5): corners, or a Monte Carlo with --samples.
+    Uncertainty(UncertaintyArgs),
+}
+
+/// Options shared by both studies.
+#[derive(Args, Debug)]
+pub struct CommonArgs {
+    #[command(flatten)]
+    pub model: ModelSource,
+    /// Write DIR/index.html (table and SVG plots) and DIR/summary.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Write the JSON summary (SI units) to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// No progress bar and no timing line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Worker threads (default: one per core).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Do not probe beyond 20 Hz for the bandwidth (faster; bandwidth then n/a).
+    #[arg(long)]
+    pub no_bandwidth_probe: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Sizing_ {
+    /// Equal peak actuator moment at the swashplate (default for gear_ratio).
+    Moment,
+    /// Equal peak swash acceleration at the nominal load (best achievable when unreachable).
+    Acceleration,
+    /// Keep the motor (plain sweep).
+    None,
+}
+
+#[derive(Args, Debug)]
+pub struct SensitivityArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// `gear_ratio` (with motor re-sizing) or any `[active]` key (plain sweep), e.g.
+    /// `motor_torque_nominal_nm`, `ballscrew_lead_m`, `displacement_max_m3_per_rev`.
+    #[arg(long)]
+    pub param: String,
+    /// Comma-separated values in the key's unit (e.g. `1,2,3`).
+    #[arg(long, allow_hyphen_values = true)]
+    pub values: String,
+    /// Motor re-sizing criterion for `--param gear_ratio` (default: moment).
+    #[arg(long, value_enum)]
+    pub sizing: Option<Sizing_>,
+}
+
+#[derive(Args, Debug)]
+pub struct UncertaintyArgs {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    /// Comma-separated generated-parameter names (see `evdp params`); aliases: `motor.inertia`
+    /// = `motor.inertia_kgm2`.
+    #[arg(long)]
+    pub param: String,
+    /// Relative spread s, 0 < s < 1: factors 1 - s and 1 + s (corners) or uniform in [1 - s, 1 + s].
+    #[arg(long, default_value_t = 0.2, allow_hyphen_values = true)]
+    pub spread: f64,
+    /// Monte Carlo with this many samples (default: corners).
+    #[arg(long)]
+    pub samples: Option<u64>,
+    /// Monte Carlo seed (rand StdRng::seed_from_u64).
+    #[arg(long, default_value_t = DEFAULT_SEED)]
+    pub seed: u64,
+}
+
+/// One case to run.
+struct Case {
+    header: String,
+    label: String,
+    kind: String,
+    value: Option<f64>,
+    factors: Option<Vec<f64>>,
+    sizing: Option<Sizing>,
+    mp: ModelParams,
+}
+
+fn input_err(msg: String) -> Failure {
+    bad_input(anyhow::anyhow!(msg))
+}
+
+fn study_err(e: study::StudyError) -> Failure {
+    match e {
+        study::StudyError::Sim(twin::sim::SimError::Model(_)) => Failure::from(anyhow::Error::from(e)),
+        other => bad_input(other),
+    }
+}
+
+pub fn cmd_study(a: &StudyArgs) -> CliResult<()> {
+    match &a.kind {
+        StudyKind::Sensitivity(s) => cmd_sensitivity(s),
+        StudyKind::Uncertainty(u) => cmd_uncertainty(u),
+    }
+}
+
+/// Parse `1,2,3`; the error names the offending item.
+pub fn parse_values(text: &str) -> CliResult<Vec<f64>> {
+    if text.trim().is_empty() {
+        return Err(input_err("--values is empty: give a comma-separated list of numbers, e.g. 1,2,3".into()));
+    }
+    text.split(',')
+        .map(|t| {
+            let t = t.trim();
+            if t.is_empty() {
+                return Err(input_err(format!("--values `{text}`: empty item (give a comma-separated list of numbers, e.g. 1,2,3)")));
+            }
+            match t.parse::<f64>() {
+                Ok(v) if v.is_finite() => Ok(v),
+                _ => Err(input_err(format!("--values: `{t}` is not a finite number (give a comma-separated list, e.g. 1,2,3)"))),
+            }
+        })
+        .collect()
+}
+
+struct Duties {
+    sweep: DutyCycle,
+    reference: DutyCycle,
+}
+
+fn duties() -> CliResult<Duties> {
+    let load = |n: &str| DutyCycle::builtin(n).map_err(|e| Failure::from(anyhow::Error::from(e)));
+    Ok(Duties { sweep: load(SWEEP_DUTY)?, reference: load(REFERENCE_DUTY)? })
+}
+
+fn case_runs_text(probe: bool) -> String {
+    format!(
+        "each case runs `{SWEEP_DUTY}` (7.4 s stepped sine 8-20 Hz, 2.5 deg around 9 deg, 28 MPa, temperatures held{}) and one {REFERENCE_TIME_S:.0} s cycle of `{REFERENCE_DUTY}` (efficiency/losses over 0.5-2 s full load and 4-10 s part load, accuracy over the settled windows); no life evaluation",
+        if probe { "; bandwidth probed beyond 20 Hz" } else { "; no bandwidth probe" }
+    )
+}
+
+fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
+    let key = a.param.trim();
+    if !study::ACTIVE_KEYS.contains(&key) {
+        return Err(input_err(format!(
+            "unknown --param `{key}` for a sensitivity study (valid: gear_ratio, re-sizing the servo motor; or any other [active] key as a plain sweep: {}). Generated parameters such as motor.kt are perturbed with `evdp study uncertainty`.",
+            study::ACTIVE_KEYS.join(", ")
+        )));
+    }
+    let values = parse_values(&a.values)?;
+    let criterion = match (key, a.sizing) {
+        ("gear_ratio", None) | (_, Some(Sizing_::Moment)) => SizingCriterion::Moment,
+        (_, Some(Sizing_::Acceleration)) => SizingCriterion::Acceleration,
+        (_, Some(Sizing_::None)) => SizingCriterion::None,
+        (_, None) => SizingCriterion::None,
+    };
+    if key != "gear_ratio" && criterion != SizingCriterion::None {
+        return Err(input_err(format!("--sizing applies to --param gear_ratio only (got --param {key})")));
+    }
+    let cfg = a.common.model.config()?;
+    let mp0 = estimate(&cfg).map_err(bad_input)?;
+    let load_moment = study::nominal_load_moment_nm(&mp0).map_err(study_err)?;
+    let d = duties()?;
+    let runs = CaseRuns { sweep: &d.sweep, reference: &d.reference, reference_time_s: REFERENCE_TIME_S, probe_bandwidth: !a.common.no_bandwidth_probe };
+    let base_value = study::active_get(&cfg.active, key);
+
+    let mut cases = Vec::new();
+    for &v in &values {
+        let mut c = cfg.clone();
+        study::active_set(&mut c.active, key, v).map_err(|e| input_err(format!("--values {v}: {e}")))?;
+        study::validate_config(&c, &mp0, &format!("--param {key} --values {v}")).map_err(bad_input)?;
+        let (sizing, c) = if key == "gear_ratio" {
+            let (s, c) = study::size_motor(&cfg, v, criterion, load_moment).map_err(study_err)?;
+            (Some(s), c)
+        } else {
+            (None, c)
+        };
+        let mp = estimate(&c).map_err(|e| input_err(format!("--param {key} --values {v}: {e}")))?;
+        study::check_case(&mp, &runs).map_err(|e| input_err(format!("--param {key} --values {v}: {e}")))?;
+        let is_base = base_value.is_some_and(|b| b == v);
+        cases.push(Case {
+            header: fmt_plain(v),
+            label: format!(
+                "{key} = {}{}{}",
+                fmt_plain(v),
+                if is_base { " (baseline)" } else { "" },
+                sizing.as_ref().map_or(String::new(), |s| format!(
+                    ": T_mn = {:.4} N m ({}{})",
+                    s.motor_torque_nominal_nm,
+                    match s.criterion {
+                        SizingCriterion::Moment => "moment criterion",
+                        SizingCriterion::Acceleration => "acceleration criterion",
+                        SizingCriterion::None => "motor kept",
+                    },
+                    if s.criterion == SizingCriterion::None { String::new() } else if s.met { format!(", met, rel. error {:.1e}", s.rel_error.abs()) } else { format!(", NOT met: {}", s.note) }
+                ))
+            ),
+            kind: if is_base { "baseline".into() } else { "case".into() },
+            value: Some(v),
+            factors: None,
+            sizing,
+            mp,
+        });
+    }
+    let baseline = cases.iter().position(|c| c.kind == "baseline");
+    let mut notes = vec![case_runs_text(runs.probe_bandwidth), accuracy_note()];
+    if key == "gear_ratio" {
+        notes.push(format!("motor re-sizing: {}; T_mn solved numerically (log-grid scan then bisection, each evaluation a full parameter generation with the MODEL.md 2.1.1 scaling laws, catalogue gearhead and ball screw, and a re-derived controller)", criterion.statement()));
+    } else {
+        notes.push(format!("plain sweep of [active].{key}: everything downstream re-generated (controller re-derived), no motor re-sizing"));
+    }
+    if baseline.is_none() {
+        notes.push(format!("the baseline value {key} = {} is not among --values: no deviations reported", base_value.map_or("n/a".into(), fmt_plain)));
+    }
+    let meta = json!({
+        "study": "sensitivity",
+        "param": key,
+        "values": values,
+        "baseline_value": base_value,
+        "sizing_criterion": if key == "gear_ratio" { json!({"name": criterion, "statement": criterion.statement()}) } else { Value::Null },
+    });
+    run_and_report(&a.common, &cfg, &mp0, load_moment, &runs, cases, baseline, meta, notes, None)
+}
+
+fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
+    if !(a.spread.is_finite() && a.spread > 0.0 && a.spread < 1.0) {
+        return Err(input_err(format!("--spread {}: must be a fraction with 0 < spread < 1 (0.2 = +-20 %)", a.spread)));
+    }
+    if a.samples == Some(0) {
+        return Err(input_err("--samples 0: give at least 1 sample (or omit --samples for the corners)".into()));
+    }
+    let cfg = a.common.model.config()?;
+    let mp0 = estimate(&cfg).map_err(bad_input)?;
+    let mut names: Vec<String> = Vec::new();
+    for raw in a.param.split(',') {
+        let raw = raw.trim();
+        if raw.is_empty() {
+            return Err(input_err(format!("--param `{}`: empty name (give comma-separated parameter names, e.g. motor.kt,motor.inertia)", a.param)));
+        }
+        let n = study::resolve_param_name(&mp0, raw).map_err(|e| {
+            input_err(format!("--param: {e}\nvalid names ({} in all, by component):\n{}", mp0.params.len(), study::names_compact(&mp0)))
+        })?;
+        if names.contains(&n) {
+            return Err(input_err(format!("--param names `{n}` twice")));
+        }
+        names.push(n);
+    }
+    if names.len() > 12 {
+        return Err(input_err(format!("--param: {} names give 2^{} corner combinations; use at most 12 (or --samples)", names.len(), names.len())));
+    }
+    let load_moment = study::nominal_load_moment_nm(&mp0).map_err(study_err)?;
+    let d = duties()?;
+    let runs = CaseRuns { sweep: &d.sweep, reference: &d.reference, reference_time_s: REFERENCE_TIME_S, probe_bandwidth: !a.common.no_bandwidth_probe };
+    let mut notes = vec![case_runs_text(runs.probe_bandwidth), accuracy_note()];
+    notes.push("plant perturbed with ModelParams::set after generation: controller gains, limits and the mass budget stay at the nominal design (the model's back-EMF feed-forward term uses the plant Kt)".into());
+    for n in &names {
+        let v = mp0.get(n).map_err(bad_input)?;
+        let p = study::perturb(&mp0, std::slice::from_ref(n), &[1.0 + a.spread]).map_err(bad_input)?;
+        let reaches = study::perturbation_reaches_model(&mp0, &p).map_err(|e| input_err(format!("--param {n}: {e}")))?;
+        if v == 0.0 || !reaches {
+            let w = if v == 0.0 {
+                format!("warning: {n} is 0 in the nominal set: a relative perturbation leaves it at 0")
+            } else {
+                format!("warning: {n} is not read by the model directly (it only feeds parameter generation): perturbing it after generation changes nothing; sweep the active parameter with `evdp study sensitivity` or pin a value through [overrides] instead")
+            };
+            eprintln!("{w}");
+            notes.push(w);
+        }
+    }
+    let (perts, mode) = match a.samples {
+        None => (study::corner_cases(names.len(), a.spread), "corners"),
+        Some(n) => {
+            let mut rng = rand::rngs::StdRng::seed_from_u64(a.seed);
+            (study::monte_carlo_cases(names.len(), a.spread, n as usize, &mut || rng.gen::<f64>()), "monte_carlo")
+        }
+    };
+    let mut cases = Vec::with_capacity(perts.len());
+    for (i, p) in perts.iter().enumerate() {
+        let mp = study::perturb(&mp0, &names, &p.factors).map_err(bad_input)?;
+        study::check_case(&mp, &runs).map_err(|e| input_err(format!("case {i} ({}): {e}", study::perturbation_label(p, &names))))?;
+        cases.push(Case {
+            header: study::perturbation_header(p, i),
+            label: study::perturbation_label(p, &names),
+            kind: p.kind.clone(),
+            value: None,
+            factors: Some(p.factors.clone()),
+            sizing: None,
+            mp,
+        });
+    }
+    let legend: Vec<String> = names.iter().enumerate().map(|(j, n)| format!("P{} = {n}", j + 1)).collect();
+    notes.push(match mode {
+        "corners" => format!("corners: nominal; each parameter at x{:.3} and x{:.3} alone{}", 1.0 - a.spread, 1.0 + a.spread, if names.len() >= 2 { format!("; all {} combinations", 1usize << names.len()) } else { String::new() }),
+        _ => format!("Monte Carlo: {} samples, factors independent and uniform in [{:.3}, {:.3}], rand StdRng::seed_from_u64({}); statistics over the samples (the nominal row is the reference)", a.samples.unwrap_or(0), 1.0 - a.spread, 1.0 + a.spread, a.seed),
+    });
+    let meta = json!({
+        "study": "uncertainty",
+        "mode": mode,
+        "params": names,
+        "legend": legend,
+        "spread": a.spread,
+        "samples": a.samples,
+        "seed": if mode == "monte_carlo" { json!(a.seed) } else { Value::Null },
+        "distribution": if mode == "monte_carlo" { json!("uniform in [1 - spread, 1 + spread], independent per parameter") } else { Value::Null },
+    });
+    run_and_report(&a.common, &cfg, &mp0, load_moment, &runs, cases, Some(0), meta, notes, Some((names, perts)))
+}
+
+fn accuracy_note() -> String {
+    "accuracy: the settled-window error has no sensor noise or quantisation to limit it and is numerically ~0 with the integrating position loop; the whole-cycle rms (dominated by the 5 Hz square-wave steps at 2-3 s), the sweep gain/phase and the time at the current limit carry the dynamic differences".into()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_and_report(
+    common: &CommonArgs,
+    cfg: &Config,
+    mp0: &ModelParams,
+    load_moment: f64,
+    runs: &CaseRuns,
+    cases: Vec<Case>,
+    reference: Option<usize>,
+    meta: Value,
+    mut notes: Vec<String>,
+    uncertainty: Option<(Vec<String>, Vec<Perturbation>)>,
+) -> CliResult<()> {
+    let t0 = std::time::Instant::now();
+    let pb = if common.quiet {
+        ProgressBar::hidden()
+    } else {
+        let pb = ProgressBar::new(cases.len() as u64);
+        pb.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} cases, {elapsed} elapsed, eta {eta}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        pb.set_message(format!("study {}", meta["study"].as_str().unwrap_or("")));
+        pb
+    };
+    let work = || -> Vec<Result<CaseMetrics, String>> {
+        cases
+            .par_iter()
+            .map(|c| {
+                let r = study::run_case(&c.mp, runs, load_moment).map_err(|e| format!("{e}"));
+                pb.inc(1);
+                r
+            })
+            .collect()
+    };
+    let results = match common.jobs {
+        Some(0) => return Err(input_err("--jobs 0: give at least 1 worker thread".into())),
+        Some(n) => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .context("building the thread pool")?
+            .install(work),
+        None => work(),
+    };
+    pb.finish_and_clear();
+    let wall = t0.elapsed().as_secs_f64();
+
+    if let Some(demand) = study::sweep_accel_demand_rad_s2(runs.sweep) {
+        notes.push(format!(
+            "the sweep's peak angular acceleration demand is {demand:.0} rad/s^2 (2.5 deg at 20 Hz); compare with each case's peak swash acceleration capability against the nominal load moment of {load_moment:.2} N m"
+        ));
+    }
+    let failed: Vec<(usize, &String)> = results.iter().enumerate().filter_map(|(i, r)| r.as_ref().err().map(|e| (i, e))).collect();
+    let metrics: Vec<Option<&CaseMetrics>> = results.iter().map(|r| r.as_ref().ok()).collect();
+    let is_mc = meta["mode"] == "monte_carlo";
+    let reference_m = reference.and_then(|i| metrics[i]);
+    let pool: Vec<&CaseMetrics> = metrics
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| !is_mc || *i != 0)
+        .filter_map(|(_, m)| *m)
+        .collect();
+    let agg = study::aggregate(reference_m, &pool);
+
+    // ------------------------------------------------------------------ JSON
+    let case_json: Vec<Value> = cases
+        .iter()
+        .zip(&results)
+        .enumerate()
+        .map(|(i, (c, r))| {
+            let mut o = json!({
+                "index": i,
+                "header": c.header,
+                "label": c.label,
+                "kind": c.kind,
+            });
+            if let Some(v) = c.value {
+                o["value"] = json!(v);
+            }
+            if let Some(f) = &c.factors {
+                o["factors"] = json!(f);
+            }
+            if let Some(s) = &c.sizing {
+                o["sizing"] = json!(s);
+            }
+            match r {
+                Ok(m) => o["metrics"] = json!(m),
+                Err(e) => o["error"] = json!(e),
+            }
+            o
+        })
+        .collect();
+    let agg_json: serde_json::Map<String, Value> = METRICS
+        .iter()
+        .map(|d| {
+            let (st, dev) = &agg[d.key];
+            (d.key.to_string(), json!({"unit": d.unit_si, "stats": st, "deviation_from_reference": dev}))
+        })
+        .collect();
+    let mut doc = json!({
+        "tool": "evdp study",
+        "config_origin": cfg.origin,
+        "parameter_set": mp0.name,
+        "units": "SI: rad, rad/s^2, N m, N m/A, kg m^2, kg, W, Hz; gain in dB and phase in deg; efficiencies and fractions as ratios",
+        "case_runs": case_runs_text(runs.probe_bandwidth),
+        "load_moment_nominal_nm": load_moment,
+        "sweep_accel_demand_rad_s2": study::sweep_accel_demand_rad_s2(runs.sweep),
+        "reference_case": reference,
+        "failed_cases": failed.len(),
+        "cases": case_json,
+        "aggregates": agg_json,
+        "notes": notes,
+    });
+    if let (Value::Object(d), Value::Object(m)) = (&mut doc, meta.clone()) {
+        for (k, v) in m {
+            d.insert(k, v);
+        }
+    }
+    let json_text = serde_json::to_string_pretty(&doc).context("serialising the study")? + "\n";
+    if let Some(p) = &common.json {
+        std::fs::write(p, &json_text).with_context(|| format!("cannot write {}", p.display())).map_err(bad_input)?;
+    }
+
+    // ------------------------------------------------------------------ table
+    let headers: Vec<String> = cases.iter().map(|c| c.header.clone()).collect();
+    let table = if is_mc { stats_table(&meta, &cases, &metrics, &agg) } else { case_table(&meta, &cases, &headers, &metrics, &failed) };
+    print!("{table}");
+
+    // ------------------------------------------------------------------ HTML
+    if let Some(dir) = &common.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create directory {}", dir.display())).map_err(bad_input)?;
+        std::fs::write(dir.join("summary.json"), &json_text).with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
+        let html = html_page(&meta, cfg, &cases, &headers, &metrics, &agg, &notes, &table, is_mc, uncertainty.as_ref())?;
+        std::fs::write(dir.join("index.html"), html).with_context(|| format!("cannot write {}", dir.join("index.html").display()))?;
+    }
+    if !common.quiet {
+        eprintln!(
+            "{} cases in {:.2} s wall on {} threads{}",
+            cases.len(),
+            wall,
+            common.jobs.unwrap_or_else(rayon::current_num_threads),
+            common.out.as_ref().map_or(String::new(), |d| format!("; wrote {}", Path::new(d).join("index.html").display()))
+        );
+    }
+    if let Some((i, e)) = failed.first() {
+        return Err(Failure::from(anyhow::anyhow!("{} of {} cases failed; first: case {i} ({}): {e}", failed.len(), cases.len(), cases[*i].label)));
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------- formatting
+
+fn fmt_plain(v: f64) -> String {
+    let s = format!("{v}");
+    if s.len() > 10 {
+        format!("{v:.4e}")
+    } else {
+        s
+    }
+}
+
+/// Engineering-unit value: fixed decimals, or 3 significant digits in e-notation when tiny/huge.
+fn fmt_eng(v: Option<f64>, d: &study::MetricDef) -> String {
+    match v {
+        None => "n/a".into(),
+        Some(x) if !x.is_finite() => "n/a".into(),
+        Some(x) => {
+            let y = x * d.scale;
+            if y != 0.0 && (y.abs() < 0.5 * 10f64.powi(-(d.decimals as i32)) || y.abs() >= 1e7) {
+                format!("{y:.3e}")
+            } else {
+                format!("{:.*}", d.decimals, y)
+            }
+        }
+    }
+}
+
+fn row_label(d: &study::MetricDef) -> String {
+    format!("{} [{}]", d.label, d.unit)
+}
+
+fn case_table(meta: &Value, cases: &[Case], headers: &[String], metrics: &[Option<&CaseMetrics>], failed: &[(usize, &String)]) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "{}", title(meta));
+    for (i, c) in cases.iter().enumerate() {
+        let _ = writeln!(t, "  [{}] {}", headers[i], c.label);
+    }
+    if let Some(l) = meta["legend"].as_array() {
+        let _ = writeln!(t, "  {}", l.iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join(", "));
+    }
+    for (i, e) in failed {
+        let _ = writeln!(t, "  case [{}] FAILED: {e}", headers[*i]);
+    }
+    let lw = METRICS.iter().map(|d| row_label(d).len()).max().unwrap_or(20);
+    let cw = headers.iter().map(|h| h.len()).max().unwrap_or(4).max(10);
+    let _ = write!(t, "{:<lw$}", "metric [unit]");
+    for h in headers {
+        let _ = write!(t, "  {h:>cw$}");
+    }
+    let _ = writeln!(t);
+    for d in METRICS.iter() {
+        let _ = write!(t, "{:<lw$}", row_label(d));
+        for m in metrics {
+            let _ = write!(t, "  {:>cw$}", fmt_eng(m.and_then(|m| m.get(d.key)), d));
+        }
+        let _ = writeln!(t);
+    }
+    t
+}
+
+fn stats_table(meta: &Value, cases: &[Case], metrics: &[Option<&CaseMetrics>], agg: &std::collections::BTreeMap<String, (Option<study::Stats>, Option<study::Deviation>)>) -> String {
+    let mut t = String::new();
+    let _ = writeln!(t, "{}", title(meta));
+    if let Some(l) = meta["legend"].as_array() {
+        let _ = writeln!(t, "  {}", l.iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join(", "));
+    }
+    let n_ok = metrics.iter().skip(1).filter(|m| m.is_some()).count();
+    let _ = writeln!(t, "  {} samples ({} ran), statistics over the samples; `nominal` = unperturbed plant", cases.len() - 1, n_ok);
+    let lw = METRICS.iter().map(|d| row_label(d).len()).max().unwrap_or(20);
+    let cols = ["nominal", "min", "p5", "p50", "p95", "max", "mean", "std", "max|dev|"];
+    let _ = write!(t, "{:<lw$}", "metric [unit]");
+    for c in cols {
+        let _ = write!(t, "  {c:>10}");
+    }
+    let _ = writeln!(t);
+    for d in METRICS.iter() {
+        let _ = write!(t, "{:<lw$}", row_label(d));
+        let nominal = metrics.first().copied().flatten().and_then(|m| m.get(d.key));
+        let _ = write!(t, "  {:>10}", fmt_eng(nominal, d));
+        let (st, dev) = &agg[d.key];
+        match st {
+            Some(s) => {
+                for v in [s.min, s.p5, s.p50, s.p95, s.max, s.mean, s.std] {
+                    let _ = write!(t, "  {:>10}", fmt_eng(Some(v), d));
+                }
+            }
+            None => {
+                for _ in 0..7 {
+                    let _ = write!(t, "  {:>10}", "n/a");
+                }
+            }
+        }
+        let rel = dev.map(|d| d.max_abs_rel).filter(|x| x.is_finite());
+        let _ = write!(t, "  {:>10}", rel.map_or("n/a".into(), |r| format!("{:.2} %", 100.0 * r)));
+        let _ = writeln!(t);
+    }
+    t
+}
+
+fn title(meta: &Value) -> String {
+    match meta["study"].as_str() {
+        Some("sensitivity") => format!(
+            "Sensitivity study (seed Table 4): --param {} (engineering units in brackets)",
+            meta["param"].as_str().unwrap_or("")
+        ),
+        _ => format!(
+            "Uncertainty study (seed Table 5): {} of {} at spread {} (controller tuned to the nominal; engineering units in brackets)",
+            if meta["mode"] == "monte_carlo" { "Monte Carlo" } else { "corners" },
+            meta["params"].as_array().map(|a| a.iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join(", ")).unwrap_or_default(),
+            meta["spread"]
+        ),
+    }
+}
+
+// ---------------------------------------------------------------------- HTML and SVG
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+type PlotResult = Result<String, Box<dyn std::error::Error>>;
+
+/// Bar chart of one metric per case (engineering units). The axis is zoomed (bars start at
+/// the axis floor) when every value has the same sign and they differ by less than 20 %.
+fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) -> PlotResult {
+    use plotters::prelude::*;
+    let fin: Vec<f64> = values.iter().flatten().copied().filter(|v| v.is_finite()).collect();
+    let (vmin, vmax) = fin.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let same_sign = vmin > 0.0 || vmax < 0.0;
+    let zoom = same_sign && (vmax - vmin) < 0.2 * vmax.abs().max(vmin.abs());
+    let (mut lo, mut hi) = if zoom { (vmin, vmax) } else { (vmin.min(0.0), vmax.max(0.0)) };
+    let span = if hi > lo { hi - lo } else { lo.abs().max(1e-12) * 0.05 };
+    if zoom || lo < 0.0 {
+        lo -= 0.15 * span;
+    }
+    hi += 0.15 * span;
+    if zoom && vmin > 0.0 && lo < 0.0 {
+        lo = 0.0;
+    }
+    let floor = if zoom { lo } else { 0.0 };
+    let n = headers.len().max(1);
+    let mut s = String::new();
+    {
+        let w = (120 + 60 * n as u32).clamp(380, 900);
+        let root = SVGBackend::with_string(&mut s, (w, 300)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let cap = if zoom { format!("{title} (axis zoomed)") } else { title.to_string() };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(cap, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(34)
+            .y_label_area_size(70)
+            .build_cartesian_2d((0usize..n).into_segmented(), lo..hi)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .y_desc(unit)
+            .x_desc("case")
+            .x_labels(n + 1)
+            .x_label_formatter(&|x| match x {
+                SegmentValue::CenterOf(i) => headers.get(*i).cloned().unwrap_or_default(),
+                _ => String::new(),
+            })
+            .y_label_formatter(&|y| short_num(*y))
+            .draw()?;
+        chart.draw_series(values.iter().enumerate().filter_map(|(i, v)| {
+            v.filter(|v| v.is_finite()).map(|v| {
+                let mut r = Rectangle::new([(SegmentValue::Exact(i), floor), (SegmentValue::Exact(i + 1), v)], RGBColor(52, 101, 164).mix(0.75).filled());
+                r.set_margin(0, 0, 6, 6);
+                r
+            })
+        }))?;
+        chart.draw_series(values.iter().enumerate().filter_map(|(i, v)| {
+            v.filter(|v| v.is_finite()).map(|v| {
+                Text::new(short_num(v), (SegmentValue::CenterOf(i), v), ("sans-serif", 11).into_font().color(&BLACK))
+            })
+        }))?;
+        root.present()?;
+    }
+    Ok(s)
+}
+
+/// Histogram of Monte Carlo values with the nominal (red) and p5/p95 (grey) marked.
+fn hist_svg(title: &str, unit: &str, values: &[f64], nominal: Option<f64>, p5: f64, p95: f64) -> PlotResult {
+    use plotters::prelude::*;
+    let (vmin, vmax) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let nb = ((values.len() as f64).sqrt().round() as usize).clamp(5, 20);
+    let span = if vmax > vmin { vmax - vmin } else { vmin.abs().max(1e-12) * 0.01 };
+    let (b0, bw) = (vmin - 0.02 * span, 1.04 * span / nb as f64);
+    let mut counts = vec![0u32; nb];
+    for &v in values {
+        let k = (((v - b0) / bw).floor() as isize).clamp(0, nb as isize - 1) as usize;
+        counts[k] += 1;
+    }
+    let cmax = counts.iter().copied().max().unwrap_or(1).max(1) as f64;
+    let mut xlo = b0;
+    let mut xhi = b0 + bw * nb as f64;
+    if let Some(n) = nominal.filter(|n| n.is_finite()) {
+        xlo = xlo.min(n - 0.02 * span);
+        xhi = xhi.max(n + 0.02 * span);
+    }
+    let mut s = String::new();
+    {
+        let root = SVGBackend::with_string(&mut s, (420, 280)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 15))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(44)
+            .build_cartesian_2d(xlo..xhi, 0.0..cmax * 1.15)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_desc(unit)
+            .y_desc("samples")
+            .x_labels(5)
+            .x_label_formatter(&|x| short_num(*x))
+            .y_label_formatter(&|y| format!("{y:.0}"))
+            .draw()?;
+        chart.draw_series(counts.iter().enumerate().map(|(k, &c)| {
+            let x0 = b0 + bw * k as f64;
+            Rectangle::new([(x0, 0.0), (x0 + bw, c as f64)], RGBColor(52, 101, 164).mix(0.7).filled())
+        }))?;
+        for (x, col) in [(p5, RGBColor(120, 120, 120)), (p95, RGBColor(120, 120, 120))] {
+            chart.draw_series(LineSeries::new(vec![(x, 0.0), (x, cmax * 1.1)], col.stroke_width(1)))?;
+        }
+        if let Some(n) = nominal.filter(|n| n.is_finite()) {
+            chart.draw_series(LineSeries::new(vec![(n, 0.0), (n, cmax * 1.1)], RED.stroke_width(2)))?;
+        }
+        root.present()?;
+    }
+    Ok(s)
+}
+
+fn short_num(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{v:.2e}")
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 10.0 {
+        format!("{v:.1}")
+    } else if a >= 1.0 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn html_page(
+    meta: &Value,
+    cfg: &Config,
+    cases: &[Case],
+    headers: &[String],
+    metrics: &[Option<&CaseMetrics>],
+    agg: &std::collections::BTreeMap<String, (Option<study::Stats>, Option<study::Deviation>)>,
+    notes: &[String],
+    table: &str,
+    is_mc: bool,
+    unc: Option<&(Vec<String>, Vec<Perturbation>)>,
+) -> CliResult<String> {
+    let plot_err = |e: Box<dyn std::error::Error>| Failure::from(anyhow::anyhow!("drawing a plot: {e}"));
+    let mut h = String::new();
+    let t = title(meta);
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title>\n<style>body{{font-family:sans-serif;margin:1.5em;max-width:1400px}} .grid{{display:flex;flex-wrap:wrap;gap:10px}} .grid>div{{border:1px solid #ddd}} pre{{background:#f6f6f6;padding:8px;overflow-x:auto;font-size:12px}} li{{margin:3px 0}}</style></head><body>\n",
+        esc(&t)
+    );
+    let _ = writeln!(h, "<h1>{}</h1>", esc(&t));
+    let _ = writeln!(h, "<p>evdp-twin, parameter set <b>{}</b> ({}). Generated by <code>evdp study</code>; SI values in <code>summary.json</code>.</p>", esc(&cfg.name), esc(&cfg.origin));
+    let _ = writeln!(h, "<h2>Method</h2><ul>");
+    for n in notes {
+        let _ = writeln!(h, "<li>{}</li>", esc(n));
+    }
+    let _ = writeln!(h, "</ul>");
+    let _ = writeln!(h, "<h2>Results</h2><pre>{}</pre>", esc(table));
+    let _ = writeln!(h, "<h2>Plots</h2><div class=\"grid\">");
+    if is_mc {
+        if let Some((names, perts)) = unc {
+            for (j, n) in names.iter().enumerate() {
+                let f: Vec<f64> = perts.iter().skip(1).map(|p| p.factors[j]).collect();
+                let st = study::stats(&f);
+                if let Some(st) = st {
+                    let svg = hist_svg(&format!("sampled factor P{} = {n}", j + 1), "factor [-]", &f, Some(1.0), st.p5, st.p95).map_err(plot_err)?;
+                    let _ = writeln!(h, "<div>{svg}</div>");
+                }
+            }
+        }
+        for d in METRICS.iter() {
+            let vals: Vec<f64> = metrics.iter().skip(1).filter_map(|m| m.and_then(|m| m.get(d.key))).filter(|v| v.is_finite()).map(|v| v * d.scale).collect();
+            let Some((Some(st), _)) = agg.get(d.key) else { continue };
+            if vals.is_empty() || st.max == st.min {
+                continue;
+            }
+            let nominal = metrics.first().copied().flatten().and_then(|m| m.get(d.key)).map(|v| v * d.scale);
+            let svg = hist_svg(&format!("{} ({} samples)", d.label, vals.len()), &format!("{} [{}]", d.label, d.unit), &vals, nominal, st.p5 * d.scale, st.p95 * d.scale).map_err(plot_err)?;
+            let _ = writeln!(h, "<div>{svg}</div>");
+        }
+        let _ = writeln!(h, "</div><p>Red line: nominal plant; grey lines: p5 and p95. Metrics that do not vary across samples are not plotted.</p>");
+    } else {
+        for d in METRICS.iter() {
+            let vals: Vec<Option<f64>> = metrics.iter().map(|m| m.and_then(|m| m.get(d.key)).map(|v| v * d.scale)).collect();
+            if vals.iter().all(|v| v.is_none_or(|x| !x.is_finite())) {
+                continue;
+            }
+            let svg = bar_svg(d.label, &format!("{} [{}]", d.label, d.unit), headers, &vals).map_err(plot_err)?;
+            let _ = writeln!(h, "<div>{svg}</div>");
+        }
+        let _ = writeln!(h, "</div>");
+    }
+    let _ = writeln!(h, "<h2>Cases</h2><ol start=\"0\">");
+    for (c, hd) in cases.iter().zip(headers) {
+        let _ = writeln!(h, "<li><b>[{}]</b> {}</li>", esc(hd), esc(&c.label));
+    }
+    let _ = writeln!(h, "</ol></body></html>");
+    Ok(h)
 }

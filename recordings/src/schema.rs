@@ -95,13 +95,16 @@ pub fn parse_fields(text: &str) -> Vec<MsgField> {
             Some(at) => &line[..at],
             None => line,
         };
-        let mut tokens = line.split_whitespace();
-        let (Some(ty), Some(name)) = (tokens.next(), tokens.next()) else {
+        let line = line.trim();
+        let Some((ty, rest)) = line.split_once(char::is_whitespace) else {
             continue;
         };
-        if name.contains('=') || ty.contains('=') {
-            continue; // a constant, not a field
+        if rest.contains('=') {
+            continue; // a constant (`int32 X=1`), not a field
         }
+        let Some(name) = rest.split_whitespace().next() else {
+            continue;
+        };
         fields.push(MsgField {
             ty: ty.to_string(),
             name: name.to_string(),
@@ -234,7 +237,7 @@ mod tests {
     #[test]
     fn parser_strips_comments_constants_and_defaults() {
         let fields = parse_fields(
-            "# comment\n\nint32 A=3\nuint8[8] data # bytes\nfloat64 x 1.5\nstring<=10 s\n",
+            "# comment\n\nint32 A=3\nint32 B = 4\nuint8[8] data # bytes\nfloat64 x 1.5\nstring<=10 s\n",
         );
         assert_eq!(fields.len(), 3);
         assert_eq!(fields[0].base_type(), "uint8");

@@ -1,0 +1,3 @@
+//! All integration tests but the external-reader one, in one binary (one link).
+mod common;
+mod msg_definitions;
