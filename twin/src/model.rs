@@ -100,6 +100,10 @@ pub struct ControllerState {
     pub saturated_voltage: bool,
     pub saturated_current: bool,
     pub saturated_speed: bool,
+    /// Steps until the next position / speed / current sample.
+    pub tick_pos: u64,
+    pub tick_spd: u64,
+    pub tick_cur: u64,
 }
 
 /// Quantities accumulated over one thermal interval (`v_*`: masses in kg, `e_*`: energies in J).
@@ -146,6 +150,11 @@ pub struct Cache {
     pub decay: f64,
     /// Pressures at the last thermal update, Pa.
     pub p_prev: [f64; 6],
+    /// Mass capacitances V rho / (B dt) of the five dynamic volumes, kg/Pa.
+    pub c_mass: [f64; 5],
+    /// Mass conductances rho E / mu: leakage A, leakage B (without g_v), drain->transmission,
+    /// transmission->motor, motor->sink, kg/(s Pa).
+    pub g_mass: [f64; 5],
 }
 
 /// The full model state (serde snapshot-able).
@@ -696,6 +705,17 @@ impl Evdp {
         let t_dr = st.t_fluid_k[DR];
         st.cache.mu_gap[0] = f.viscosity(0.5 * (st.p_pa[A] + st.p_pa[DR]), t_dr);
         st.cache.mu_gap[1] = f.viscosity(0.5 * (st.p_pa[B] + st.p_pa[DR]), t_dr);
+        let c = &mut st.cache;
+        for n in 0..5 {
+            c.c_mass[n] = self.vol[n] * c.rho[n] / (c.bulk_pa[n] * self.dt);
+        }
+        c.g_mass = [
+            c.rho[A] * self.e_pv / c.mu_gap[0],
+            c.rho[B] * self.e_pv / c.mu_gap[1],
+            c.rho[DR] * self.e_dt / c.mu[DR],
+            c.rho[TR] * self.e_tm / c.mu[TR],
+            c.rho[MV] * self.e_ms / c.mu[MV],
+        ];
         let r = self.r_tt * (1.0 + self.alpha_cu * (st.t_solid_k[WD] - self.t_r_ref));
         st.cache.r_motor_ohm = r.max(1e-6);
         st.cache.decay = (-self.dt * st.cache.r_motor_ohm / self.l_tt).exp();
@@ -725,9 +745,13 @@ impl Evdp {
         let k_a = self.k_lin * cos2 / self.l_arm; // dalpha/dtheta_m
 
         // ------------------------------------------------ controller (MODEL.md 3.2.5)
-        let s = st.step;
         let c = &mut st.ctrl;
-        if s % self.n_pos == 0 {
+        // sample-rate counters (count down; 0 = this step samples), cheaper than a modulo
+        let (do_pos, do_spd, do_cur) = (c.tick_pos == 0, c.tick_spd == 0, c.tick_cur == 0);
+        c.tick_pos = if do_pos { self.n_pos - 1 } else { c.tick_pos - 1 };
+        c.tick_spd = if do_spd { self.n_spd - 1 } else { c.tick_spd - 1 };
+        c.tick_cur = if do_cur { self.n_cur - 1 } else { c.tick_cur - 1 };
+        if do_pos {
             let ts = self.n_pos as f64 * dt;
             let e = inp.angle_cmd_rad - alpha;
             let d_meas = (alpha - c.prev_angle_rad) / ts;
@@ -740,7 +764,7 @@ impl Evdp {
             }
             c.speed_ref_rad_s = out;
         }
-        if s % self.n_spd == 0 {
+        if do_spd {
             let ts = self.n_spd as f64 * dt;
             let e = c.speed_ref_rad_s - st.motor_speed_rad_s;
             let raw = self.kp_w * e + self.ki_w * c.int_speed;
@@ -751,7 +775,7 @@ impl Evdp {
             }
             c.current_ref_a = out;
         }
-        if s % self.n_cur == 0 {
+        if do_cur {
             let ts = self.n_cur as f64 * dt;
             match self.motor_model {
                 MotorModel::Dc => {
@@ -894,24 +918,19 @@ impl Evdp {
         // geometric flow (compressibility), and the ideal work that does not reach the delivered
         // volume is the compression loss.
         let rho = st.cache.rho;
-        let g_la = self.e_pv * gv / st.cache.mu_gap[0];
-        let g_lb = self.e_pv * gv / st.cache.mu_gap[1];
+        let cm = st.cache.c_mass;
+        let gm = st.cache.g_mass;
         let p_dr0 = st.p_pa[DR];
         let m_th = if q_th >= 0.0 { rho[B] * q_th } else { rho[A] * q_th }; // B -> A, kg/s
-        let c_a = self.vol[A] * rho[A] / (st.cache.bulk_pa[A] * dt);
-        let c_b = self.vol[B] * rho[B] / (st.cache.bulk_pa[B] * dt);
         let (ka, kb, ks) = (rho[A], rho[B], rho[SK]);
-        let pa1 = solve_port(p_a, c_a, m_th, ka * g_la, p_dr0, ks * self.g_cv, p_s, ka * self.g_lv, p_set).max(self.p_min);
-        let pb1 = solve_port(p_b, c_b, -m_th, kb * g_lb, p_dr0, ks * self.g_cv, p_s, kb * self.g_lv, p_set).max(self.p_min);
-        let g_dt = rho[DR] * self.e_dt / st.cache.mu[DR];
-        let g_tm = rho[TR] * self.e_tm / st.cache.mu[TR];
-        let g_ms = rho[MV] * self.e_ms / st.cache.mu[MV];
-        let (gma, gmb) = (ka * g_la, kb * g_lb);
-        let c_d = self.vol[DR] * rho[DR] / (st.cache.bulk_pa[DR] * dt);
+        let (gma, gmb) = (gm[0] * gv, gm[1] * gv);
+        let (c_a, c_b) = (cm[A], cm[B]);
+        let pa1 = solve_port(p_a, c_a, m_th, gma, p_dr0, ks * self.g_cv, p_s, ka * self.g_lv, p_set).max(self.p_min);
+        let pb1 = solve_port(p_b, c_b, -m_th, gmb, p_dr0, ks * self.g_cv, p_s, kb * self.g_lv, p_set).max(self.p_min);
+        let (g_dt, g_tm, g_ms) = (gm[2], gm[3], gm[4]);
+        let (c_d, c_t, c_m) = (cm[DR], cm[TR], cm[MV]);
         let pd1 = ((c_d * p_dr0 + gma * pa1 + gmb * pb1 + g_dt * st.p_pa[TR]) / (c_d + gma + gmb + g_dt)).max(self.p_min);
-        let c_t = self.vol[TR] * rho[TR] / (st.cache.bulk_pa[TR] * dt);
         let pt1 = ((c_t * st.p_pa[TR] + g_dt * pd1 + g_tm * st.p_pa[MV]) / (c_t + g_dt + g_tm)).max(self.p_min);
-        let c_m = self.vol[MV] * rho[MV] / (st.cache.bulk_pa[MV] * dt);
         let pm1 = ((c_m * st.p_pa[MV] + g_tm * pt1 + g_ms * p_s) / (c_m + g_tm + g_ms)).max(self.p_min);
         st.p_pa[A] = pa1;
         st.p_pa[B] = pb1;

@@ -329,11 +329,13 @@ pub fn simulate(
         let inp = inputs_at(duty, t);
         let o = model.step(&inp, &mut st)?;
         let t1 = o.t_s;
-        // peaks
-        for (j, &v) in o.t_fluid_k.iter().chain(o.t_solid_k.iter()).enumerate() {
-            if v > peak_t[j] {
-                peak_t[j] = v;
-                peak_time[j] = t1;
+        // peaks (temperatures change only on thermal updates, which leave the accumulator empty)
+        if st.acc.n == 0 || k == 0 {
+            for (j, &v) in o.t_fluid_k.iter().chain(o.t_solid_k.iter()).enumerate() {
+                if v > peak_t[j] {
+                    peak_t[j] = v;
+                    peak_time[j] = t1;
+                }
             }
         }
         let in_last = t >= last_cycle_start - 1e-12 && t < last_cycle_end - 1e-12;
