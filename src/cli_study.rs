@@ -73,7 +73,7 @@ pub struct CommonArgs {
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Sizing_ {
+pub enum SizingArg {
     /// Equal peak actuator moment at the swashplate (default for gear_ratio).
     Moment,
     /// Equal peak swash acceleration at the nominal load (best achievable when unreachable).
@@ -95,7 +95,7 @@ pub struct SensitivityArgs {
     pub values: String,
     /// Motor re-sizing criterion for `--param gear_ratio` (default: moment).
     #[arg(long, value_enum)]
-    pub sizing: Option<Sizing_>,
+    pub sizing: Option<SizingArg>,
 }
 
 #[derive(Args, Debug)]
@@ -192,9 +192,9 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
     }
     let values = parse_values(&a.values)?;
     let criterion = match (key, a.sizing) {
-        ("gear_ratio", None) | (_, Some(Sizing_::Moment)) => SizingCriterion::Moment,
-        (_, Some(Sizing_::Acceleration)) => SizingCriterion::Acceleration,
-        (_, Some(Sizing_::None)) => SizingCriterion::None,
+        ("gear_ratio", None) | (_, Some(SizingArg::Moment)) => SizingCriterion::Moment,
+        (_, Some(SizingArg::Acceleration)) => SizingCriterion::Acceleration,
+        (_, Some(SizingArg::None)) => SizingCriterion::None,
         (_, None) => SizingCriterion::None,
     };
     if key != "gear_ratio" && criterion != SizingCriterion::None {
@@ -480,7 +480,11 @@ fn run_and_report(
     // ------------------------------------------------------------------ table
     let headers: Vec<String> = cases.iter().map(|c| c.header.clone()).collect();
     let table = if is_mc { stats_table(&meta, &cases, &metrics, &agg) } else { case_table(&meta, &cases, &headers, &metrics, &failed) };
-    print!("{table}");
+    {
+        use std::io::Write;
+        let mut out = std::io::stdout().lock();
+        out.write_all(table.as_bytes()).and_then(|_| out.flush()).context("writing to standard output")?;
+    }
 
     // ------------------------------------------------------------------ HTML
     if let Some(dir) = &common.out {
@@ -630,10 +634,13 @@ type PlotResult = Result<String, Box<dyn std::error::Error>>;
 /// the axis floor) when every value has the same sign and they differ by less than 20 %.
 fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) -> PlotResult {
     use plotters::prelude::*;
+    use plotters::style::text_anchor::{HPos, Pos, VPos};
     let fin: Vec<f64> = values.iter().flatten().copied().filter(|v| v.is_finite()).collect();
     let (vmin, vmax) = fin.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let same_sign = vmin > 0.0 || vmax < 0.0;
-    let zoom = same_sign && (vmax - vmin) < 0.2 * vmax.abs().max(vmin.abs());
+    let rel = (vmax - vmin) / vmax.abs().max(vmin.abs()).max(1e-300);
+    let zoom = same_sign && rel > 1e-4 && rel < 0.2;
+    let equal = fin.len() > 1 && rel <= 1e-4;
     let (mut lo, mut hi) = if zoom { (vmin, vmax) } else { (vmin.min(0.0), vmax.max(0.0)) };
     let span = if hi > lo { hi - lo } else { lo.abs().max(1e-12) * 0.05 };
     if zoom || lo < 0.0 {
@@ -650,13 +657,19 @@ fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) 
         let w = (120 + 60 * n as u32).clamp(380, 900);
         let root = SVGBackend::with_string(&mut s, (w, 300)).into_drawing_area();
         root.fill(&WHITE)?;
-        let cap = if zoom { format!("{title} (axis zoomed)") } else { title.to_string() };
+        let cap = if zoom {
+            format!("{title} (axis zoomed)")
+        } else if equal {
+            format!("{title} (equal within 0.01 %)")
+        } else {
+            title.to_string()
+        };
         let mut chart = ChartBuilder::on(&root)
             .caption(cap, ("sans-serif", 15))
             .margin(8)
             .x_label_area_size(34)
             .y_label_area_size(70)
-            .build_cartesian_2d((0usize..n).into_segmented(), lo..hi)?;
+            .build_cartesian_2d((0usize..n - 1).into_segmented(), lo..hi)?;
         chart
             .configure_mesh()
             .disable_x_mesh()
@@ -678,7 +691,8 @@ fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) 
         }))?;
         chart.draw_series(values.iter().enumerate().filter_map(|(i, v)| {
             v.filter(|v| v.is_finite()).map(|v| {
-                Text::new(short_num(v), (SegmentValue::CenterOf(i), v), ("sans-serif", 11).into_font().color(&BLACK))
+                let style = TextStyle::from(("sans-serif", 11).into_font()).color(&BLACK).pos(Pos::new(HPos::Center, if v >= floor { VPos::Bottom } else { VPos::Top }));
+                Text::new(short_num(v), (SegmentValue::CenterOf(i), v), style)
             })
         }))?;
         root.present()?;
@@ -811,7 +825,7 @@ fn html_page(
     } else {
         for d in METRICS.iter() {
             let vals: Vec<Option<f64>> = metrics.iter().map(|m| m.and_then(|m| m.get(d.key)).map(|v| v * d.scale)).collect();
-            if vals.iter().all(|v| v.is_none_or(|x| !x.is_finite())) {
+            if !vals.iter().any(|v| v.is_some_and(|x| x.is_finite())) {
                 continue;
             }
             let svg = bar_svg(d.label, &format!("{} [{}]", d.label, d.unit), headers, &vals).map_err(plot_err)?;

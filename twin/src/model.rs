@@ -329,6 +329,8 @@ pub struct Evdp {
     w_lim: f64,
     u_lim: f64,
     backemf_ff: f64,
+    kt_ctrl: f64,
+    angle_resolution: f64,
     // hydraulics
     vol: [f64; 6],
     g_cv: f64,
@@ -523,6 +525,8 @@ impl Evdp {
             w_lim: g("controller.speed_limit_rad_s")?,
             u_lim: g("controller.voltage_limit_v")?,
             backemf_ff: 1.0,
+            kt_ctrl: g("controller.backemf_constant_v_s_rad")?,
+            angle_resolution: g("sensor.angle_resolution_rad")?,
             vol: [
                 g("hyd.volume_port_a_m3")?,
                 g("hyd.volume_port_b_m3")?,
@@ -753,9 +757,11 @@ impl Evdp {
         c.tick_cur = if do_cur { self.n_cur - 1 } else { c.tick_cur - 1 };
         if do_pos {
             let ts = self.n_pos as f64 * dt;
-            let e = inp.angle_cmd_rad - alpha;
-            let d_meas = (alpha - c.prev_angle_rad) / ts;
-            c.prev_angle_rad = alpha;
+            // angle sensor (quantised when sensor.angle_resolution_rad > 0)
+            let a_meas = if self.angle_resolution > 0.0 { (alpha / self.angle_resolution).round() * self.angle_resolution } else { alpha };
+            let e = inp.angle_cmd_rad - a_meas;
+            let d_meas = (a_meas - c.prev_angle_rad) / ts;
+            c.prev_angle_rad = a_meas;
             let raw = self.kp_a * e + self.ki_a * c.int_position - self.kd_a * d_meas;
             let out = raw.clamp(-self.w_lim, self.w_lim);
             c.saturated_speed = out != raw;
@@ -780,7 +786,7 @@ impl Evdp {
             match self.motor_model {
                 MotorModel::Dc => {
                     let e = c.current_ref_a - st.current_a;
-                    let raw = self.kp_i * e + self.ki_i * c.int_current + self.backemf_ff * self.kt * st.motor_speed_rad_s;
+                    let raw = self.kp_i * e + self.ki_i * c.int_current + self.backemf_ff * self.kt_ctrl * st.motor_speed_rad_s;
                     let out = raw.clamp(-self.u_lim, self.u_lim);
                     c.saturated_voltage = out != raw;
                     if !c.saturated_voltage || raw.signum() != e.signum() {

@@ -664,6 +664,8 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     let kpa = b.put("controller.kp_position_1_s", wca / k0, "1/s", Driven, "K_pa = w_ca / k0, k0 = dalpha/dtheta_m = lead/(2 pi i_g L_arm)");
     b.put("controller.ki_position_1_s2", kpa * wca / 8.0, "1/s^2", Driven, "K_ia = K_pa w_ca / 8");
     b.put("controller.kd_position", 0.0, "-", Driven, "[assumption] no derivative action by default (motor rad/s per swash rad/s)");
+    b.put("controller.backemf_constant_v_s_rad", kt, "V s/rad", Driven, "back-EMF feed-forward of the current loop = generated Kt (stays nominal when the plant is perturbed)");
+    b.put("sensor.angle_resolution_rad", 0.0, "rad", Empirical, "[assumption] swash angle sensor resolution seen by the controller; 0 = ideal (e.g. 2 pi/2^14 for a 14-bit encoder)");
     b.put("controller.current_sample_hz", 20000.0, "Hz", Empirical, "[estimate] controller_defaults");
     b.put("controller.speed_sample_hz", 5000.0, "Hz", Empirical, "[estimate] controller_defaults");
     b.put("controller.position_sample_hz", 2000.0, "Hz", Empirical, "[estimate] controller_defaults");

@@ -622,8 +622,9 @@ pub fn stats(values: &[f64]) -> Option<Stats> {
     }
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    let mean = v.iter().sum::<f64>() / n as f64;
-    let var = if n > 1 { v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+    let constant = v[0] == v[n - 1];
+    let mean = if constant { v[0] } else { v.iter().sum::<f64>() / n as f64 };
+    let var = if n > 1 && !constant { v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
     Some(Stats {
         n,
         min: v[0],
@@ -999,6 +1000,8 @@ mod tests {
         assert_eq!((s.min, s.max, s.mean), (1.0, 100.0, 50.5));
         assert!((s.std - 29.011491975882016).abs() < 1e-9, "{}", s.std);
         assert!(stats(&[f64::NAN]).is_none());
+        let c = stats(&[0.1; 7]).expect("const");
+        assert_eq!((c.mean, c.std, c.p5), (0.1, 0.0, 0.1));
         let one = stats(&[7.0]).expect("one");
         assert_eq!((one.p5, one.p95, one.std), (7.0, 7.0, 0.0));
     }

@@ -1,0 +1,453 @@
+//! The rig emulator: the twin's plant run with "true" parameters that differ from the generated
+//! ones, plus sensor models (noise, quantisation, latency, dropouts), sampled at the rig rate.
+//! Everything it produces is synthetic and is labelled so by the callers (MCAP metadata).
+//!
+//! Default truth (documented perturbation, after the seed's note that its prototype used
+//! in-house parts outside the reference series): leakage coefficient +30 %, friction coefficient
+//! -20 %, motor Kt -10 %, motor rotor inertia +25 %. The rig's controller keeps the gains tuned
+//! to the generated parameters (the plant is perturbed after generation).
+
+use rand::rngs::StdRng;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+use recordings::msgs::{Header, RigSample};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use twin::duty::DutyCycle;
+use twin::model::{Evdp, ModelError, Outputs, State};
+use twin::params::{ModelParams, ParamError};
+use twin::sim::inputs_at;
+
+/// Errors of the emulator.
+#[derive(Debug, thiserror::Error)]
+pub enum EmulatorError {
+    #[error("{origin}: TOML error: {message}")]
+    Toml { origin: String, message: String },
+    #[error("{origin}: [{table}] \"{name}\" = {value}: {expected}")]
+    BadValue { origin: String, table: &'static str, name: String, value: f64, expected: &'static str },
+    #[error("{origin}: {source}")]
+    Param { origin: String, source: ParamError },
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("unknown protocol `{name}` (valid: flow-angle, flow-pressure, frequency-sweep, all)")]
+    UnknownProtocol { name: String },
+    #[error(transparent)]
+    Duty(#[from] twin::duty::DutyError),
+}
+
+/// How the emulated plant differs from the generated parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Truth {
+    /// What this truth represents.
+    #[serde(default)]
+    pub description: String,
+    /// Multiply generated parameters by these factors.
+    #[serde(default)]
+    pub scale: BTreeMap<String, f64>,
+    /// Set generated parameters to these values (SI), after scaling.
+    #[serde(default)]
+    pub set: BTreeMap<String, f64>,
+    /// Sensor models.
+    #[serde(default)]
+    pub sensors: SensorModels,
+}
+
+impl Default for Truth {
+    fn default() -> Self {
+        let scale = [
+            ("pump.leakage_coefficient_m3", 1.30),
+            ("pump.friction_coefficient_m3", 0.80),
+            ("motor.kt", 0.90),
+            ("motor.inertia_kgm2", 1.25),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        Truth {
+            description: "default truth: leakage +30 %, friction -20 %, motor Kt -10 %, rotor inertia +25 % (in-house parts outside the reference series)".into(),
+            scale,
+            set: BTreeMap::new(),
+            sensors: SensorModels::default(),
+        }
+    }
+}
+
+impl Truth {
+    /// Truth equal to the generated parameters (sensor models kept).
+    pub fn nominal() -> Self {
+        Truth { description: "nominal: truth equals the generated parameters".into(), scale: BTreeMap::new(), set: BTreeMap::new(), sensors: SensorModels::default() }
+    }
+
+    /// Parse a truth TOML (`description`, `[scale]`, `[set]`, `[sensors]`).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, EmulatorError> {
+        let t: Truth = toml::from_str(text).map_err(|e| EmulatorError::Toml { origin: origin.into(), message: e.to_string() })?;
+        for (k, v) in &t.scale {
+            if !(v.is_finite() && *v > 0.0) {
+                return Err(EmulatorError::BadValue { origin: origin.into(), table: "scale", name: k.clone(), value: *v, expected: "a factor > 0" });
+            }
+        }
+        for (k, v) in &t.set {
+            if !v.is_finite() {
+                return Err(EmulatorError::BadValue { origin: origin.into(), table: "set", name: k.clone(), value: *v, expected: "a finite SI value" });
+            }
+        }
+        t.sensors.validate(origin)?;
+        Ok(t)
+    }
+
+    /// The true plant parameters.
+    pub fn apply(&self, nominal: &ModelParams, origin: &str) -> Result<ModelParams, EmulatorError> {
+        let mut p = nominal.clone();
+        for (k, f) in &self.scale {
+            let v = p.get(k).map_err(|e| EmulatorError::Param { origin: origin.into(), source: unknown(k, nominal, e) })?;
+            p.set(k, v * f, &format!("emulator truth: generated x {f}")).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+        }
+        for (k, v) in &self.set {
+            p.set(k, *v, "emulator truth: set").map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+        }
+        Ok(p)
+    }
+
+    /// TOML text of this truth (for the recording's metadata/attachments).
+    pub fn to_toml_string(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# could not serialise truth: {e}\n"))
+    }
+}
+
+fn unknown(name: &str, p: &ModelParams, e: ParamError) -> ParamError {
+    match e {
+        ParamError::NotDefined { .. } => ParamError::UnknownParameter {
+            origin: "truth".into(),
+            name: name.to_string(),
+            hint: twin::params::suggest(name, p.names()),
+        },
+        other => other,
+    }
+}
+
+/// One sensor: Gaussian noise then quantisation (both SI, 0 = ideal).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sensor {
+    pub noise_sd: f64,
+    pub resolution: f64,
+}
+
+impl Sensor {
+    const fn new(noise_sd: f64, resolution: f64) -> Self {
+        Sensor { noise_sd, resolution }
+    }
+    fn read(&self, x: f64, rng: &mut StdRng) -> f64 {
+        let mut y = x;
+        if self.noise_sd > 0.0 {
+            if let Ok(n) = Normal::new(0.0, self.noise_sd) {
+                y += n.sample(rng);
+            }
+        }
+        if self.resolution > 0.0 {
+            y = (y / self.resolution).round() * self.resolution;
+        }
+        y
+    }
+}
+
+/// The rig's sensor set (defaults: typical industrial test-rig instruments).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorModels {
+    /// Swash angle sensor, rad (16-bit absolute encoder; 0.005 deg noise).
+    pub swash_angle: Sensor,
+    /// Shaft speed, rad/s.
+    pub shaft_speed: Sensor,
+    /// Torque meter, N m.
+    pub shaft_torque: Sensor,
+    /// The rig has a shaft torque meter (else `shaft_torque` is NaN).
+    pub has_torque_meter: bool,
+    /// Port pressure transducers, Pa (0.025 % of 40 MPa).
+    pub pressure: Sensor,
+    /// Flow meters, m^3/s (about 0.05 L/min).
+    pub flow: Sensor,
+    /// Servo current, A.
+    pub servo_current: Sensor,
+    /// Servo speed, rad/s.
+    pub servo_speed: Sensor,
+    /// Case temperature, K.
+    pub case_temperature: Sensor,
+    /// Sampling rate of the rig, Hz.
+    pub rate_hz: f64,
+    /// Delay from measurement to reception (log time - stamp), s.
+    pub latency_s: f64,
+    /// Probability that a sample is lost, -.
+    pub dropout_probability: f64,
+    /// RNG seed (noise and dropouts are reproducible).
+    pub seed: u64,
+}
+
+impl Default for SensorModels {
+    fn default() -> Self {
+        SensorModels {
+            swash_angle: Sensor::new(0.005f64.to_radians(), 2.0 * PI / 65536.0),
+            shaft_speed: Sensor::new(0.1, 0.01),
+            shaft_torque: Sensor::new(0.05, 0.01),
+            has_torque_meter: true,
+            pressure: Sensor::new(0.01e6, 1.0e3),
+            flow: Sensor::new(0.05 / 60_000.0, 0.01 / 60_000.0),
+            servo_current: Sensor::new(0.02, 0.01),
+            servo_speed: Sensor::new(0.5, 0.1),
+            case_temperature: Sensor::new(0.05, 0.01),
+            rate_hz: 1000.0,
+            latency_s: 1.0e-3,
+            dropout_probability: 0.0,
+            seed: 20_221_105,
+        }
+    }
+}
+
+impl SensorModels {
+    /// Ideal sensors at the same rate (no noise, no quantisation, no dropouts).
+    pub fn ideal(self) -> Self {
+        let z = Sensor::new(0.0, 0.0);
+        SensorModels { swash_angle: z, shaft_speed: z, shaft_torque: z, pressure: z, flow: z, servo_current: z, servo_speed: z, case_temperature: z, dropout_probability: 0.0, ..self }
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), EmulatorError> {
+        let bad = |name: &str, value: f64, expected: &'static str| Err(EmulatorError::BadValue { origin: origin.into(), table: "sensors", name: name.into(), value, expected });
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 20_000.0) {
+            return bad("rate_hz", self.rate_hz, "> 0 and <= 20000 Hz (the twin steps at 20 kHz)");
+        }
+        if !(self.latency_s.is_finite() && self.latency_s >= 0.0) {
+            return bad("latency_s", self.latency_s, ">= 0 s");
+        }
+        if !(0.0..1.0).contains(&self.dropout_probability) {
+            return bad("dropout_probability", self.dropout_probability, "in [0, 1)");
+        }
+        for (n, s) in [("swash_angle", self.swash_angle), ("pressure", self.pressure), ("flow", self.flow), ("servo_current", self.servo_current), ("case_temperature", self.case_temperature)] {
+            if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0 && s.resolution.is_finite() && s.resolution >= 0.0) {
+                return bad(n, s.noise_sd, "noise_sd and resolution >= 0");
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Protocol names accepted by `evdp rig emulate --protocol`.
+pub const PROTOCOLS: [&str; 4] = ["flow-angle", "flow-pressure", "frequency-sweep", "all"];
+
+/// Duty cycles of a protocol (seed Step 4.2).
+pub fn protocol_duties(name: &str) -> Result<Vec<DutyCycle>, EmulatorError> {
+    let names: Vec<&str> = match name {
+        "flow-angle" | "flow-pressure" | "frequency-sweep" => vec![name],
+        "all" => vec!["flow-angle", "flow-pressure", "frequency-sweep"],
+        other => return Err(EmulatorError::UnknownProtocol { name: other.to_string() }),
+    };
+    names.into_iter().map(|n| DutyCycle::builtin(n).map_err(EmulatorError::from)).collect()
+}
+
+/// One emitted sample: reception (log) time and the message (stamp = measurement time).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Emitted {
+    pub log_time_ns: u64,
+    pub sample: RigSample,
+    /// Which protocol segment produced it.
+    pub protocol: usize,
+}
+
+/// The emulator: steps the true plant and reads its sensors at the rig rate.
+pub struct Emulator {
+    model: Evdp,
+    duties: Vec<DutyCycle>,
+    sensors: SensorModels,
+    rng: StdRng,
+    state: State,
+    duty_idx: usize,
+    t_local_s: f64,
+    t_offset_s: f64,
+    steps_per_sample: u64,
+    step_in_duty: u64,
+    epoch_ns: u64,
+    last: Outputs,
+    dropped: u64,
+    produced: u64,
+}
+
+/// Default epoch of emulated recordings: 2026-01-01T00:00:00Z (fixed so runs are reproducible).
+pub const DEFAULT_EPOCH_NS: u64 = 1_767_225_600_000_000_000;
+
+impl Emulator {
+    /// An emulator over `duties` run back to back with the true parameters `truth_params`.
+    pub fn new(truth_params: &ModelParams, duties: Vec<DutyCycle>, sensors: SensorModels, epoch_ns: u64) -> Result<Self, EmulatorError> {
+        let model = Evdp::new(truth_params)?;
+        let first = duties.first().ok_or_else(|| EmulatorError::UnknownProtocol { name: "(none)".into() })?;
+        let max_a = truth_params.get("pump.swash_angle_max_rad").map_err(|e| EmulatorError::Param { origin: "params".into(), source: e })?;
+        for d in &duties {
+            d.validate_against(max_a)?;
+        }
+        let state = model.initial_state(&inputs_at(first, 0.0), first.initial_temperature_k());
+        let steps = (1.0 / (sensors.rate_hz * model.dt)).round().max(1.0) as u64;
+        Ok(Emulator {
+            model,
+            duties,
+            rng: StdRng::seed_from_u64(sensors.seed),
+            sensors,
+            state,
+            duty_idx: 0,
+            t_local_s: 0.0,
+            t_offset_s: 0.0,
+            steps_per_sample: steps,
+            step_in_duty: 0,
+            epoch_ns,
+            last: Outputs::default(),
+            dropped: 0,
+            produced: 0,
+        })
+    }
+
+    /// Total duration of all protocol segments, s.
+    pub fn duration_s(&self) -> f64 {
+        self.duties.iter().map(|d| d.duration_s()).sum()
+    }
+
+    /// Simulated time so far, s.
+    pub fn time_s(&self) -> f64 {
+        self.t_offset_s + self.t_local_s
+    }
+
+    /// Samples produced and dropped so far.
+    pub fn counts(&self) -> (u64, u64) {
+        (self.produced, self.dropped)
+    }
+
+    /// The duties being run.
+    pub fn duties(&self) -> &[DutyCycle] {
+        &self.duties
+    }
+
+    /// Advance to the next sample instant and read the sensors. `None` at the end.
+    pub fn next_sample(&mut self) -> Result<Option<Emitted>, EmulatorError> {
+        loop {
+            let Some(duty) = self.duties.get(self.duty_idx) else { return Ok(None) };
+            let n_duty = (duty.duration_s() / self.model.dt).round() as u64;
+            if self.step_in_duty >= n_duty {
+                self.t_offset_s += duty.duration_s();
+                self.duty_idx += 1;
+                self.step_in_duty = 0;
+                self.t_local_s = 0.0;
+                continue;
+            }
+            let mut k = 0;
+            while k < self.steps_per_sample && self.step_in_duty < n_duty {
+                let inp = inputs_at(duty, self.step_in_duty as f64 * self.model.dt);
+                self.last = self.model.step(&inp, &mut self.state)?;
+                self.step_in_duty += 1;
+                k += 1;
+            }
+            self.t_local_s = self.step_in_duty as f64 * self.model.dt;
+            let t_meas = self.t_offset_s + self.t_local_s;
+            let sample = self.read(t_meas);
+            if self.sensors.dropout_probability > 0.0 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability {
+                self.dropped += 1;
+                continue;
+            }
+            self.produced += 1;
+            let stamp_ns = self.epoch_ns + (t_meas * 1e9).round() as u64;
+            return Ok(Some(Emitted {
+                log_time_ns: stamp_ns + (self.sensors.latency_s * 1e9).round() as u64,
+                sample: RigSample { header: Header::new(stamp_ns, "evdp_rig"), ..sample },
+                protocol: self.duty_idx,
+            }));
+        }
+    }
+
+    fn read(&mut self, _t: f64) -> RigSample {
+        let o = self.last;
+        let s = self.sensors;
+        let r = &mut self.rng;
+        RigSample {
+            header: Header::default(),
+            swash_angle_cmd: o.angle_cmd_rad,
+            swash_angle: s.swash_angle.read(o.angle_rad, r),
+            shaft_speed: s.shaft_speed.read(o.shaft_speed_rad_s, r),
+            shaft_torque: if s.has_torque_meter { s.shaft_torque.read(o.shaft_torque_nm, r) } else { f64::NAN },
+            pressure_a: s.pressure.read(o.p_a_pa, r),
+            pressure_b: s.pressure.read(o.p_b_pa, r),
+            flow_a: s.flow.read(o.flow_a_m3_s, r),
+            flow_b: s.flow.read(o.flow_b_m3_s, r),
+            servo_current: s.servo_current.read(o.current_a, r),
+            servo_speed: s.servo_speed.read(o.motor_speed_rad_s, r),
+            case_temperature: s.case_temperature.read(o.t_fluid_k[2], r),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use twin::params::{estimate, Config};
+
+    #[test]
+    fn default_truth_perturbs_the_documented_parameters() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let t = Truth::default().apply(&p, "t").expect("apply");
+        let r = |n: &str| t.get(n).expect(n) / p.get(n).expect(n);
+        assert!((r("pump.leakage_coefficient_m3") - 1.3).abs() < 1e-12);
+        assert!((r("pump.friction_coefficient_m3") - 0.8).abs() < 1e-12);
+        assert!((r("motor.kt") - 0.9).abs() < 1e-12);
+        assert!((r("motor.inertia_kgm2") - 1.25).abs() < 1e-12);
+        // the controller stays tuned to the generated parameters
+        assert_eq!(t.get("controller.kp_speed_a_s_rad").expect("k"), p.get("controller.kp_speed_a_s_rad").expect("k"));
+    }
+
+    #[test]
+    fn truth_file_errors_name_the_entry() {
+        let e = Truth::from_toml_str("[scale]\n\"motor.kt\" = -1\n", "truth.toml").expect_err("neg");
+        assert!(e.to_string().contains("motor.kt") && e.to_string().contains("truth.toml"));
+        let e = Truth::from_toml_str("[scal]\n", "truth.toml").expect_err("unknown");
+        assert!(e.to_string().contains("scal"));
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let t = Truth::from_toml_str("[scale]\n\"motor.kk\" = 1.1\n", "truth.toml").expect("parse");
+        let e = t.apply(&p, "truth.toml").expect_err("unknown name").to_string();
+        assert!(e.contains("motor.kk") && e.contains("motor.kt"), "{e}");
+    }
+
+    #[test]
+    fn emulator_samples_at_the_rig_rate_with_noise_and_is_reproducible() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let truth = Truth::default().apply(&p, "t").expect("apply");
+        let run = || {
+            let mut em = Emulator::new(&truth, protocol_duties("flow-angle").expect("d"), SensorModels::default(), DEFAULT_EPOCH_NS).expect("em");
+            let mut v = Vec::new();
+            while let Some(s) = em.next_sample().expect("sample") {
+                v.push(s);
+                if v.len() == 3000 {
+                    break;
+                }
+            }
+            v
+        };
+        let (a, b) = (run(), run());
+        assert_eq!(a, b);
+        let dt: Vec<u64> = a.windows(2).map(|w| w[1].sample.header.stamp.to_nanos() - w[0].sample.header.stamp.to_nanos()).collect();
+        assert!(dt.iter().all(|&d| d == 1_000_000), "1 kHz");
+        assert_eq!(a[0].log_time_ns - a[0].sample.header.stamp.to_nanos(), 1_000_000, "1 ms latency");
+        // at -18 deg the pump delivers at port B; quantised angle readings are on the grid
+        let last = &a[2999].sample;
+        assert!(last.flow_b > 0.0 && last.flow_a < 0.0, "{last:?}");
+        let q = 2.0 * PI / 65536.0;
+        assert!(((last.swash_angle / q) - (last.swash_angle / q).round()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn dropouts_are_counted() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let sensors = SensorModels { dropout_probability: 0.1, ..SensorModels::default() };
+        let mut em = Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0).expect("em");
+        for _ in 0..2000 {
+            em.next_sample().expect("s");
+        }
+        let (prod, drop) = em.counts();
+        assert_eq!(prod, 2000);
+        assert!(drop > 150 && drop < 300, "{drop}");
+    }
+}
