@@ -163,7 +163,11 @@ fn bad_duty_files_exit_2_naming_the_segment() {
     let f = tmp("toofar.toml");
     std::fs::write(&f, text.replacen("15.0, 18.0]", "15.0, 25.0]", 1)).expect("write");
     expect_bad(&["simulate", "--preset", "prototype", "--duty", f.to_str().expect("p")], &["25"]);
-    expect_bad(&["simulate", "--preset", "prototype", "--duty", "flow-angle", "--duration", "-3"], &["--duration", "-3"]);
+    expect_bad(&["simulate", "--preset", "prototype", "--duty", "flow-angle", "--duration=-3"], &["--duration", "-3"]);
+    // a duty with no load
+    let f = tmp("noload.toml");
+    std::fs::write(&f, text.replacen("load_pressure_mpa = 3.5\n", "", 1)).expect("write");
+    expect_bad(&["simulate", "--preset", "prototype", "--duty", f.to_str().expect("p")], &["noload.toml", "load_pressure"]);
 }
 
 #[test]

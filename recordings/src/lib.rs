@@ -16,8 +16,8 @@ pub mod writer;
 
 pub use error::{Error, Result};
 pub use msgs::{
-    CanFrame, DecodeError, Diagnostics, EncodeError, Header, Residual, RigSample, RosMessage,
-    Time, TwinPrediction,
+    CanFrame, DecodeError, Diagnostics, EncodeError, Header, Residual, RigSample, RosMessage, Time,
+    TwinPrediction,
 };
 pub use reader::{read_all, ReadOptions, ReadStatus, Reader, RecordedMessage, Recording};
 pub use writer::{EvdpMetadata, Qos, Recorder, RecorderOptions};

@@ -40,7 +40,9 @@ pub mod topics {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
     /// Fewer than 4 bytes: not even the encapsulation header.
-    #[error("{type_name}: payload is {len} bytes, shorter than the 4-byte CDR encapsulation header")]
+    #[error(
+        "{type_name}: payload is {len} bytes, shorter than the 4-byte CDR encapsulation header"
+    )]
     NoEncapsulation { type_name: &'static str, len: usize },
     /// The encapsulation kind is not plain CDR.
     #[error(
@@ -53,10 +55,16 @@ pub enum DecodeError {
     Truncated { type_name: &'static str, len: usize },
     /// The body holds more than the message plus alignment padding.
     #[error("{type_name}: {extra} unexpected bytes after the message")]
-    TrailingBytes { type_name: &'static str, extra: usize },
+    TrailingBytes {
+        type_name: &'static str,
+        extra: usize,
+    },
     /// The body is malformed (bad bool, bad UTF-8, ...).
     #[error("{type_name}: invalid CDR body: {reason}")]
-    Invalid { type_name: &'static str, reason: String },
+    Invalid {
+        type_name: &'static str,
+        reason: String,
+    },
 }
 
 /// Why a message could not be encoded (only possible for strings or sequences over 4 GiB).
@@ -100,12 +108,12 @@ pub trait RosMessage: Serialize + DeserializeOwned {
         buf.extend_from_slice(&CDR_LE_HEADER);
         // The serializer counts alignment from its own first byte, i.e. from the start of the
         // body, which is what CDR in ROS 2 requires.
-        cdr_encoding::to_writer::<Self, byteorder::LittleEndian, _>(&mut *buf, self).map_err(
-            |e| EncodeError {
+        cdr_encoding::to_writer::<Self, byteorder::LittleEndian, _>(&mut *buf, self).map_err(|e| {
+            EncodeError {
                 type_name: Self::TYPE_NAME,
                 reason: e.to_string(),
-            },
-        )
+            }
+        })
     }
 
     /// Decodes an MCAP/ROS 2 payload (encapsulation header + CDR body).
@@ -155,7 +163,9 @@ pub fn decode_payload<T: DeserializeOwned>(
 }
 
 /// `builtin_interfaces/msg/Time`: seconds and nanoseconds since the Unix epoch.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize,
+)]
 pub struct Time {
     /// s, valid over all int32 values.
     pub sec: i32,
@@ -192,7 +202,8 @@ impl Time {
 
 impl RosMessage for Time {
     const TYPE_NAME: &'static str = "builtin_interfaces/msg/Time";
-    const FIELDS: &'static [(&'static str, &'static str)] = &[("int32", "sec"), ("uint32", "nanosec")];
+    const FIELDS: &'static [(&'static str, &'static str)] =
+        &[("int32", "sec"), ("uint32", "nanosec")];
 }
 
 /// `std_msgs/msg/Header`: a stamp and a coordinate frame id.
@@ -557,11 +568,24 @@ mod tests {
     #[test]
     fn time_from_and_to_nanos() {
         let t = Time::from_nanos(1_700_000_000_123_456_789);
-        assert_eq!(t, Time { sec: 1_700_000_000, nanosec: 123_456_789 });
+        assert_eq!(
+            t,
+            Time {
+                sec: 1_700_000_000,
+                nanosec: 123_456_789
+            }
+        );
         assert_eq!(t.to_nanos(), 1_700_000_000_123_456_789);
         assert_eq!(Time::from_nanos(0), Time::default());
         assert_eq!(Time::from_nanos(u64::MAX).sec, i32::MAX);
-        assert_eq!(Time { sec: -2, nanosec: 300_000_000 }.to_nanos(), 0);
+        assert_eq!(
+            Time {
+                sec: -2,
+                nanosec: 300_000_000
+            }
+            .to_nanos(),
+            0
+        );
         for ns in [1u64, 999_999_999, 1_000_000_000, 2_147_483_647_999_999_999] {
             assert_eq!(Time::from_nanos(ns).to_nanos(), ns);
         }
@@ -594,7 +618,11 @@ mod tests {
     #[test]
     fn alignment_is_counted_from_the_body() {
         // frame_id "" -> header is 4+4+4+1 = 13 bytes, so the first float64 is padded to 16.
-        let msg = RigSample { header: Header::new(0, ""), swash_angle_cmd: 1.0, ..Default::default() };
+        let msg = RigSample {
+            header: Header::new(0, ""),
+            swash_angle_cmd: 1.0,
+            ..Default::default()
+        };
         let bytes = msg.encode().unwrap();
         assert_eq!(&bytes[4 + 16..4 + 24], &1.0f64.to_le_bytes());
     }
@@ -602,11 +630,20 @@ mod tests {
     #[test]
     fn decode_errors_are_typed() {
         let bytes = sample().encode().unwrap();
-        assert!(matches!(RigSample::decode(&[]), Err(DecodeError::NoEncapsulation { len: 0, .. })));
-        assert!(matches!(RigSample::decode(&bytes[..3]), Err(DecodeError::NoEncapsulation { .. })));
+        assert!(matches!(
+            RigSample::decode(&[]),
+            Err(DecodeError::NoEncapsulation { len: 0, .. })
+        ));
+        assert!(matches!(
+            RigSample::decode(&bytes[..3]),
+            Err(DecodeError::NoEncapsulation { .. })
+        ));
         for cut in [4, 10, 20, bytes.len() - 1] {
             assert!(
-                matches!(RigSample::decode(&bytes[..cut]), Err(DecodeError::Truncated { .. })),
+                matches!(
+                    RigSample::decode(&bytes[..cut]),
+                    Err(DecodeError::Truncated { .. })
+                ),
                 "cut at {cut}"
             );
         }
@@ -618,21 +655,34 @@ mod tests {
         ));
         let mut long = bytes.clone();
         long.extend_from_slice(&[1, 2, 3]);
-        assert!(matches!(RigSample::decode(&long), Err(DecodeError::TrailingBytes { extra: 3, .. })));
+        assert!(matches!(
+            RigSample::decode(&long),
+            Err(DecodeError::TrailingBytes { extra: 3, .. })
+        ));
         let mut padded = bytes.clone();
         padded.extend_from_slice(&[0, 0, 0, 0]);
-        assert!(RigSample::decode(&padded).is_ok(), "zero padding is accepted");
+        assert!(
+            RigSample::decode(&padded).is_ok(),
+            "zero padding is accepted"
+        );
 
         let frame = CanFrame::new(Header::new(5, ""), 0x123, false, &[1, 2]);
         let mut fb = frame.encode().unwrap();
         let bool_at = fb.len() - 8 - 1 - 3; // is_rtr
         fb[bool_at] = 7;
-        assert!(matches!(CanFrame::decode(&fb), Err(DecodeError::Invalid { .. })));
+        assert!(matches!(
+            CanFrame::decode(&fb),
+            Err(DecodeError::Invalid { .. })
+        ));
     }
 
     #[test]
     fn big_endian_payloads_decode() {
-        let msg = Residual { alarm_count: 7, pressure_a: 1.5, ..Default::default() };
+        let msg = Residual {
+            alarm_count: 7,
+            pressure_a: 1.5,
+            ..Default::default()
+        };
         let mut be = vec![0x00, 0x00, 0x00, 0x00];
         cdr_encoding::to_writer::<_, byteorder::BigEndian, _>(&mut be, &msg).unwrap();
         assert_eq!(Residual::decode(&be).unwrap(), msg);

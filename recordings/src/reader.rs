@@ -1,7 +1,7 @@
 //! Streaming MCAP reader with recovery of truncated files.
 //!
 //! # How it reads
-//! [`Reader`] drives the mcap crate's sans-io [`LinearReader`](mcap::sans_io::LinearReader)
+//! [`Reader`] drives the mcap crate's sans-io `LinearReader`
 //! over any [`Read`] source (a `BufReader<File>` for [`Reader::open`]). Memory stays bounded
 //! by the largest record, in practice one chunk (about 1 MiB uncompressed for files this crate
 //! writes; [`ReadOptions::record_length_limit`] caps it for files from elsewhere), whatever the
@@ -311,10 +311,16 @@ impl State {
             }
             Record::Schema { header, data } => {
                 if header.id == 0 {
-                    return Handled::Corrupt(format!("schema {} has the invalid id 0", header.name));
+                    return Handled::Corrupt(format!(
+                        "schema {} has the invalid id 0",
+                        header.name
+                    ));
                 }
                 if let Some(old) = self.schemas.get(&header.id) {
-                    if old.name != header.name || old.encoding != header.encoding || old.data != *data {
+                    if old.name != header.name
+                        || old.encoding != header.encoding
+                        || old.data != *data
+                    {
                         return Handled::Corrupt(format!(
                             "schema id {} is defined twice differently ({} and {})",
                             header.id, old.name, header.name
@@ -426,7 +432,9 @@ fn parse_attachment(body: &[u8], keep_data: bool) -> std::result::Result<Attachm
     let media_type = cur.string().ok_or_else(|| bad("bad media type"))?;
     let len = cur.u64().ok_or_else(|| bad("no data length"))?;
     let data_start = cur.at;
-    let data = cur.take(len).ok_or_else(|| bad("data longer than the record"))?;
+    let data = cur
+        .take(len)
+        .ok_or_else(|| bad("data longer than the record"))?;
     let crc_end = cur.at;
     let crc = cur.u32().ok_or_else(|| bad("no CRC"))?;
     if crc != 0 {
@@ -695,7 +703,12 @@ impl<R: Read> Reader<R> {
 
     /// The last metadata record named `name` read so far.
     pub fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
-        self.state.metadata.iter().rev().find(|m| m.name == name).map(|m| &m.entries)
+        self.state
+            .metadata
+            .iter()
+            .rev()
+            .find(|m| m.name == name)
+            .map(|m| &m.entries)
     }
 
     /// Attachments read so far, in file order.
@@ -767,7 +780,11 @@ pub struct Recording {
 impl Recording {
     /// The last metadata record named `name`.
     pub fn metadata_named(&self, name: &str) -> Option<&BTreeMap<String, String>> {
-        self.metadata.iter().rev().find(|m| m.name == name).map(|m| &m.entries)
+        self.metadata
+            .iter()
+            .rev()
+            .find(|m| m.name == name)
+            .map(|m| &m.entries)
     }
 
     /// The last attachment named `name`.
@@ -847,7 +864,11 @@ pub fn inspect(path: impl AsRef<Path>, options: ReadOptions) -> Result<FileInfo>
 }
 
 /// Like [`inspect`] on any stream.
-pub fn inspect_stream<R: Read>(source: R, label: impl Into<String>, options: ReadOptions) -> Result<FileInfo> {
+pub fn inspect_stream<R: Read>(
+    source: R,
+    label: impl Into<String>,
+    options: ReadOptions,
+) -> Result<FileInfo> {
     let mut reader = Reader::with_linear_options(source, label.into(), options, true)?;
     reader.read_to_end()?;
     Ok(FileInfo {
@@ -869,7 +890,10 @@ mod tests {
         let err = Reader::from_stream(&b"hello, world"[..], "run.mcap", ReadOptions::default())
             .err()
             .unwrap();
-        assert_eq!(err.to_string(), "run.mcap: not an MCAP file (bad magic at offset 0)");
+        assert_eq!(
+            err.to_string(),
+            "run.mcap: not an MCAP file (bad magic at offset 0)"
+        );
     }
 
     #[test]
@@ -877,7 +901,16 @@ mod tests {
         for n in 0..8 {
             let rec = read_all_from_bytes(&MAGIC[..n], "x.mcap", ReadOptions::default()).unwrap();
             assert!(rec.messages.is_empty());
-            assert!(matches!(rec.status, ReadStatus::Damaged(Damage { kind: DamageKind::Truncated, .. })), "{n}");
+            assert!(
+                matches!(
+                    rec.status,
+                    ReadStatus::Damaged(Damage {
+                        kind: DamageKind::Truncated,
+                        ..
+                    })
+                ),
+                "{n}"
+            );
         }
     }
 

@@ -199,7 +199,10 @@ mod tests {
     fn every_embedded_type_has_a_complete_schema() {
         for name in type_names() {
             let text = full_text(name).unwrap_or_else(|| panic!("no full text for {name}"));
-            assert!(text.starts_with(definition(name).unwrap().trim_end()), "{name}");
+            assert!(
+                text.starts_with(definition(name).unwrap().trim_end()),
+                "{name}"
+            );
         }
     }
 
@@ -209,7 +212,10 @@ mod tests {
         let msg_lines: Vec<&str> = text.lines().filter(|l| l.starts_with("MSG: ")).collect();
         assert_eq!(
             msg_lines,
-            ["MSG: std_msgs/msg/Header", "MSG: builtin_interfaces/msg/Time"]
+            [
+                "MSG: std_msgs/msg/Header",
+                "MSG: builtin_interfaces/msg/Time"
+            ]
         );
         assert_eq!(text.lines().filter(|l| *l == SEPARATOR).count(), 2);
         // Each separator is its own line, directly followed by the MSG line.
@@ -228,8 +234,14 @@ mod tests {
         assert_eq!(
             parse_fields(&text),
             vec![
-                MsgField { ty: "int32".into(), name: "sec".into() },
-                MsgField { ty: "uint32".into(), name: "nanosec".into() },
+                MsgField {
+                    ty: "int32".into(),
+                    name: "sec".into()
+                },
+                MsgField {
+                    ty: "uint32".into(),
+                    name: "nanosec".into()
+                },
             ]
         );
     }
@@ -258,7 +270,10 @@ mod tests {
         );
         assert_eq!(normalize_type_name("a/b/c/d", ""), None);
         assert_eq!(normalize_type_name("", ""), None);
-        assert_eq!(definition("evdp_msgs/RigSample"), definition("evdp_msgs/msg/RigSample"));
+        assert_eq!(
+            definition("evdp_msgs/RigSample"),
+            definition("evdp_msgs/msg/RigSample")
+        );
         assert!(definition("evdp_msgs/msg/Nope").is_none());
     }
 }

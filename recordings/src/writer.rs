@@ -160,7 +160,9 @@ impl Qos {
         out.push_str(&time("lifespan"));
         out.push_str(&format!("{indent}  liveliness: {liveliness}\n"));
         out.push_str(&time("liveliness_lease_duration"));
-        out.push_str(&format!("{indent}  avoid_ros_namespace_conventions: false\n"));
+        out.push_str(&format!(
+            "{indent}  avoid_ros_namespace_conventions: false\n"
+        ));
     }
 }
 
@@ -343,6 +345,7 @@ impl<W: Seek> Seek for Tracked<W> {
 }
 
 struct ChannelEntry {
+    topic: String,
     id: u16,
     type_name: String,
     sequence: u32,
@@ -372,7 +375,8 @@ pub struct Recorder<W: Write + Seek> {
     options: RecorderOptions,
     position: Arc<Position>,
     schemas: HashMap<String, u16>,
-    channels: HashMap<String, ChannelEntry>,
+    /// In registration order; a linear scan beats hashing for the handful of topics a run has.
+    channels: Vec<ChannelEntry>,
     scratch: Vec<u8>,
     stats: RecorderStats,
     log_range: Option<(u64, u64)>,
@@ -397,7 +401,13 @@ impl Recorder<BufWriter<File>> {
             source,
         })?;
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-        Self::start(BufWriter::with_capacity(256 * 1024, file), label, name, evdp, options)
+        Self::start(
+            BufWriter::with_capacity(256 * 1024, file),
+            label,
+            name,
+            evdp,
+            options,
+        )
     }
 }
 
@@ -444,7 +454,7 @@ impl<W: Write + Seek> Recorder<W> {
             options,
             position,
             schemas: HashMap::new(),
-            channels: HashMap::new(),
+            channels: Vec::new(),
             scratch: Vec::with_capacity(512),
             stats: RecorderStats::default(),
             log_range: None,
@@ -481,7 +491,14 @@ impl<W: Write + Seek> Recorder<W> {
     ) -> Result<()> {
         let mut buf = std::mem::take(&mut self.scratch);
         let result = match msg.encode_into(&mut buf) {
-            Ok(()) => self.write_payload(topic, M::TYPE_NAME, M::schema_text, log_time_ns, publish_time_ns, &buf),
+            Ok(()) => self.write_payload(
+                topic,
+                M::TYPE_NAME,
+                M::schema_text,
+                log_time_ns,
+                publish_time_ns,
+                &buf,
+            ),
             Err(source) => Err(Error::Encode {
                 file: self.file.clone(),
                 topic: topic.to_string(),
@@ -504,8 +521,14 @@ impl<W: Write + Seek> Recorder<W> {
         publish_time_ns: u64,
         payload: &[u8],
     ) -> Result<()> {
-        let text = schema_text.to_string();
-        self.write_payload(topic, type_name, move || text, log_time_ns, publish_time_ns, payload)
+        self.write_payload(
+            topic,
+            type_name,
+            || schema_text.to_string(),
+            log_time_ns,
+            publish_time_ns,
+            payload,
+        )
     }
 
     fn write_payload(
@@ -531,21 +554,20 @@ impl<W: Write + Seek> Recorder<W> {
                 Some(_) => {}
             }
         }
-        let channel_id = match self.channels.get(topic) {
-            Some(entry) if entry.type_name == type_name => entry.id,
-            Some(entry) => {
-                return Err(Error::TopicTypeConflict {
-                    file: self.file.clone(),
-                    topic: topic.to_string(),
-                    existing: entry.type_name.clone(),
-                    requested: type_name.to_string(),
-                })
-            }
+        let index = match self.channels.iter().position(|c| c.topic == topic) {
+            Some(index) => index,
             None => self.register(topic, type_name, schema_text())?,
         };
-        let Some(entry) = self.channels.get_mut(topic) else {
-            unreachable!("registered above")
-        };
+        let entry = &mut self.channels[index];
+        if entry.type_name != type_name {
+            return Err(Error::TopicTypeConflict {
+                file: self.file.clone(),
+                topic: topic.to_string(),
+                existing: entry.type_name.clone(),
+                requested: type_name.to_string(),
+            });
+        }
+        let channel_id = entry.id;
         let header = mcap::records::MessageHeader {
             channel_id,
             sequence: entry.sequence,
@@ -555,7 +577,10 @@ impl<W: Write + Seek> Recorder<W> {
         entry.sequence = entry.sequence.wrapping_add(1);
         entry.messages += 1;
         let file = &self.file;
-        let writer = self.writer.as_mut().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         writer
             .write_to_known_channel(&header, payload)
             .map_err(|e| writer_error(file, &format!("cannot write a message on {topic}"), e))?;
@@ -568,7 +593,8 @@ impl<W: Write + Seek> Recorder<W> {
         self.tick()
     }
 
-    fn register(&mut self, topic: &str, type_name: &str, schema_text: String) -> Result<u16> {
+    /// Adds schema (once per type) and channel; returns the channel's index.
+    fn register(&mut self, topic: &str, type_name: &str, schema_text: String) -> Result<usize> {
         if schema_text.is_empty() {
             return Err(Error::NoSchema {
                 file: self.file.clone(),
@@ -576,18 +602,28 @@ impl<W: Write + Seek> Recorder<W> {
             });
         }
         let file = &self.file;
-        let writer = self.writer.as_mut().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         let schema_id = match self.schemas.get(type_name) {
             Some(id) => *id,
             None => {
                 let id = writer
                     .add_schema(type_name, SCHEMA_ENCODING, schema_text.as_bytes())
-                    .map_err(|e| writer_error(file, &format!("cannot add schema {type_name}"), e))?;
+                    .map_err(|e| {
+                        writer_error(file, &format!("cannot add schema {type_name}"), e)
+                    })?;
                 self.schemas.insert(type_name.to_string(), id);
                 id
             }
         };
-        let qos = self.options.topic_qos.get(topic).copied().unwrap_or(self.options.default_qos);
+        let qos = self
+            .options
+            .topic_qos
+            .get(topic)
+            .copied()
+            .unwrap_or(self.options.default_qos);
         let mut metadata = BTreeMap::new();
         metadata.insert(
             "offered_qos_profiles".to_string(),
@@ -596,16 +632,14 @@ impl<W: Write + Seek> Recorder<W> {
         let id = writer
             .add_channel(schema_id, topic, MESSAGE_ENCODING, &metadata)
             .map_err(|e| writer_error(file, &format!("cannot add channel {topic}"), e))?;
-        self.channels.insert(
-            topic.to_string(),
-            ChannelEntry {
-                id,
-                type_name: type_name.to_string(),
-                sequence: 0,
-                messages: 0,
-            },
-        );
-        Ok(id)
+        self.channels.push(ChannelEntry {
+            topic: topic.to_string(),
+            id,
+            type_name: type_name.to_string(),
+            sequence: 0,
+            messages: 0,
+        });
+        Ok(self.channels.len() - 1)
     }
 
     /// Applies the wall-time flush rule now. Call it periodically when messages may stop
@@ -623,7 +657,10 @@ impl<W: Write + Seek> Recorder<W> {
     /// readable even if the process dies right after.
     pub fn flush(&mut self) -> Result<()> {
         let file = &self.file;
-        let writer = self.writer.as_mut().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         writer
             .flush()
             .map_err(|e| writer_error(file, "cannot flush", e))?;
@@ -638,7 +675,10 @@ impl<W: Write + Seek> Recorder<W> {
     /// Writes a metadata record (closes the current chunk first, as MCAP requires).
     pub fn write_metadata(&mut self, name: &str, map: &BTreeMap<String, String>) -> Result<()> {
         let file = &self.file;
-        let writer = self.writer.as_mut().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         writer
             .write_metadata(&mcap::records::Metadata {
                 name: name.to_string(),
@@ -653,7 +693,10 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn attach(&mut self, name: &str, media_type: &str, data: &[u8]) -> Result<()> {
         let time = self.log_range.map(|(_, last)| last).unwrap_or(0);
         let file = &self.file;
-        let writer = self.writer.as_mut().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let writer = self
+            .writer
+            .as_mut()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         writer
             .attach(&mcap::Attachment {
                 log_time: time,
@@ -668,14 +711,18 @@ impl<W: Write + Seek> Recorder<W> {
     /// The `rosbag2` metadata record for the current state.
     fn rosbag2_metadata(&self) -> BTreeMap<String, String> {
         let (start, end) = self.log_range.unwrap_or((0, 0));
-        let mut topics: Vec<(&String, &ChannelEntry)> = self.channels.iter().collect();
-        topics.sort_by_key(|(_, entry)| entry.id);
-        let topics: Vec<Rosbag2Topic<'_>> = topics
-            .into_iter()
-            .map(|(topic, entry)| Rosbag2Topic {
-                name: topic,
+        let topics: Vec<Rosbag2Topic<'_>> = self
+            .channels
+            .iter()
+            .map(|entry| Rosbag2Topic {
+                name: &entry.topic,
                 type_name: &entry.type_name,
-                qos: self.options.topic_qos.get(topic.as_str()).copied().unwrap_or(self.options.default_qos),
+                qos: self
+                    .options
+                    .topic_qos
+                    .get(entry.topic.as_str())
+                    .copied()
+                    .unwrap_or(self.options.default_qos),
                 messages: entry.messages,
             })
             .collect();
@@ -708,7 +755,10 @@ impl<W: Write + Seek> Recorder<W> {
         let rosbag2 = self.rosbag2_metadata();
         self.write_metadata(ROSBAG2_METADATA_NAME, &rosbag2)?;
         let file = self.file.clone();
-        let mut writer = self.writer.take().ok_or_else(|| Error::Finished { file: file.clone() })?;
+        let mut writer = self
+            .writer
+            .take()
+            .ok_or_else(|| Error::Finished { file: file.clone() })?;
         let summary = writer
             .finish()
             .map_err(|e| writer_error(&file, "cannot write the summary", e))?;
@@ -718,14 +768,17 @@ impl<W: Write + Seek> Recorder<W> {
             action: "cannot flush",
             source,
         })?;
-        let mut channels: Vec<(&String, &ChannelEntry)> = self.channels.iter().collect();
-        channels.sort_by_key(|(_, entry)| entry.id);
         let result = RecordingSummary {
-            messages: summary.stats.as_ref().map(|s| s.message_count).unwrap_or(self.stats.messages),
-            channels: channels
-                .into_iter()
-                .map(|(topic, entry)| ChannelSummary {
-                    topic: topic.clone(),
+            messages: summary
+                .stats
+                .as_ref()
+                .map(|s| s.message_count)
+                .unwrap_or(self.stats.messages),
+            channels: self
+                .channels
+                .iter()
+                .map(|entry| ChannelSummary {
+                    topic: entry.topic.clone(),
                     type_name: entry.type_name.clone(),
                     messages: entry.messages,
                 })
@@ -819,7 +872,10 @@ fn rosbag2_serialized_metadata(info: &Rosbag2Info<'_>) -> String {
     } else {
         y.push_str("topics_with_message_count:\n");
         for topic in info.topics {
-            y.push_str(&format!("  - topic_metadata:\n      name: {}\n", yaml_str(topic.name)));
+            y.push_str(&format!(
+                "  - topic_metadata:\n      name: {}\n",
+                yaml_str(topic.name)
+            ));
             y.push_str(&format!("      type: {}\n", yaml_str(topic.type_name)));
             y.push_str("      serialization_format: cdr\n");
             match info.dialect {
@@ -848,7 +904,10 @@ fn rosbag2_serialized_metadata(info: &Rosbag2Info<'_>) -> String {
                 "    starting_time:\n      nanoseconds_since_epoch: {}\n",
                 info.start_ns
             ));
-            y.push_str(&format!("    duration:\n      nanoseconds: {}\n", info.duration_ns));
+            y.push_str(&format!(
+                "    duration:\n      nanoseconds: {}\n",
+                info.duration_ns
+            ));
             y.push_str(&format!("    message_count: {}\n", info.messages));
         }
         None => {
@@ -899,7 +958,11 @@ mod tests {
             step_size_s: 1e-4,
             integrator: "rosenbrock2".into(),
             synthetic: true,
-            extra: [("program_version".to_string(), "x".to_string()), ("bus".into(), "none".into())].into(),
+            extra: [
+                ("program_version".to_string(), "x".to_string()),
+                ("bus".into(), "none".into()),
+            ]
+            .into(),
         }
         .to_map();
         assert_eq!(m["program_version"], "0.1.0");

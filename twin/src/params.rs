@@ -677,6 +677,7 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     // ---------------------------------------------------------------- life (MODEL.md 3.7)
     b.put("life.screw_sn_exponent", 3.0, "-", Empirical, "[assumption] ISO 3408-5 consistent");
     b.put("life.screw_sn_reference_revolutions", 1.0e6, "rev", Empirical, "ISO 3408-5 basic rating life definition");
+    b.put("life.screw_sn_two_point_n_min", 0.0, "cycles", Empirical, "[estimate] seed-literal two-point S-N line through (C0a, N_min) and (Ca, 1e6): set N_min > 0 (e.g. 1e3) to use it instead of the ISO 3408-5 line");
     b.put("life.pump_alpha", 10.0 / 3.0, "-", Empirical, "[estimate] bearing-life analogy (roller)");
     b.put("life.pump_beta", 1.0, "-", Empirical, "[estimate] bearing-life analogy");
     b.put("life.pump_reference_life_h", 5000.0, "h", Empirical, "[estimate] aerospace high-speed pump at nominal");

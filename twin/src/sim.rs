@@ -562,9 +562,11 @@ pub fn evaluate_life(
 ) -> Result<(Life, Reliability), SimError> {
     let g = |n: &str| params.get(n);
     let mut bs = BallScrewLife::from_ratings(g("screw.ca_n")?, g("screw.c0a_n")?, g("screw.lead_m")?);
-    bs.sn = life::SnLine::Iso3408 {
-        exponent: g("life.screw_sn_exponent")?,
-        reference_revolutions: g("life.screw_sn_reference_revolutions")?,
+    let n_min = g("life.screw_sn_two_point_n_min")?;
+    bs.sn = if n_min > 0.0 {
+        life::SnLine::TwoPoint { n_min_cycles: n_min }
+    } else {
+        life::SnLine::Iso3408 { exponent: g("life.screw_sn_exponent")?, reference_revolutions: g("life.screw_sn_reference_revolutions")? }
     };
     let duration = (force_n.len().saturating_sub(1)) as f64 * dt_s;
     let d_bs = life::ball_screw_damage(force_n, nut_position_m, &bs, ResiduePolicy::HalfCycles)?;

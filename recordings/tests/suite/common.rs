@@ -1,11 +1,14 @@
 //! Shared fixtures: sample messages of every type and a recording holding all of them.
 #![allow(dead_code)]
+#![allow(unknown_lints, clippy::manual_is_multiple_of)] // is_multiple_of is newer than the MSRV
 
 use std::collections::BTreeMap;
 use std::io::Cursor;
 use std::time::Duration;
 
-use recordings::msgs::{topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction};
+use recordings::msgs::{
+    topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction,
+};
 use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions, RecorderStats};
 use recordings::RosMessage;
 
@@ -73,7 +76,12 @@ pub fn diagnostics(i: u64) -> Diagnostics {
 
 pub fn can_frame(i: u64) -> CanFrame {
     let b = (i % 256) as u8;
-    CanFrame::new(Header::new(T0 + i * 1_000_000, "can0"), 0x100 + (i % 16) as u32, i % 2 == 0, &[b, b ^ 0xFF, 3])
+    CanFrame::new(
+        Header::new(T0 + i * 1_000_000, "can0"),
+        0x100 + (i % 16) as u32,
+        i % 2 == 0,
+        &[b, b ^ 0xFF, 3],
+    )
 }
 
 /// One message as written: topic, schema name, log time, publish time, payload.
@@ -143,20 +151,69 @@ fn push<M: RosMessage>(
 /// one TwinPrediction, one Residual, one CAN rx and tx frame, and every 10th step a
 /// Diagnostics; `params.toml` and the DBC attached at the start.
 pub fn all_types(steps: u64, dt_ns: u64, options: RecorderOptions) -> Fixture {
-    let mut rec = Recorder::new(Cursor::new(Vec::new()), "fixture.mcap", &evdp_metadata(), options).unwrap();
-    rec.attach("params.toml", "application/toml", PARAMS_TOML).unwrap();
+    let mut rec = Recorder::new(
+        Cursor::new(Vec::new()),
+        "fixture.mcap",
+        &evdp_metadata(),
+        options,
+    )
+    .unwrap();
+    rec.attach("params.toml", "application/toml", PARAMS_TOML)
+        .unwrap();
     rec.attach("evdp_rig.dbc", "text/plain", DBC).unwrap();
     let mut written = Vec::new();
     let mut flush_points = Vec::new();
     for i in 0..steps {
         let t = T0 + i * dt_ns;
-        push(&mut rec, &mut written, &mut flush_points, topics::RIG_SAMPLE, t, &rig_sample(i));
-        push(&mut rec, &mut written, &mut flush_points, topics::CAN_RX, t + 1, &can_frame(i));
-        push(&mut rec, &mut written, &mut flush_points, topics::TWIN_PREDICTION, t + 2, &prediction(i));
-        push(&mut rec, &mut written, &mut flush_points, topics::TWIN_RESIDUAL, t + 3, &residual(i));
-        push(&mut rec, &mut written, &mut flush_points, topics::CAN_TX, t + 4, &can_frame(i + 1000));
+        push(
+            &mut rec,
+            &mut written,
+            &mut flush_points,
+            topics::RIG_SAMPLE,
+            t,
+            &rig_sample(i),
+        );
+        push(
+            &mut rec,
+            &mut written,
+            &mut flush_points,
+            topics::CAN_RX,
+            t + 1,
+            &can_frame(i),
+        );
+        push(
+            &mut rec,
+            &mut written,
+            &mut flush_points,
+            topics::TWIN_PREDICTION,
+            t + 2,
+            &prediction(i),
+        );
+        push(
+            &mut rec,
+            &mut written,
+            &mut flush_points,
+            topics::TWIN_RESIDUAL,
+            t + 3,
+            &residual(i),
+        );
+        push(
+            &mut rec,
+            &mut written,
+            &mut flush_points,
+            topics::CAN_TX,
+            t + 4,
+            &can_frame(i + 1000),
+        );
         if i % 10 == 0 {
-            push(&mut rec, &mut written, &mut flush_points, topics::TWIN_DIAGNOSTICS, t + 5, &diagnostics(i));
+            push(
+                &mut rec,
+                &mut written,
+                &mut flush_points,
+                topics::TWIN_DIAGNOSTICS,
+                t + 5,
+                &diagnostics(i),
+            );
         }
     }
     let (_, cursor) = rec.finish_into_inner().unwrap();

@@ -5,6 +5,8 @@
 //! deserialized into the Rust struct) encodes to exactly the CDR bytes that a reference encoder
 //! driven by the `.msg` file produces. Order, names and widths of fields therefore cannot drift.
 
+#![allow(unknown_lints, clippy::manual_is_multiple_of)] // is_multiple_of is newer than the MSRV
+
 use std::fmt;
 
 use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
@@ -74,7 +76,11 @@ fn sample_scalar(base: &str, package: &str, counter: &mut u64) -> Value {
 fn sample_value(field: &MsgField, package: &str, counter: &mut u64) -> Value {
     let base = field.base_type();
     match field.fixed_array_len() {
-        Some(n) => Value::Array((0..n).map(|_| sample_scalar(base, package, counter)).collect()),
+        Some(n) => Value::Array(
+            (0..n)
+                .map(|_| sample_scalar(base, package, counter))
+                .collect(),
+        ),
         None => sample_scalar(base, package, counter),
     }
 }
@@ -113,7 +119,8 @@ impl RefEncoder {
         macro_rules! put {
             ($t:ty, $val:expr) => {{
                 self.align(std::mem::size_of::<$t>());
-                self.out.extend_from_slice(&(<$t>::try_from($val).unwrap()).to_le_bytes());
+                self.out
+                    .extend_from_slice(&(<$t>::try_from($val).unwrap()).to_le_bytes());
             }};
         }
         match base {
@@ -128,16 +135,19 @@ impl RefEncoder {
             "int64" => put!(i64, v.as_i64().unwrap()),
             "float64" => {
                 self.align(8);
-                self.out.extend_from_slice(&v.as_f64().unwrap().to_le_bytes());
+                self.out
+                    .extend_from_slice(&v.as_f64().unwrap().to_le_bytes());
             }
             "float32" => {
                 self.align(4);
-                self.out.extend_from_slice(&(v.as_f64().unwrap() as f32).to_le_bytes());
+                self.out
+                    .extend_from_slice(&(v.as_f64().unwrap() as f32).to_le_bytes());
             }
             "string" => {
                 let s = v.as_str().unwrap();
                 self.align(4);
-                self.out.extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
+                self.out
+                    .extend_from_slice(&(s.len() as u32 + 1).to_le_bytes());
                 self.out.extend_from_slice(s.as_bytes());
                 self.out.push(0);
             }
@@ -152,11 +162,18 @@ impl RefEncoder {
 fn check<M: RosMessage>() {
     let name = M::TYPE_NAME;
     // 1. FIELDS == the .msg file.
-    let parsed: Vec<(String, String)> =
-        fields_of(name).into_iter().map(|f| (f.ty, f.name)).collect();
-    let declared: Vec<(String, String)> =
-        M::FIELDS.iter().map(|(t, n)| (t.to_string(), n.to_string())).collect();
-    assert_eq!(declared, parsed, "{name}: FIELDS differs from the .msg file");
+    let parsed: Vec<(String, String)> = fields_of(name)
+        .into_iter()
+        .map(|f| (f.ty, f.name))
+        .collect();
+    let declared: Vec<(String, String)> = M::FIELDS
+        .iter()
+        .map(|(t, n)| (t.to_string(), n.to_string()))
+        .collect();
+    assert_eq!(
+        declared, parsed,
+        "{name}: FIELDS differs from the .msg file"
+    );
 
     // 2. A value made from the .msg file deserializes into the struct (names match) ...
     let json = sample_json(name, &mut 0);
@@ -165,15 +182,27 @@ fn check<M: RosMessage>() {
     // ... and serializes back with the same keys in .msg order, and the same values.
     let text = serde_json::to_string(&value).unwrap();
     let names: Vec<&str> = M::FIELDS.iter().map(|(_, n)| *n).collect();
-    assert_eq!(ordered_keys(&text), names, "{name}: serde field order differs from the .msg file");
-    assert_eq!(serde_json::from_str::<Value>(&text).unwrap(), json, "{name}: values changed");
+    assert_eq!(
+        ordered_keys(&text),
+        names,
+        "{name}: serde field order differs from the .msg file"
+    );
+    assert_eq!(
+        serde_json::from_str::<Value>(&text).unwrap(),
+        json,
+        "{name}: values changed"
+    );
 
     // 3. The struct's CDR equals the .msg-driven reference encoding of the same values.
     let mut reference = RefEncoder { out: Vec::new() };
     reference.encode(name, &json);
     let mut expected = recordings::msgs::CDR_LE_HEADER.to_vec();
     expected.extend_from_slice(&reference.out);
-    assert_eq!(value.encode().unwrap(), expected, "{name}: CDR layout differs from the .msg file");
+    assert_eq!(
+        value.encode().unwrap(),
+        expected,
+        "{name}: CDR layout differs from the .msg file"
+    );
 
     // 4. And it decodes back.
     let back = M::decode(&expected).unwrap();
@@ -181,7 +210,10 @@ fn check<M: RosMessage>() {
 
     // 5. Schema text starts with the .msg text and names its dependencies once.
     let schema_text = M::schema_text();
-    assert!(schema_text.starts_with(M::definition().trim_end()), "{name}");
+    assert!(
+        schema_text.starts_with(M::definition().trim_end()),
+        "{name}"
+    );
     for dep in ["std_msgs/msg/Header", "builtin_interfaces/msg/Time"] {
         let count = schema_text.matches(&format!("MSG: {dep}\n")).count();
         assert!(count <= 1, "{name}: {dep} appended {count} times");
@@ -223,18 +255,46 @@ fn header_and_time_match_their_msg_files() {
 fn rig_sample_msg_is_exactly_the_contract() {
     // CONTRACT.md section 2, field for field (types, names, order, unit comments).
     let expected = [
-        ("std_msgs/Header", "header", "# stamp = measurement time at the source"),
-        ("float64", "swash_angle_cmd", "# rad, commanded swashplate angle"),
+        (
+            "std_msgs/Header",
+            "header",
+            "# stamp = measurement time at the source",
+        ),
+        (
+            "float64",
+            "swash_angle_cmd",
+            "# rad, commanded swashplate angle",
+        ),
         ("float64", "swash_angle", "# rad, measured swashplate angle"),
         ("float64", "shaft_speed", "# rad/s, pump drive shaft"),
-        ("float64", "shaft_torque", "# N m, pump drive shaft torque (NaN where the rig has no torque meter)"),
+        (
+            "float64",
+            "shaft_torque",
+            "# N m, pump drive shaft torque (NaN where the rig has no torque meter)",
+        ),
         ("float64", "pressure_a", "# Pa absolute, port A"),
         ("float64", "pressure_b", "# Pa absolute, port B"),
-        ("float64", "flow_a", "# m^3/s, out of the pump at port A (negative = into the pump)"),
-        ("float64", "flow_b", "# m^3/s, out of the pump at port B (negative = into the pump)"),
-        ("float64", "servo_current", "# A, servo motor q-axis / DC-equivalent current"),
+        (
+            "float64",
+            "flow_a",
+            "# m^3/s, out of the pump at port A (negative = into the pump)",
+        ),
+        (
+            "float64",
+            "flow_b",
+            "# m^3/s, out of the pump at port B (negative = into the pump)",
+        ),
+        (
+            "float64",
+            "servo_current",
+            "# A, servo motor q-axis / DC-equivalent current",
+        ),
         ("float64", "servo_speed", "# rad/s, servo motor"),
-        ("float64", "case_temperature", "# K, drain/case oil temperature"),
+        (
+            "float64",
+            "case_temperature",
+            "# K, drain/case oil temperature",
+        ),
     ];
     let lines: Vec<&str> = RigSample::definition().lines().collect();
     assert_eq!(lines.len(), expected.len());
@@ -255,7 +315,10 @@ fn every_evdp_field_line_has_a_unit_comment() {
         Diagnostics::TYPE_NAME,
     ] {
         let text = schema::definition(name).unwrap();
-        for line in text.lines().filter(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#')) {
+        for line in text
+            .lines()
+            .filter(|l| !l.trim().is_empty() && !l.trim_start().starts_with('#'))
+        {
             let comment = line.split_once('#').map(|(_, c)| c.trim()).unwrap_or("");
             assert!(!comment.is_empty(), "{name}: no unit comment on `{line}`");
         }
@@ -276,9 +339,15 @@ fn msg_package_files_exist_and_list_every_message() {
         .collect();
     on_disk.sort();
     for file in &on_disk {
-        assert!(cmake.contains(&format!("\"msg/{file}\"")), "{file} missing from CMakeLists.txt");
+        assert!(
+            cmake.contains(&format!("\"msg/{file}\"")),
+            "{file} missing from CMakeLists.txt"
+        );
         let type_name = format!("evdp_msgs/msg/{}", file.trim_end_matches(".msg"));
-        assert!(schema::definition(&type_name).is_some(), "{type_name} is not embedded");
+        assert!(
+            schema::definition(&type_name).is_some(),
+            "{type_name} is not embedded"
+        );
     }
     assert_eq!(on_disk.len(), 4);
 }
