@@ -1,3 +1,4 @@
 //! The rig side: its signal set, the rig emulator (offline), and (later) SocketCAN and ROS 2 sources/sinks.
 #![forbid(unsafe_code)]
 pub mod emulator;
+pub mod runner;

@@ -1,0 +1,368 @@
+//! The runner: one loop shared by `replay`, `live` and the emulator's checks. Each incoming
+//! [`RigSample`] advances the twin to the sample's time with the measured boundary conditions
+//! (angle command, shaft speed, port pressures) and yields the twin's [`TwinPrediction`] and the
+//! [`Residual`] (measured minus predicted) with alarm flags (thresholds with hysteresis).
+//!
+//! Boundary conditions from a sample [assumption, documented]: the load valve's set pressure is
+//! the higher measured port pressure and the boost pressure the lower one; the ambient
+//! temperature is a runner option (default: the first sample's case temperature).
+
+use recordings::msgs::{Header, Residual, RigSample, TwinPrediction};
+use serde::{Deserialize, Serialize};
+use twin::model::{Evdp, Inputs, ModelError, Outputs, State};
+use twin::params::ModelParams;
+
+/// Errors of the runner.
+#[derive(Debug, thiserror::Error)]
+pub enum RunnerError {
+    #[error("sample at t = {t_s:.6} s (stamp {stamp_ns} ns): field `{field}` is {value}, but the twin needs it ({expected})")]
+    BadSample { field: &'static str, value: f64, t_s: f64, stamp_ns: u64, expected: &'static str },
+    #[error("sample stamp {stamp_ns} ns is {back_s:.6} s before the previous one; samples must be in time order")]
+    TimeWentBack { stamp_ns: u64, back_s: f64 },
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("internal: runner state not initialised")]
+    NotInitialised,
+}
+
+/// One alarm threshold with hysteresis: raised when |residual| > `raise` for `debounce`
+/// consecutive samples, cleared when it falls below `clear`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Threshold {
+    pub raise: f64,
+    pub clear: f64,
+}
+
+/// Residual alarm configuration (SI).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AlarmConfig {
+    /// Swash angle, rad (default 0.5 deg / 0.3 deg).
+    pub swash_angle: Threshold,
+    /// Flow at either port, m^3/s (default 2 / 1.5 L/min).
+    pub flow: Threshold,
+    /// Pressure at either port, Pa (0 = not checked: pressures are inputs in replay).
+    pub pressure: Threshold,
+    /// Servo current, A.
+    pub current: Threshold,
+    /// Case temperature, K.
+    pub temperature: Threshold,
+    /// Consecutive samples above `raise` before an alarm is raised.
+    pub debounce: u32,
+}
+
+impl Default for AlarmConfig {
+    fn default() -> Self {
+        AlarmConfig {
+            swash_angle: Threshold { raise: 0.5f64.to_radians(), clear: 0.3f64.to_radians() },
+            flow: Threshold { raise: 2.0 / 60_000.0, clear: 1.5 / 60_000.0 },
+            pressure: Threshold { raise: 0.0, clear: 0.0 },
+            current: Threshold { raise: 3.0, clear: 2.0 },
+            temperature: Threshold { raise: 5.0, clear: 3.0 },
+            debounce: 20,
+        }
+    }
+}
+
+/// Runner options.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunnerOptions {
+    pub alarms: AlarmConfig,
+    /// Ambient temperature, K (None: the first sample's case temperature).
+    pub ambient_k: Option<f64>,
+    /// Initial temperature of every node, K (None: the first sample's case temperature).
+    pub initial_temperature_k: Option<f64>,
+}
+
+impl Default for RunnerOptions {
+    fn default() -> Self {
+        RunnerOptions { alarms: AlarmConfig::default(), ambient_k: None, initial_temperature_k: None }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct AlarmState {
+    on: bool,
+    above: u32,
+}
+
+impl AlarmState {
+    fn update(&mut self, r: f64, th: Threshold, debounce: u32, count: &mut u32) -> bool {
+        if th.raise <= 0.0 || !r.is_finite() {
+            return self.on;
+        }
+        let a = r.abs();
+        if self.on {
+            if a < th.clear {
+                self.on = false;
+                self.above = 0;
+            }
+        } else if a > th.raise {
+            self.above += 1;
+            if self.above >= debounce.max(1) {
+                self.on = true;
+                *count += 1;
+            }
+        } else {
+            self.above = 0;
+        }
+        self.on
+    }
+}
+
+/// Counters of a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct RunnerStats {
+    pub samples: u64,
+    pub steps: u64,
+    pub alarms_raised: u32,
+}
+
+/// The twin beside the rig.
+pub struct Runner {
+    model: Evdp,
+    opts: RunnerOptions,
+    state: Option<State>,
+    t0_ns: u64,
+    last_ns: u64,
+    ambient_k: f64,
+    alarms: [AlarmState; 5],
+    stats: RunnerStats,
+    last: Outputs,
+    prev_inputs: Option<Inputs>,
+}
+
+impl Runner {
+    /// A runner on the twin built from `params`.
+    pub fn new(params: &ModelParams, opts: RunnerOptions) -> Result<Self, RunnerError> {
+        Ok(Runner {
+            model: Evdp::new(params)?,
+            opts,
+            state: None,
+            t0_ns: 0,
+            last_ns: 0,
+            ambient_k: 313.15,
+            alarms: [AlarmState::default(); 5],
+            stats: RunnerStats::default(),
+            last: Outputs::default(),
+            prev_inputs: None,
+        })
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> RunnerStats {
+        self.stats
+    }
+
+    /// The twin's current state (after the last sample).
+    pub fn state(&self) -> Option<&State> {
+        self.state.as_ref()
+    }
+
+    /// Step size of the twin, s.
+    pub fn dt(&self) -> f64 {
+        self.model.dt
+    }
+
+    fn inputs(&self, s: &RigSample, t_s: f64, stamp_ns: u64) -> Result<Inputs, RunnerError> {
+        let need = |field: &'static str, v: f64, expected: &'static str| {
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(RunnerError::BadSample { field, value: v, t_s, stamp_ns, expected })
+            }
+        };
+        let cmd = need("swash_angle_cmd", s.swash_angle_cmd, "the commanded angle drives the twin's controller")?;
+        let w = need("shaft_speed", s.shaft_speed, "the shaft speed drives the pump")?;
+        let pa = need("pressure_a", s.pressure_a, "port pressures set the load")?;
+        let pb = need("pressure_b", s.pressure_b, "port pressures set the load")?;
+        Ok(Inputs {
+            angle_cmd_rad: cmd,
+            shaft_speed_rad_s: w,
+            load_pressure_pa: pa.max(pb),
+            boost_pressure_pa: pa.min(pb),
+            ambient_k: self.ambient_k,
+            hold_temperatures: false,
+        })
+    }
+
+    /// Feed one sample; returns the prediction at the sample's time and the residual.
+    pub fn on_sample(&mut self, s: &RigSample) -> Result<(TwinPrediction, Residual), RunnerError> {
+        let stamp_ns = s.header.stamp.to_nanos();
+        if self.state.is_none() {
+            self.t0_ns = stamp_ns;
+            self.last_ns = stamp_ns;
+            let t_case = if s.case_temperature.is_finite() { s.case_temperature } else { 313.15 };
+            self.ambient_k = self.opts.ambient_k.unwrap_or(t_case);
+            let inp = self.inputs(s, 0.0, stamp_ns)?;
+            let st = self.model.initial_state(&inp, self.opts.initial_temperature_k.unwrap_or(t_case));
+            self.state = Some(st);
+        }
+        if stamp_ns < self.last_ns {
+            return Err(RunnerError::TimeWentBack { stamp_ns, back_s: (self.last_ns - stamp_ns) as f64 * 1e-9 });
+        }
+        self.last_ns = stamp_ns;
+        let t_s = (stamp_ns - self.t0_ns) as f64 * 1e-9;
+        let inp = self.inputs(s, t_s, stamp_ns)?;
+        let dt = self.model.dt;
+        let Some(st) = self.state.as_mut() else { return Err(RunnerError::NotInitialised) };
+        // advance until the twin's time reaches the sample's: the previous sample's inputs hold
+        // over the first half of the interval and this sample's over the second (centred
+        // zero-order hold, so a command change between samples is neither early nor late on
+        // average)
+        let target = (t_s / dt).round() as u64;
+        let start = st.step;
+        let mid = start + (target.saturating_sub(start)) / 2;
+        let prev = self.prev_inputs.unwrap_or(inp);
+        while st.step < target {
+            let u = if st.step < mid { &prev } else { &inp };
+            self.last = self.model.step(u, st)?;
+            self.stats.steps += 1;
+        }
+        self.prev_inputs = Some(inp);
+        self.stats.samples += 1;
+        let o = self.last;
+        let header = Header { stamp: s.header.stamp, frame_id: "evdp_twin".into() };
+        let pin = o.power_shaft_w + o.power_electric_w;
+        let pred = TwinPrediction {
+            header: header.clone(),
+            swash_angle_cmd: s.swash_angle_cmd,
+            swash_angle: o.angle_rad,
+            shaft_speed: o.shaft_speed_rad_s,
+            shaft_torque: o.shaft_torque_nm,
+            pressure_a: o.p_a_pa,
+            pressure_b: o.p_b_pa,
+            flow_a: o.flow_a_m3_s,
+            flow_b: o.flow_b_m3_s,
+            servo_current: o.current_a,
+            servo_speed: o.motor_speed_rad_s,
+            case_temperature: o.t_fluid_k[2],
+            servo_voltage: o.voltage_v,
+            pressure_drain: o.p_drain_pa,
+            pressure_transmission: o.p_transmission_pa,
+            pressure_motor_volume: o.p_motor_volume_pa,
+            flow_ideal: o.flow_ideal_m3_s,
+            flow_leak: o.flow_leak_m3_s,
+            temperature_port_a: o.t_fluid_k[0],
+            temperature_port_b: o.t_fluid_k[1],
+            temperature_drain: o.t_fluid_k[2],
+            temperature_transmission: o.t_fluid_k[3],
+            temperature_motor_volume: o.t_fluid_k[4],
+            temperature_heat_sink: o.t_fluid_k[5],
+            temperature_winding: o.t_solid_k[0],
+            temperature_motor_shell: o.t_solid_k[1],
+            temperature_pump_housing: o.t_solid_k[2],
+            power_shaft: o.power_shaft_w,
+            power_electric: o.power_electric_w,
+            power_hydraulic: o.power_hydraulic_w,
+            loss_copper: o.loss_copper_w,
+            loss_rotor: o.loss_rotor_w,
+            loss_volumetric: o.loss_volumetric_w,
+            loss_mechanical: o.loss_mechanical_w,
+            loss_gear: o.loss_gear_w,
+            loss_screw: o.loss_screw_w,
+            loss_swash: o.loss_swash_w,
+            efficiency_total: if pin.abs() > 1e-9 { o.power_hydraulic_w / pin } else { f64::NAN },
+            screw_force: o.screw_force_n,
+            load_moment: o.load_moment_nm,
+        };
+        let mut res = Residual {
+            header,
+            swash_angle: s.swash_angle - pred.swash_angle,
+            flow_a: s.flow_a - pred.flow_a,
+            flow_b: s.flow_b - pred.flow_b,
+            pressure_a: s.pressure_a - pred.pressure_a,
+            pressure_b: s.pressure_b - pred.pressure_b,
+            shaft_torque: s.shaft_torque - pred.shaft_torque,
+            servo_current: s.servo_current - pred.servo_current,
+            case_temperature: s.case_temperature - pred.case_temperature,
+            ..Default::default()
+        };
+        let a = self.opts.alarms;
+        let c = &mut self.stats.alarms_raised;
+        res.alarm_swash_angle = self.alarms[0].update(res.swash_angle, a.swash_angle, a.debounce, c);
+        let worst_flow = if res.flow_a.abs() >= res.flow_b.abs() || !res.flow_b.is_finite() { res.flow_a } else { res.flow_b };
+        res.alarm_flow = self.alarms[1].update(worst_flow, a.flow, a.debounce, c);
+        let worst_p = if res.pressure_a.abs() >= res.pressure_b.abs() { res.pressure_a } else { res.pressure_b };
+        res.alarm_pressure = self.alarms[2].update(worst_p, a.pressure, a.debounce, c);
+        res.alarm_current = self.alarms[3].update(res.servo_current, a.current, a.debounce, c);
+        res.alarm_temperature = self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
+        res.alarm_count = *c;
+        Ok((pred, res))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::emulator::{protocol_duties, Emulator, SensorModels, Truth, DEFAULT_EPOCH_NS};
+    use twin::params::{estimate, Config};
+
+    #[test]
+    fn nominal_truth_gives_residuals_at_the_noise_level() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let truth = Truth::nominal().apply(&p, "t").expect("t");
+        let sensors = SensorModels::default();
+        let mut em = Emulator::new(&truth, protocol_duties("flow-angle").expect("d"), sensors, DEFAULT_EPOCH_NS).expect("em");
+        let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+        let (mut n, mut sa, mut sf) = (0.0, 0.0, 0.0);
+        let (mut last_cmd, mut since) = (f64::NAN, 0u32);
+        while let Some(e) = em.next_sample().expect("s") {
+            let (_, res) = r.on_sample(&e.sample).expect("runner");
+            // steady state: 0.4 s after the last set-point change (transients differ by the
+            // rig's 1 ms sampling of the command, not by the model)
+            since = if e.sample.swash_angle_cmd == last_cmd { since + 1 } else { 0 };
+            last_cmd = e.sample.swash_angle_cmd;
+            if since > 400 {
+                n += 1.0;
+                sa += res.swash_angle * res.swash_angle;
+                sf += res.flow_a * res.flow_a;
+            }
+        }
+        assert!(n > 5000.0);
+        let (rms_a, rms_f) = ((sa / n).sqrt(), (sf / n).sqrt());
+        // noise: angle 0.005 deg + quantisation; flow 0.05 L/min (the pressure noise fed back as
+        // load adds a little flow through the leakage and compressibility)
+        assert!(rms_a < 2.5 * sensors.swash_angle.noise_sd, "angle residual rms {} deg", rms_a.to_degrees());
+        assert!(rms_f < 3.0 * sensors.flow.noise_sd, "flow residual rms {} L/min", rms_f * 60_000.0);
+        assert_eq!(r.stats().alarms_raised, 0);
+    }
+
+    #[test]
+    fn perturbed_truth_raises_the_flow_residual() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let truth = Truth::default().apply(&p, "t").expect("t");
+        let mut em = Emulator::new(&truth, protocol_duties("flow-pressure").expect("d"), SensorModels::default(), 0).expect("em");
+        let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+        let mut worst: f64 = 0.0;
+        while let Some(e) = em.next_sample().expect("s") {
+            let (_, res) = r.on_sample(&e.sample).expect("runner");
+            worst = worst.max(res.flow_a.abs());
+        }
+        // +30 % leakage at 21 MPa: about 0.3 x 5 % of full flow = 0.75 L/min at least
+        assert!(worst * 60_000.0 > 0.5, "worst flow residual {} L/min", worst * 60_000.0);
+    }
+
+    #[test]
+    fn nan_required_field_is_a_named_error() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+        let s = RigSample { swash_angle_cmd: 0.1, shaft_speed: 733.0, pressure_a: f64::NAN, pressure_b: 0.5e6, case_temperature: 313.0, ..Default::default() };
+        let e = r.on_sample(&s).expect_err("nan").to_string();
+        assert!(e.contains("pressure_a") && e.contains("NaN"), "{e}");
+    }
+
+    #[test]
+    fn alarm_hysteresis() {
+        let mut a = AlarmState::default();
+        let th = Threshold { raise: 1.0, clear: 0.5 };
+        let mut c = 0;
+        assert!(!a.update(2.0, th, 2, &mut c));
+        assert!(a.update(2.0, th, 2, &mut c));
+        assert!(a.update(0.8, th, 2, &mut c), "stays on between clear and raise");
+        assert!(!a.update(0.4, th, 2, &mut c));
+        assert_eq!(c, 1);
+    }
+}
