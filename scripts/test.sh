@@ -5,21 +5,21 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# --- system packages (only what is missing; needs root or sudo) -------------------------
-need_pkgs=()
-python3 -c 'import venv, ensurepip' 2>/dev/null || need_pkgs+=(python3-venv python3-pip)
-if [ ${#need_pkgs[@]} -gt 0 ]; then
-  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need_pkgs[@]}"
-fi
-
-# --- Python reference tools (independent oracles for the tests) ---------------------------
+# --- what the tests need: every scripts/deps/*.sh, in name order -------------------------
+# (each installs one group of tools; apt_install installs Debian packages only if missing)
+apt_install() {
+  local missing=()
+  for p in "$@"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+  [ ${#missing[@]} -eq 0 ] && return 0
+  local sudo=""; [ "$(id -u)" -ne 0 ] && sudo="sudo"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+}
+export -f apt_install
+for dep in scripts/deps/*.sh; do
+  bash "$dep"
+done
 VENV=.venv
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-fi
-"$VENV/bin/python" -m pip install -q --disable-pip-version-check -r scripts/requirements-test.txt
 
 export EVDP_PYTHON="$PWD/$VENV/bin/python"
 export EVDP_REQUIRE_PYTHON=1   # a missing oracle is a failure here, not a skip

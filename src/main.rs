@@ -3,6 +3,8 @@
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
 //! the expected unit or range), 1 runtime failure.
 
+mod cli_live;
+mod cli_rig;
 mod cli_sim;
 mod cli_study;
 mod seed_table;
@@ -107,6 +109,16 @@ enum Cmd {
     /// Design studies: gear-ratio sensitivity with motor re-sizing (seed Table 4) and Kt/J
     /// uncertainty corners or Monte Carlo (seed Table 5).
     Study(cli_study::StudyArgs),
+    /// The virtual prototype rig (emulator).
+    Rig {
+        #[command(subcommand)]
+        cmd: RigCmd,
+    },
+    /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
+    /// residuals and diagnostics.
+    Replay(cli_rig::ReplayArgs),
+    /// The twin beside a running rig in real time (SocketCAN or ROS 2).
+    Live(cli_live::LiveArgs),
     /// List the built-in duty cycles, or print one as TOML (a template for your own).
     Duty {
         /// Name of a built-in duty to print as TOML.
@@ -136,6 +148,13 @@ enum Cmd {
     },
 }
 
+#[derive(Subcommand)]
+enum RigCmd {
+    /// Run a test protocol on a virtual rig whose "true" plant differs from the generated
+    /// parameters, with sensor noise, quantisation, latency and dropouts (synthetic data).
+    Emulate(cli_rig::EmulateArgs),
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 enum Residue {
     HalfCycles,
@@ -159,6 +178,9 @@ fn run(cli: Cli) -> CliResult<()> {
         Cmd::Params { model, format } => cmd_params(&model, format),
         Cmd::Simulate(a) => cli_sim::cmd_simulate(&a),
         Cmd::Study(a) => cli_study::cmd_study(&a),
+        Cmd::Rig { cmd: RigCmd::Emulate(a) } => cli_rig::cmd_emulate(&a),
+        Cmd::Replay(a) => cli_rig::cmd_replay(&a),
+        Cmd::Live(a) => cli_live::cmd_live(&a),
         Cmd::Duty { name } => cmd_duty(name.as_deref()),
         Cmd::Rainflow { input, column, residue } => cmd_rainflow(&input, column.as_deref(), residue),
         Cmd::SeedTable { reference_duration, json } => seed_table::cmd_seed_table(reference_duration, json.as_deref()),

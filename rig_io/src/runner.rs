@@ -192,7 +192,9 @@ impl Runner {
     pub fn on_sample(&mut self, s: &RigSample) -> Result<(TwinPrediction, Residual), RunnerError> {
         let stamp_ns = s.header.stamp.to_nanos();
         if self.state.is_none() {
-            self.t0_ns = stamp_ns;
+            // the twin starts one step before the first sample, so every sample (the first
+            // included) is answered by a stepped state
+            self.t0_ns = stamp_ns.saturating_sub((self.model.dt * 1e9).round() as u64);
             self.last_ns = stamp_ns;
             let t_case = if s.case_temperature.is_finite() { s.case_temperature } else { 313.15 };
             self.ambient_k = self.opts.ambient_k.unwrap_or(t_case);

@@ -1,0 +1,396 @@
+//! `evdp rig emulate` (offline bus `none`), `evdp replay`, and the recording helpers shared by
+//! `simulate --out`, `live` and `replay`.
+
+use crate::{bad_input, CliResult, Failure, ModelSource};
+use anyhow::{anyhow, Context};
+use clap::Args;
+use recordings::msgs::{topics, Diagnostics, Header, RigSample};
+use recordings::reader::{inspect, ReadOptions, Reader};
+use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
+use rig_io::emulator::{protocol_duties, Emulator, Truth, DEFAULT_EPOCH_NS, PROTOCOLS};
+use rig_io::runner::{Runner, RunnerOptions};
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use twin::params::{self, Config, ModelParams};
+
+/// Everything a recording needs to describe the model it was made with.
+pub struct RunInfo {
+    pub params_toml: String,
+    pub metadata: EvdpMetadata,
+}
+
+/// Hash of a parameter set (SHA-256 of its TOML text, hex).
+pub fn params_hash(params_toml: &str) -> String {
+    let d = Sha256::digest(params_toml.as_bytes());
+    d.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Metadata and `params.toml` of a run.
+pub fn run_info(cfg: &Config, mp: &ModelParams, synthetic: bool, extra: &[(&str, String)]) -> CliResult<RunInfo> {
+    let params_toml = params::config_toml(cfg, mp);
+    let metadata = EvdpMetadata {
+        program_version: format!("evdp {}", env!("CARGO_PKG_VERSION")),
+        parameter_hash: params_hash(&params_toml),
+        step_size_s: mp.get("numerics.step_s").map_err(bad_input)?,
+        integrator: twin::sim::INTEGRATOR.to_string(),
+        synthetic,
+        extra: extra.iter().map(|(k, v)| (k.to_string(), v.clone())).collect(),
+    };
+    Ok(RunInfo { params_toml, metadata })
+}
+
+/// Recorder options: deterministic output (no wall-clock chunking) when `deterministic`.
+pub fn recorder_options(deterministic: bool) -> RecorderOptions {
+    let mut o = RecorderOptions::default();
+    if deterministic {
+        o.flush_wall_interval = None;
+    }
+    o
+}
+
+/// Create a recording with `params.toml` attached.
+pub fn open_recorder(path: &Path, info: &RunInfo, deterministic: bool) -> CliResult<Recorder<BufWriter<std::fs::File>>> {
+    let mut rec = Recorder::create(path, &info.metadata, recorder_options(deterministic)).map_err(bad_input)?;
+    rec.attach("params.toml", "application/toml", info.params_toml.as_bytes()).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+    Ok(rec)
+}
+
+/// Finish a recording, reporting its summary on stderr.
+pub fn finish_recorder<W: Write + Seek>(rec: Recorder<W>, path: &Path, quiet: bool) -> CliResult<()> {
+    let file = rec.file().to_string();
+    let s = rec.finish().with_context(|| format!("finishing {file}"))?;
+    if !quiet {
+        eprintln!("wrote {} ({} messages)", path.display(), s_messages(&s));
+    }
+    Ok(())
+}
+
+fn s_messages(s: &recordings::writer::RecordingSummary) -> String {
+    format!("{:?}", s.messages)
+}
+
+// ------------------------------------------------------------------------------ rig emulate
+
+#[derive(Args, Debug)]
+pub struct EmulateArgs {
+    #[command(flatten)]
+    pub model: ModelSource,
+    /// Bus to drive: `none` (offline, as fast as possible), `can:IFACE`, `ros2[:DOMAIN_ID]`.
+    #[arg(long, default_value = "none")]
+    pub bus: String,
+    /// Test protocol (seed Step 4.2): flow-angle, flow-pressure, frequency-sweep, or all.
+    #[arg(long, default_value = "all")]
+    pub protocol: String,
+    /// TOML describing the "true" plant (`[scale]`, `[set]`, `[sensors]`); default: leakage
+    /// +30 %, friction -20 %, Kt -10 %, rotor inertia +25 %, typical rig sensors. Use
+    /// `--truth nominal` for a plant equal to the generated parameters.
+    #[arg(long)]
+    pub truth: Option<String>,
+    /// Record the emulated rig's samples to this MCAP file.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Override the sensor noise seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Stop after this much emulated time, s.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Epoch of the emulated clock, ns since 1970 (default 2026-01-01T00:00:00Z, so files are
+    /// reproducible).
+    #[arg(long)]
+    pub epoch_ns: Option<u64>,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Load the truth for `emulate`.
+pub fn load_truth(arg: Option<&str>) -> CliResult<(Truth, String)> {
+    match arg {
+        None => Ok((Truth::default(), "default".into())),
+        Some("nominal") => Ok((Truth::nominal(), "nominal".into())),
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read truth file {path}")).map_err(bad_input)?;
+            Ok((Truth::from_toml_str(&text, path).map_err(bad_input)?, path.to_string()))
+        }
+    }
+}
+
+pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
+    if a.bus != "none" {
+        return crate::cli_live::emulate_on_bus(a);
+    }
+    let (cfg, mp) = a.model.params()?;
+    let (mut truth, truth_origin) = load_truth(a.truth.as_deref())?;
+    if let Some(s) = a.seed {
+        truth.sensors.seed = s;
+    }
+    let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
+    let duties = protocol_duties(&a.protocol).map_err(bad_input)?;
+    let mut em = Emulator::new(&truth_params, duties, truth.sensors, a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS)).map_err(bad_input)?;
+    let total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
+        }
+    }
+    let info = run_info(
+        &cfg,
+        &mp,
+        true,
+        &[
+            ("source", "evdp rig emulate (synthetic data, not a real rig)".into()),
+            ("protocol", a.protocol.clone()),
+            ("truth", truth.description.clone()),
+            ("bus", "none".into()),
+        ],
+    )?;
+    let mut rec = match &a.record {
+        Some(p) => {
+            let mut r = open_recorder(p, &info, true)?;
+            r.attach("truth.toml", "application/toml", truth.to_toml_string().as_bytes()).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+            Some(r)
+        }
+        None => None,
+    };
+    let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {}", a.protocol));
+    let mut n = 0u64;
+    while let Some(e) = em.next_sample().map_err(|e| Failure::from(anyhow::Error::from(e)))? {
+        if em.time_s() > total + 1e-9 {
+            break;
+        }
+        if let Some(r) = rec.as_mut() {
+            r.write(topics::RIG_SAMPLE, e.log_time_ns, e.sample.header.stamp.to_nanos(), &e.sample)
+                .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+        }
+        n += 1;
+        if n % 1000 == 0 {
+            pb.set_position((em.time_s() * 1000.0) as u64);
+        }
+    }
+    pb.finish_and_clear();
+    let (produced, dropped) = em.counts();
+    if !a.quiet {
+        eprintln!("emulated {:.1} s of `{}`: {produced} samples ({dropped} dropped) [synthetic]", em.time_s().min(total), a.protocol);
+    }
+    if let (Some(r), Some(p)) = (rec, &a.record) {
+        finish_recorder(r, p, a.quiet)?;
+    }
+    let _ = PROTOCOLS;
+    Ok(())
+}
+
+// ------------------------------------------------------------------------------ replay
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// Recording with RigSample messages on /evdp/rig/sample.
+    pub input: PathBuf,
+    /// Model: default from the recording's `params.toml` attachment; these override it.
+    #[command(flatten)]
+    pub model: ModelSource,
+    /// Replay speed: a factor of real time (1 = real time) or `max` (as fast as possible).
+    #[arg(long, default_value = "max")]
+    pub speed: String,
+    /// Write the rig samples, the twin's predictions, residuals and diagnostics here.
+    #[arg(long)]
+    pub record: Option<PathBuf>,
+    /// Topic of the rig samples.
+    #[arg(long, default_value = topics::RIG_SAMPLE)]
+    pub topic: String,
+    /// Write the replay's summary (sample count, residual RMS and max per signal) as JSON.
+    #[arg(long)]
+    pub summary: Option<PathBuf>,
+    /// Include wall-clock step timing in the diagnostics channel (output is then not
+    /// byte-reproducible).
+    #[arg(long)]
+    pub timing: bool,
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// The model of a recording: `--preset`/`--config` when given, else its `params.toml`.
+pub fn model_of_recording(input: &Path, model: &ModelSource) -> CliResult<(Config, ModelParams, bool)> {
+    let info = inspect(input, ReadOptions::default()).map_err(bad_input)?;
+    let synthetic = info
+        .metadata
+        .iter()
+        .find(|m| m.name == "evdp")
+        .and_then(|m| m.entries.get("synthetic"))
+        .is_some_and(|v| v == "true");
+    if model.preset.is_some() || model.config.is_some() {
+        let (c, p) = model.params()?;
+        return Ok((c, p, synthetic));
+    }
+    let att = info.attachments.iter().find(|a| a.name == "params.toml").ok_or_else(|| {
+        bad_input(anyhow!(
+            "{}: no params.toml attachment (a recording made by another tool): give --preset or --config",
+            input.display()
+        ))
+    })?;
+    let text = String::from_utf8(att.data.clone()).map_err(|_| bad_input(anyhow!("{}: params.toml attachment is not UTF-8", input.display())))?;
+    let cfg = Config::from_toml_str(&text, &format!("{} (params.toml attachment)", input.display())).map_err(bad_input)?;
+    let mp = params::estimate(&cfg).map_err(bad_input)?;
+    Ok((cfg, mp, synthetic))
+}
+
+/// Per-signal residual statistics of a replay.
+#[derive(Debug, Default, Clone, serde::Serialize)]
+pub struct ResidualStats {
+    pub samples: u64,
+    pub rms: BTreeMap<String, f64>,
+    pub max_abs: BTreeMap<String, f64>,
+    pub alarms_raised: u32,
+}
+
+/// Replay `input` through a runner on `mp`, calling `sink` for every (sample, prediction,
+/// residual). Shared by `replay`, `calibrate` and `report`.
+pub fn replay_through(
+    input: &Path,
+    topic: &str,
+    mp: &ModelParams,
+    opts: RunnerOptions,
+    speed: Option<f64>,
+    quiet: bool,
+    sink: &mut dyn FnMut(&recordings::reader::RecordedMessage, &RigSample, &recordings::msgs::TwinPrediction, &recordings::msgs::Residual) -> CliResult<()>,
+) -> CliResult<ResidualStats> {
+    let reader = Reader::open(input, ReadOptions::default().topics([topic.to_string()])).map_err(bad_input)?;
+    let size = std::fs::metadata(input).map(|m| m.len()).unwrap_or(1);
+    let mut runner = Runner::new(mp, opts).map_err(bad_input)?;
+    let pb = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(size) };
+    pb.set_style(indicatif::ProgressStyle::with_template("replay [{bar:40}] {percent:>3}% {bytes}/{total_bytes}, eta {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let mut stats = ResidualStats::default();
+    let mut sums = [0.0f64; 8];
+    let mut maxs = [0.0f64; 8];
+    let mut counts = [0u64; 8];
+    let wall0 = Instant::now();
+    let mut first_log: Option<u64> = None;
+    let mut reader = reader;
+    let mut idx = 0u64;
+    while let Some(item) = reader.next_message() {
+        let m = item.map_err(bad_input)?;
+        let s: RigSample = m.decode().map_err(bad_input)?;
+        let (pred, res) = runner.on_sample(&s).map_err(|e| bad_input(anyhow!("{}: channel {}, message {} (log time {} ns): {e}", input.display(), m.topic, idx, m.log_time)))?;
+        if let Some(x) = speed {
+            let t0 = *first_log.get_or_insert(m.log_time);
+            let due = Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
+            let el = wall0.elapsed();
+            if due > el {
+                std::thread::sleep(due - el);
+            }
+        }
+        let vals = [res.swash_angle, res.flow_a, res.flow_b, res.pressure_a, res.pressure_b, res.shaft_torque, res.servo_current, res.case_temperature];
+        for (i, v) in vals.iter().enumerate() {
+            if v.is_finite() {
+                sums[i] += v * v;
+                maxs[i] = maxs[i].max(v.abs());
+                counts[i] += 1;
+            }
+        }
+        sink(&m, &s, &pred, &res)?;
+        idx += 1;
+        if idx % 2000 == 0 {
+            pb.set_position(reader.bytes_read());
+        }
+    }
+    pb.finish_and_clear();
+    if idx == 0 {
+        let chans: Vec<String> = Reader::open(input, ReadOptions::default()).map(|r| r.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect()).unwrap_or_default();
+        return Err(bad_input(anyhow!(
+            "{}: no RigSample messages on {topic}{}",
+            input.display(),
+            if chans.is_empty() { String::new() } else { format!(" (channels: {})", chans.join(", ")) }
+        )));
+    }
+    if reader.is_damaged() && !quiet {
+        eprintln!("warning: {}: {:?}; replayed every complete message before the damage", input.display(), reader.status());
+    }
+    let names = ["swash_angle_rad", "flow_a_m3_s", "flow_b_m3_s", "pressure_a_pa", "pressure_b_pa", "shaft_torque_nm", "servo_current_a", "case_temperature_k"];
+    for (i, n) in names.iter().enumerate() {
+        if counts[i] > 0 {
+            stats.rms.insert(n.to_string(), (sums[i] / counts[i] as f64).sqrt());
+            stats.max_abs.insert(n.to_string(), maxs[i]);
+        }
+    }
+    stats.samples = idx;
+    stats.alarms_raised = runner.stats().alarms_raised;
+    Ok(stats)
+}
+
+pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
+    let speed = match a.speed.as_str() {
+        "max" => None,
+        s => match s.parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Some(x),
+            _ => return Err(bad_input(anyhow!("--speed {s}: expected a positive factor of real time (e.g. 1, 10) or `max`"))),
+        },
+    };
+    let (cfg, mp, synthetic) = model_of_recording(&a.input, &a.model)?;
+    let input_name = a.input.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let info = run_info(&cfg, &mp, synthetic, &[("source", format!("evdp replay of {input_name}")), ("replay_input", input_name.clone())])?;
+    let mut rec = match &a.record {
+        Some(p) => Some(open_recorder(p, &info, !a.timing)?),
+        None => None,
+    };
+    let mut last_diag_ns: Option<u64> = None;
+    let mut n = 0u64;
+    let mut step_wall = Duration::ZERO;
+    let mut step_max = Duration::ZERO;
+    let mut t_prev = Instant::now();
+    let timing = a.timing;
+    let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
+    let mut sink = |m: &recordings::reader::RecordedMessage, _s: &RigSample, pred: &recordings::msgs::TwinPrediction, res: &recordings::msgs::Residual| -> CliResult<()> {
+        n += 1;
+        if timing {
+            let now = Instant::now();
+            let d = now - t_prev;
+            t_prev = now;
+            step_wall += d;
+            step_max = step_max.max(d);
+        }
+        if let Some(r) = rec.as_mut() {
+            let stamp = pred.header.stamp.to_nanos();
+            let w = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
+            r.write_serialized(&m.topic, "evdp_msgs/msg/RigSample", &rig_schema, m.log_time, m.publish_time, &m.data).map_err(w)?;
+            r.write(topics::TWIN_PREDICTION, m.log_time, stamp, pred).map_err(w)?;
+            r.write(topics::TWIN_RESIDUAL, m.log_time, stamp, res).map_err(w)?;
+            if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
+                last_diag_ns = Some(m.log_time);
+                let d = Diagnostics {
+                    header: Header { stamp: pred.header.stamp, frame_id: "evdp_twin".into() },
+                    steps: n,
+                    step_time_mean_s: if timing { step_wall.as_secs_f64() / n as f64 } else { f64::NAN },
+                    step_time_max_s: if timing { step_max.as_secs_f64() } else { f64::NAN },
+                    step_time_p99_s: f64::NAN,
+                    overruns: 0,
+                    samples_received: n,
+                    samples_dropped: 0,
+                    unknown_frames: 0,
+                    error_frames: 0,
+                    real_time_factor: f64::NAN,
+                    status: "replay".into(),
+                };
+                r.write(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d).map_err(w)?;
+            }
+        }
+        Ok(())
+    };
+    let t0 = Instant::now();
+    let stats = replay_through(&a.input, &a.topic, &mp, RunnerOptions::default(), speed, a.quiet, &mut sink)?;
+    let wall = t0.elapsed().as_secs_f64();
+    if let (Some(r), Some(p)) = (rec, &a.record) {
+        finish_recorder(r, p, a.quiet)?;
+    }
+    let json = serde_json::to_string_pretty(&stats).context("summary")?;
+    match &a.summary {
+        Some(p) => std::fs::write(p, json + "\n").with_context(|| format!("cannot write {}", p.display()))?,
+        None if a.quiet => {}
+        None => eprintln!("{json}"),
+    }
+    if !a.quiet {
+        eprintln!("replayed {} samples in {wall:.2} s ({:.0} samples/s)", stats.samples, stats.samples as f64 / wall.max(1e-9));
+    }
+    Ok(())
+}
