@@ -95,6 +95,9 @@ pub struct EmulateArgs {
     /// Override the sensor noise seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Override the rig's sampling rate, Hz (default 1000, or the truth file's).
+    #[arg(long)]
+    pub rate_hz: Option<f64>,
     /// Stop after this much emulated time, s.
     #[arg(long)]
     pub duration: Option<f64>,
@@ -126,6 +129,12 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     let (mut truth, truth_origin) = load_truth(a.truth.as_deref())?;
     if let Some(s) = a.seed {
         truth.sensors.seed = s;
+    }
+    if let Some(r) = a.rate_hz {
+        if !(r.is_finite() && r > 0.0 && r <= 20_000.0) {
+            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 20000 Hz (the twin steps at 20 kHz)")));
+        }
+        truth.sensors.rate_hz = r;
     }
     let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
     let duties = protocol_duties(&a.protocol).map_err(bad_input)?;
