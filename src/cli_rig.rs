@@ -84,6 +84,9 @@ pub struct EmulateArgs {
     /// Test protocol (seed Step 4.2): flow-angle, flow-pressure, frequency-sweep, or all.
     #[arg(long, default_value = "all")]
     pub protocol: String,
+    /// Run this duty cycle (built-in name or TOML file) instead of a protocol.
+    #[arg(long)]
+    pub duty: Option<String>,
     /// TOML describing the "true" plant (`[scale]`, `[set]`, `[sensors]`); default: leakage
     /// +30 %, friction -20 %, Kt -10 %, rotor inertia +25 %, typical rig sensors. Use
     /// `--truth nominal` for a plant equal to the generated parameters.
@@ -137,7 +140,11 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         truth.sensors.rate_hz = r;
     }
     let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
-    let duties = protocol_duties(&a.protocol).map_err(bad_input)?;
+    let duties = match &a.duty {
+        Some(d) => vec![crate::cli_sim::load_duty(d)?],
+        None => protocol_duties(&a.protocol).map_err(bad_input)?,
+    };
+    let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
     let mut em = Emulator::new(&truth_params, duties, truth.sensors, a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS)).map_err(bad_input)?;
     let total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
     if let Some(d) = a.duration {
@@ -151,7 +158,7 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         true,
         &[
             ("source", "evdp rig emulate (synthetic data, not a real rig)".into()),
-            ("protocol", a.protocol.clone()),
+            ("protocol", what.clone()),
             ("truth", truth.description.clone()),
             ("bus", "none".into()),
         ],
@@ -164,7 +171,7 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
         None => None,
     };
-    let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {}", a.protocol));
+    let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {what}"));
     let mut n = 0u64;
     while let Some(e) = em.next_sample().map_err(|e| Failure::from(anyhow::Error::from(e)))? {
         if em.time_s() > total + 1e-9 {
@@ -182,7 +189,7 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     pb.finish_and_clear();
     let (produced, dropped) = em.counts();
     if !a.quiet {
-        eprintln!("emulated {:.1} s of `{}`: {produced} samples ({dropped} dropped) [synthetic]", em.time_s().min(total), a.protocol);
+        eprintln!("emulated {:.1} s of `{what}`: {produced} samples ({dropped} dropped) [synthetic]", em.time_s().min(total));
     }
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;
@@ -306,7 +313,12 @@ pub fn replay_through(
     }
     pb.finish_and_clear();
     if idx == 0 {
-        let chans: Vec<String> = Reader::open(input, ReadOptions::default()).map(|r| r.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect()).unwrap_or_default();
+        let chans: Vec<String> = Reader::open(input, ReadOptions::default())
+            .map(|mut r| {
+                let _ = r.read_to_end();
+                r.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect()
+            })
+            .unwrap_or_default();
         return Err(bad_input(anyhow!(
             "{}: no RigSample messages on {topic}{}",
             input.display(),

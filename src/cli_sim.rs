@@ -21,6 +21,13 @@ pub struct SimulateArgs {
     /// Write the summary JSON here (default: print it to standard output).
     #[arg(long)]
     pub summary: Option<PathBuf>,
+    /// Write an MCAP recording of every state, flow, loss and temperature
+    /// (/evdp/twin/prediction, evdp_msgs/msg/TwinPrediction) with params.toml attached.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Interval between MCAP messages, s (rounded to whole steps).
+    #[arg(long, default_value_t = 0.01)]
+    pub out_interval: f64,
     /// Write a CSV time series (states, flows, losses, efficiency, temperatures; SI units).
     #[arg(long)]
     pub csv: Option<PathBuf>,
@@ -92,6 +99,25 @@ pub fn run_duty(
     csv: Option<&std::path::Path>,
     quiet: bool,
 ) -> CliResult<Summary> {
+    run_duty_recorded(mp, duty, opts, csv, None, quiet)
+}
+
+/// Where `simulate --out` writes, and how often.
+pub struct McapOut<'a> {
+    pub path: &'a std::path::Path,
+    pub info: crate::cli_rig::RunInfo,
+    pub every: u64,
+}
+
+/// [`run_duty`] with an optional MCAP recording.
+pub fn run_duty_recorded(
+    mp: &ModelParams,
+    duty: &DutyCycle,
+    mut opts: RunOptions,
+    csv: Option<&std::path::Path>,
+    mcap: Option<McapOut<'_>>,
+    quiet: bool,
+) -> CliResult<Summary> {
     let model = Evdp::new(mp).map_err(bad_input)?;
     duty.validate_against(mp.get("pump.swash_angle_max_rad").map_err(|e| bad_input(e))?).map_err(bad_input)?;
     let total = opts.max_time_s.map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
@@ -110,11 +136,36 @@ pub fn run_duty(
         None => None,
     };
     let mut io_err: Option<std::io::Error> = None;
+    let csv_every = opts.record_every.max(1);
+    let (mut recorder, mcap_every, mcap_path) = match &mcap {
+        Some(m) => (Some(crate::cli_rig::open_recorder(m.path, &m.info, true)?), m.every.max(1), Some(m.path)),
+        None => (None, 1, None),
+    };
+    if recorder.is_some() || writer.is_some() {
+        let csv_n = if writer.is_some() { csv_every } else { u64::MAX };
+        let mcap_n = if recorder.is_some() { mcap_every } else { u64::MAX };
+        opts.record_every = gcd(csv_n.min(mcap_n), if csv_n == u64::MAX || mcap_n == u64::MAX { csv_n.min(mcap_n) } else { csv_n.max(mcap_n) });
+    }
+    let rec_every = opts.record_every.max(1);
+    let mut mcap_err: Option<recordings::Error> = None;
+    let epoch_ns = rig_io::emulator::DEFAULT_EPOCH_NS;
+    let mut k_rec: u64 = 0;
     let mut rec = |o: &Outputs| {
+        let k = k_rec * rec_every;
+        k_rec += 1;
         if let Some(w) = writer.as_mut() {
-            if io_err.is_none() {
+            if io_err.is_none() && k % csv_every == 0 {
                 if let Err(e) = writeln!(w, "{}", csv_row(o)) {
                     io_err = Some(e);
+                }
+            }
+        }
+        if let Some(r) = recorder.as_mut() {
+            if mcap_err.is_none() && k % mcap_every == 0 {
+                let t_ns = epoch_ns + (o.t_s * 1e9).round() as u64;
+                let pred = rig_io::runner::prediction_from(o, recordings::msgs::Header::new(t_ns, "evdp_twin"), o.angle_cmd_rad);
+                if let Err(e) = r.write(recordings::msgs::topics::TWIN_PREDICTION, t_ns, t_ns, &pred) {
+                    mcap_err = Some(e);
                 }
             }
         }
@@ -130,6 +181,12 @@ pub fn run_duty(
     pb.finish_and_clear();
     if let Some(e) = io_err {
         return Err(anyhow::Error::from(e).context("writing CSV").into());
+    }
+    if let Some(e) = mcap_err {
+        return Err(anyhow::Error::from(e).into());
+    }
+    if let (Some(r), Some(p)) = (recorder, mcap_path) {
+        crate::cli_rig::finish_recorder(r, p, quiet)?;
     }
     if let Some(mut w) = writer {
         w.flush().context("writing CSV")?;
@@ -156,8 +213,19 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
         life: true,
         max_time_s: a.duration,
     };
+    if !(a.out_interval.is_finite() && a.out_interval > 0.0) {
+        return Err(bad_input(anyhow::anyhow!("--out-interval {} s: must be > 0 s", a.out_interval)));
+    }
+    let mcap = match &a.out {
+        Some(p) => Some(McapOut {
+            path: p,
+            info: crate::cli_rig::run_info(&_cfg, &mp, false, &[("source", "evdp simulate (model output, no rig)".into()), ("duty_cycle", duty.name().to_string()), ("duty_label", duty.label().to_string())])?,
+            every: ((a.out_interval / dt).round() as u64).max(1),
+        }),
+        None => None,
+    };
     let t0 = std::time::Instant::now();
-    let summary = run_duty(&mp, &duty, opts, a.csv.as_deref(), a.quiet)?;
+    let summary = run_duty_recorded(&mp, &duty, opts, a.csv.as_deref(), mcap, a.quiet)?;
     let wall = t0.elapsed().as_secs_f64();
     let json = serde_json::to_string_pretty(&summary).context("serialising summary")?;
     match &a.summary {
@@ -235,4 +303,8 @@ pub fn spec_table(s: &Summary) -> String {
         ));
     }
     t
+}
+
+fn gcd(a: u64, b: u64) -> u64 {
+    if b == 0 { a } else { gcd(b, a % b) }
 }

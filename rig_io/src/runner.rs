@@ -227,10 +227,40 @@ impl Runner {
         self.stats.samples += 1;
         let o = self.last;
         let header = Header { stamp: s.header.stamp, frame_id: "evdp_twin".into() };
-        let pin = o.power_shaft_w + o.power_electric_w;
-        let pred = TwinPrediction {
-            header: header.clone(),
-            swash_angle_cmd: s.swash_angle_cmd,
+        let pred = prediction_from(&o, header.clone(), s.swash_angle_cmd);
+        let mut res = Residual {
+            header,
+            swash_angle: s.swash_angle - pred.swash_angle,
+            flow_a: s.flow_a - pred.flow_a,
+            flow_b: s.flow_b - pred.flow_b,
+            pressure_a: s.pressure_a - pred.pressure_a,
+            pressure_b: s.pressure_b - pred.pressure_b,
+            shaft_torque: s.shaft_torque - pred.shaft_torque,
+            servo_current: s.servo_current - pred.servo_current,
+            case_temperature: s.case_temperature - pred.case_temperature,
+            ..Default::default()
+        };
+        let a = self.opts.alarms;
+        let c = &mut self.stats.alarms_raised;
+        res.alarm_swash_angle = self.alarms[0].update(res.swash_angle, a.swash_angle, a.debounce, c);
+        let worst_flow = if res.flow_a.abs() >= res.flow_b.abs() || !res.flow_b.is_finite() { res.flow_a } else { res.flow_b };
+        res.alarm_flow = self.alarms[1].update(worst_flow, a.flow, a.debounce, c);
+        let worst_p = if res.pressure_a.abs() >= res.pressure_b.abs() { res.pressure_a } else { res.pressure_b };
+        res.alarm_pressure = self.alarms[2].update(worst_p, a.pressure, a.debounce, c);
+        res.alarm_current = self.alarms[3].update(res.servo_current, a.current, a.debounce, c);
+        res.alarm_temperature = self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
+        res.alarm_count = *c;
+        Ok((pred, res))
+    }
+}
+
+/// The twin's prediction message from one step's outputs (every state, flow, loss and
+/// temperature; SI).
+pub fn prediction_from(o: &Outputs, header: Header, angle_cmd_rad: f64) -> TwinPrediction {
+    let pin = o.power_shaft_w + o.power_electric_w;
+    TwinPrediction {
+            header,
+            swash_angle_cmd: angle_cmd_rad,
             swash_angle: o.angle_rad,
             shaft_speed: o.shaft_speed_rad_s,
             shaft_torque: o.shaft_torque_nm,
@@ -269,31 +299,7 @@ impl Runner {
             efficiency_total: if pin.abs() > 1e-9 { o.power_hydraulic_w / pin } else { f64::NAN },
             screw_force: o.screw_force_n,
             load_moment: o.load_moment_nm,
-        };
-        let mut res = Residual {
-            header,
-            swash_angle: s.swash_angle - pred.swash_angle,
-            flow_a: s.flow_a - pred.flow_a,
-            flow_b: s.flow_b - pred.flow_b,
-            pressure_a: s.pressure_a - pred.pressure_a,
-            pressure_b: s.pressure_b - pred.pressure_b,
-            shaft_torque: s.shaft_torque - pred.shaft_torque,
-            servo_current: s.servo_current - pred.servo_current,
-            case_temperature: s.case_temperature - pred.case_temperature,
-            ..Default::default()
-        };
-        let a = self.opts.alarms;
-        let c = &mut self.stats.alarms_raised;
-        res.alarm_swash_angle = self.alarms[0].update(res.swash_angle, a.swash_angle, a.debounce, c);
-        let worst_flow = if res.flow_a.abs() >= res.flow_b.abs() || !res.flow_b.is_finite() { res.flow_a } else { res.flow_b };
-        res.alarm_flow = self.alarms[1].update(worst_flow, a.flow, a.debounce, c);
-        let worst_p = if res.pressure_a.abs() >= res.pressure_b.abs() { res.pressure_a } else { res.pressure_b };
-        res.alarm_pressure = self.alarms[2].update(worst_p, a.pressure, a.debounce, c);
-        res.alarm_current = self.alarms[3].update(res.servo_current, a.current, a.debounce, c);
-        res.alarm_temperature = self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
-        res.alarm_count = *c;
-        Ok((pred, res))
-    }
+        }
 }
 
 #[cfg(test)]
