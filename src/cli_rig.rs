@@ -134,8 +134,8 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         truth.sensors.seed = s;
     }
     if let Some(r) = a.rate_hz {
-        if !(r.is_finite() && r > 0.0 && r <= 20_000.0) {
-            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 20000 Hz (the twin steps at 20 kHz)")));
+        if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
+            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 10000 Hz (the twin steps at 10 kHz)")));
         }
         truth.sensors.rate_hz = r;
     }
@@ -283,34 +283,60 @@ pub fn replay_through(
     let mut counts = [0u64; 8];
     let wall0 = Instant::now();
     let mut first_log: Option<u64> = None;
-    let mut reader = reader;
     let mut idx = 0u64;
-    while let Some(item) = reader.next_message() {
-        let m = item.map_err(bad_input)?;
-        let s: RigSample = m.decode().map_err(bad_input)?;
-        let (pred, res) = runner.on_sample(&s).map_err(|e| bad_input(anyhow!("{}: channel {}, message {} (log time {} ns): {e}", input.display(), m.topic, idx, m.log_time)))?;
-        if let Some(x) = speed {
-            let t0 = *first_log.get_or_insert(m.log_time);
-            let due = Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
-            let el = wall0.elapsed();
-            if due > el {
-                std::thread::sleep(due - el);
+    let bytes = std::sync::atomic::AtomicU64::new(0);
+    // reading and decoding run on a second thread (bounded queue: memory stays bounded), the
+    // runner and the sinks on this one; order is preserved, so the output is deterministic
+    type Item = recordings::Result<(recordings::reader::RecordedMessage, RigSample)>;
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Item>>(16);
+    let damaged = std::thread::scope(|scope| -> CliResult<Option<String>> {
+        let bytes = &bytes;
+        let handle = scope.spawn(move || {
+            let mut reader = reader;
+            let mut batch: Vec<Item> = Vec::with_capacity(256);
+            while let Some(item) = reader.next_message() {
+                let item = item.and_then(|m| m.decode::<RigSample>().map(|s| (m, s)));
+                let stop = item.is_err();
+                batch.push(item);
+                if batch.len() == 256 || stop {
+                    bytes.store(reader.bytes_read(), std::sync::atomic::Ordering::Relaxed);
+                    if tx.send(std::mem::replace(&mut batch, Vec::with_capacity(256))).is_err() || stop {
+                        break;
+                    }
+                }
+            }
+            if !batch.is_empty() {
+                let _ = tx.send(batch);
+            }
+            if reader.is_damaged() { Some(format!("{:?}", reader.status())) } else { None }
+        });
+        for item in rx.into_iter().flatten() {
+            let (m, s) = item.map_err(bad_input)?;
+            let (pred, res) = runner.on_sample(&s).map_err(|e| bad_input(anyhow!("{}: channel {}, message {} (log time {} ns): {e}", input.display(), m.topic, idx, m.log_time)))?;
+            if let Some(x) = speed {
+                let t0 = *first_log.get_or_insert(m.log_time);
+                let due = Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
+                let el = wall0.elapsed();
+                if due > el {
+                    std::thread::sleep(due - el);
+                }
+            }
+            let vals = [res.swash_angle, res.flow_a, res.flow_b, res.pressure_a, res.pressure_b, res.shaft_torque, res.servo_current, res.case_temperature];
+            for (i, v) in vals.iter().enumerate() {
+                if v.is_finite() {
+                    sums[i] += v * v;
+                    maxs[i] = maxs[i].max(v.abs());
+                    counts[i] += 1;
+                }
+            }
+            sink(&m, &s, &pred, &res)?;
+            idx += 1;
+            if idx % 2000 == 0 {
+                pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
             }
         }
-        let vals = [res.swash_angle, res.flow_a, res.flow_b, res.pressure_a, res.pressure_b, res.shaft_torque, res.servo_current, res.case_temperature];
-        for (i, v) in vals.iter().enumerate() {
-            if v.is_finite() {
-                sums[i] += v * v;
-                maxs[i] = maxs[i].max(v.abs());
-                counts[i] += 1;
-            }
-        }
-        sink(&m, &s, &pred, &res)?;
-        idx += 1;
-        if idx % 2000 == 0 {
-            pb.set_position(reader.bytes_read());
-        }
-    }
+        handle.join().map_err(|_| Failure::from(anyhow!("the reader thread failed")))
+    })?;
     pb.finish_and_clear();
     if idx == 0 {
         let chans: Vec<String> = Reader::open(input, ReadOptions::default())
@@ -325,8 +351,10 @@ pub fn replay_through(
             if chans.is_empty() { String::new() } else { format!(" (channels: {})", chans.join(", ")) }
         )));
     }
-    if reader.is_damaged() && !quiet {
-        eprintln!("warning: {}: {:?}; replayed every complete message before the damage", input.display(), reader.status());
+    if let Some(d) = damaged {
+        if !quiet {
+            eprintln!("warning: {}: {d}; replayed every complete message before the damage", input.display());
+        }
     }
     let names = ["swash_angle_rad", "flow_a_m3_s", "flow_b_m3_s", "pressure_a_pa", "pressure_b_pa", "shaft_torque_nm", "servo_current_a", "case_temperature_k"];
     for (i, n) in names.iter().enumerate() {

@@ -214,8 +214,8 @@ impl SensorModels {
 
     fn validate(&self, origin: &str) -> Result<(), EmulatorError> {
         let bad = |name: &str, value: f64, expected: &'static str| Err(EmulatorError::BadValue { origin: origin.into(), table: "sensors", name: name.into(), value, expected });
-        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 20_000.0) {
-            return bad("rate_hz", self.rate_hz, "> 0 and <= 20000 Hz (the twin steps at 20 kHz)");
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 10_000.0) {
+            return bad("rate_hz", self.rate_hz, "> 0 and <= 10000 Hz (the twin steps at 10 kHz)");
         }
         if !(self.latency_s.is_finite() && self.latency_s >= 0.0) {
             return bad("latency_s", self.latency_s, ">= 0 s");

@@ -23,11 +23,11 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("duty/evdp37kw");
     g.sample_size(10);
     let duty = DutyCycle::builtin("evdp37kw-reference").expect("duty");
-    g.throughput(Throughput::Elements(200_000));
+    g.throughput(Throughput::Elements(100_000));
     g.bench_function("reference_one_cycle_10s_step_loop", |b| {
         b.iter(|| {
             let mut st = m.initial_state(&inputs_at(&duty, 0.0), 343.15);
-            for k in 0..200_000u64 {
+            for k in 0..100_000u64 {
                 black_box(m.step(&inputs_at(&duty, k as f64 * m.dt), &mut st).expect("step"));
             }
         })

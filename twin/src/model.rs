@@ -148,6 +148,10 @@ pub struct Cache {
     pub r_motor_ohm: f64,
     /// exp(-dt R/L) for the electrical update.
     pub decay: f64,
+    /// tau (1 - decay) / dt: mean of the exponential over the step, relative.
+    pub mean_factor: f64,
+    /// 1 / R, 1/ohm.
+    pub inv_r: f64,
     /// Pressures at the last thermal update, Pa.
     pub p_prev: [f64; 6],
     /// Mass capacitances V rho / (B dt) of the five dynamic volumes, kg/Pa.
@@ -723,6 +727,8 @@ impl Evdp {
         let r = self.r_tt * (1.0 + self.alpha_cu * (st.t_solid_k[WD] - self.t_r_ref));
         st.cache.r_motor_ohm = r.max(1e-6);
         st.cache.decay = (-self.dt * st.cache.r_motor_ohm / self.l_tt).exp();
+        st.cache.mean_factor = self.l_tt / st.cache.r_motor_ohm * (1.0 - st.cache.decay) / self.dt;
+        st.cache.inv_r = 1.0 / st.cache.r_motor_ohm;
     }
 
     /// Advance the state by one fixed step `self.dt`. Allocation-free.
@@ -832,11 +838,10 @@ impl Evdp {
             MotorModel::Dc => {
                 // exact solution of L di/dt = u - R i - Kt w over the step (w held)
                 let i0 = st.current_a;
-                let i_inf = (u - self.kt * w_m) / r;
+                let i_inf = (u - self.kt * w_m) * st.cache.inv_r;
                 let i1 = a * i0 + (1.0 - a) * i_inf;
                 // mean current over the step (exact for the exponential)
-                let tau = self.l_tt / r;
-                let i_mean = i_inf + (i0 - i_inf) * tau * (1.0 - a) / dt;
+                let i_mean = i_inf + (i0 - i_inf) * st.cache.mean_factor;
                 st.current_a = i1;
                 torque_e = self.kt * i_mean;
                 p_elec = u * i_mean;

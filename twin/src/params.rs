@@ -633,7 +633,7 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     let cp_h = b.put("thermal.cp_housing_j_kg_k", 500.0, "J/(kg K)", Empirical, "[estimate] steel/cast iron (MODEL.md 3.6.1)");
     b.put("thermal.housing_capacity_j_k", m_pump * cp_h, "J/K", Driven, "pump mass x cp housing");
     b.put("thermal.rsst_winding_shell_k_w", rth_wh, "K/W", Driven, "Eq. 8 (= motor.rth_winding_housing_k_w)");
-    b.put("thermal.decimation", 20.0, "-", Empirical, "[assumption] thermal network updated every N fast steps (multirate split)");
+    b.put("thermal.decimation", 10.0, "-", Empirical, "[assumption] thermal network updated every N fast steps (multirate split; 1 ms at the default step)");
 
     // ---------------------------------------------------------------- mass (Step 3.1)
     let m_misc = b.put("mass.misc_kg", 0.8 * (d_max / 12.3e-6).powf(2.0 / 3.0), "kg", Empirical, "[estimate] housing extension, bearings, bar: 0.8 kg at 12.3 cc scaled D*^(2/3) (MODEL.md 3.1: 0.3-1.0 kg)");
@@ -666,13 +666,13 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     b.put("controller.kd_position", 0.0, "-", Driven, "[assumption] no derivative action by default (motor rad/s per swash rad/s)");
     b.put("controller.backemf_constant_v_s_rad", kt, "V s/rad", Driven, "back-EMF feed-forward of the current loop = generated Kt (stays nominal when the plant is perturbed)");
     b.put("sensor.angle_resolution_rad", 0.0, "rad", Empirical, "[assumption] swash angle sensor resolution seen by the controller; 0 = ideal (e.g. 2 pi/2^14 for a 14-bit encoder)");
-    b.put("controller.current_sample_hz", 20000.0, "Hz", Empirical, "[estimate] controller_defaults");
+    b.put("controller.current_sample_hz", 10000.0, "Hz", Empirical, "[estimate] 10 kHz (controller_defaults suggests 10-20 kHz; the FRF 8-20 Hz differs by < 0.02 dB / 0.05 deg from 20 kHz)");
     b.put("controller.speed_sample_hz", 5000.0, "Hz", Empirical, "[estimate] controller_defaults");
     b.put("controller.position_sample_hz", 2000.0, "Hz", Empirical, "[estimate] controller_defaults");
     b.put("controller.current_limit_a", i_max, "A", Driven, "motor.current_max_a");
     b.put("controller.speed_limit_rad_s", w_max_m, "rad/s", Driven, "motor.speed_max_rad_s");
     b.put("controller.voltage_limit_v", u_n, "V", Driven, "bus voltage = motor nominal voltage");
-    b.put("numerics.step_s", 50e-6, "s", Empirical, "fixed real-time step = current-loop sample period");
+    b.put("numerics.step_s", 100e-6, "s", Empirical, "fixed real-time step = current-loop sample period (10 kHz)");
 
     // ---------------------------------------------------------------- life (MODEL.md 3.7)
     b.put("life.screw_sn_exponent", 3.0, "-", Empirical, "[assumption] ISO 3408-5 consistent");

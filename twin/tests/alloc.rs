@@ -43,7 +43,7 @@ fn step_and_duty_sampling_allocate_nothing() {
         let before = ALLOCS.load(Ordering::SeqCst);
         let mut sink = 0.0;
         for k in 1000..201_000 {
-            // 10 s of the reference duty: every segment, thermal updates included
+            // 20 s of the reference duty: every segment, thermal updates included
             let o = m.step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), &mut st).expect("step");
             sink += o.angle_rad;
         }

@@ -227,8 +227,8 @@ fn run_summary(p: &ModelParams, duty: &str, secs: Option<f64>) -> twin::sim::Sum
 fn converged_at_the_real_time_step() {
     // key outputs at dt and dt/2 differ by less than 0.5 %
     let p1 = params("evdp37kw", &[]);
-    let p2 = params("evdp37kw", &[("numerics.step_s", 25e-6)]);
-    let (s1, s2) = (run_summary(&p1, "evdp37kw-reference", Some(10.0)), run_summary(&p2, "evdp37kw-reference", Some(10.0)));
+    let p2 = params("evdp37kw", &[("numerics.step_s", 50e-6)]);
+    let (s1, s2) = (run_summary(&p1, "evdp37kw-reference", Some(60.0)), run_summary(&p2, "evdp37kw-reference", Some(60.0)));
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
     let pairs = [
         ("full-load efficiency", s1.efficiency_total.full_load.expect("f"), s2.efficiency_total.full_load.expect("f")),
