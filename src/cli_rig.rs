@@ -45,6 +45,9 @@ pub fn run_info(cfg: &Config, mp: &ModelParams, synthetic: bool, extra: &[(&str,
 /// Recorder options: deterministic output (no wall-clock chunking) when `deterministic`.
 pub fn recorder_options(deterministic: bool) -> RecorderOptions {
     let mut o = RecorderOptions::default();
+    // zstd level 1: about 2x faster than the default level for ~10 % larger files of noisy
+    // float data (measured on replay outputs)
+    o.compression_level = 1;
     if deterministic {
         o.flush_wall_interval = None;
     }

@@ -8,7 +8,7 @@
 //! three solid thermal nodes (Eq. 13). The triple-loop controller runs at its own sample rates.
 //!
 //! # Integrator (why)
-//! Fixed step `dt` (default 50 us = the current-loop sample period, so one step = one drive
+//! Fixed step `dt` (default 100 us = the 10 kHz current-loop sample period, so one step = one drive
 //! interrupt). Multirate split:
 //! * fast clock (every step): controller, motor current by the exact exponential solution of
 //!   the RL circuit over the step (stable at any step), mechanics by semi-implicit Euler with
@@ -22,6 +22,11 @@
 //!   its own temperature (Gauss-Seidel along the flow path), then fluid properties, Eq. 9 heat
 //!   transfer and the winding resistance are refreshed. Properties are never evaluated on the
 //!   fast path.
+//!
+//! The step size is part of the model (`numerics.step_s`), not an argument of `step`: the
+//! integrator caches dt-dependent factors (RL decay, mass capacitances V rho / (B dt)) on the slow
+//! clock, and the controller's sample rates must be whole multiples of it. A run at another step
+//! is another [`Evdp`] (the convergence test builds one at dt/2).
 //!
 //! No heap allocation happens inside [`Evdp::step`] (tested with a counting allocator); the state
 //! is a plain `Copy` struct that serialises with serde, so a run can be snapshot and resumed
