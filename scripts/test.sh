@@ -23,6 +23,7 @@ VENV=.venv
 
 export EVDP_PYTHON="$PWD/$VENV/bin/python"
 export EVDP_REQUIRE_PYTHON=1   # a missing oracle is a failure here, not a skip
+export EVDP_REQUIRE_NETNS=1    # DDS tests run in network namespaces they create (needs root)
 
 # --- Rust tests -------------------------------------------------------------------------
 cargo test --release --workspace --locked "$@"

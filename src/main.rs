@@ -7,6 +7,8 @@ mod cli_live;
 mod cli_rig;
 mod cli_sim;
 mod cli_study;
+mod live_can;
+mod live_ros2;
 mod seed_table;
 
 use anyhow::Context;
