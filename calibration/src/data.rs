@@ -1,0 +1,297 @@
+//! Rig data in memory: the RigSamples of a recording as columns, and the twin's predictions
+//! for them (from a replay through [`rig_io::runner::Runner`], the same code path as
+//! `evdp replay`).
+
+use crate::error::CalibError;
+use recordings::msgs::{topics, RigSample, TwinPrediction};
+use recordings::reader::{ReadOptions, Reader};
+use rig_io::runner::{Runner, RunnerOptions};
+use std::path::Path;
+use twin::params::ModelParams;
+
+/// One recording's rig samples (the twin's inputs and the measured outputs), SI units.
+#[derive(Debug, Clone, Default)]
+pub struct RigData {
+    /// Name used in messages and reports (file stem).
+    pub name: String,
+    /// Where it came from (path or "in memory").
+    pub origin: String,
+    /// The samples, in time order.
+    pub samples: Vec<RigSample>,
+    /// Sample times from the first sample, s.
+    pub t_s: Vec<f64>,
+    /// `params.toml` attachment (the generated parameters of the twin), if any.
+    pub params_toml: Option<String>,
+    /// `truth.toml` attachment (emulator recordings only; for tests, never used by the fits).
+    pub truth_toml: Option<String>,
+    /// Entries of the `evdp` metadata record.
+    pub metadata: std::collections::BTreeMap<String, String>,
+}
+
+/// A column of [`RigSample`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Signal {
+    AngleCmd,
+    Angle,
+    ShaftSpeed,
+    ShaftTorque,
+    PressureA,
+    PressureB,
+    FlowA,
+    FlowB,
+    Current,
+    MotorSpeed,
+    CaseTemperature,
+}
+
+impl Signal {
+    /// Value of this signal in a sample.
+    pub fn of(self, s: &RigSample) -> f64 {
+        match self {
+            Signal::AngleCmd => s.swash_angle_cmd,
+            Signal::Angle => s.swash_angle,
+            Signal::ShaftSpeed => s.shaft_speed,
+            Signal::ShaftTorque => s.shaft_torque,
+            Signal::PressureA => s.pressure_a,
+            Signal::PressureB => s.pressure_b,
+            Signal::FlowA => s.flow_a,
+            Signal::FlowB => s.flow_b,
+            Signal::Current => s.servo_current,
+            Signal::MotorSpeed => s.servo_speed,
+            Signal::CaseTemperature => s.case_temperature,
+        }
+    }
+    /// RigSample field name.
+    pub fn field(self) -> &'static str {
+        match self {
+            Signal::AngleCmd => "swash_angle_cmd",
+            Signal::Angle => "swash_angle",
+            Signal::ShaftSpeed => "shaft_speed",
+            Signal::ShaftTorque => "shaft_torque",
+            Signal::PressureA => "pressure_a",
+            Signal::PressureB => "pressure_b",
+            Signal::FlowA => "flow_a",
+            Signal::FlowB => "flow_b",
+            Signal::Current => "servo_current",
+            Signal::MotorSpeed => "servo_speed",
+            Signal::CaseTemperature => "case_temperature",
+        }
+    }
+}
+
+impl RigData {
+    /// Samples already in memory (tests, the emulator).
+    pub fn from_samples(name: &str, samples: Vec<RigSample>, params_toml: Option<String>) -> Self {
+        let t0 = samples.first().map(|s| s.header.stamp.to_nanos()).unwrap_or(0);
+        let t_s = samples.iter().map(|s| (s.header.stamp.to_nanos().saturating_sub(t0)) as f64 * 1e-9).collect();
+        RigData { name: name.to_string(), origin: "in memory".into(), samples, t_s, params_toml, truth_toml: None, metadata: Default::default() }
+    }
+
+    /// Read the RigSamples of `topic` (default `/evdp/rig/sample`) from an MCAP file.
+    pub fn load(path: &Path, topic: Option<&str>) -> Result<Self, CalibError> {
+        let topic = topic.unwrap_or(topics::RIG_SAMPLE);
+        let file = path.display().to_string();
+        let rd = |e: recordings::Error| CalibError::Read { file: file.clone(), message: e.to_string() };
+        let mut reader = Reader::open(path, ReadOptions::default().topics([topic.to_string()])).map_err(rd)?;
+        let mut samples = Vec::new();
+        while let Some(item) = reader.next_message() {
+            let m = item.map_err(rd)?;
+            let s: RigSample = m.decode().map_err(rd)?;
+            samples.push(s);
+        }
+        if samples.is_empty() {
+            let chans: Vec<String> = reader.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect();
+            return Err(CalibError::NoSamples { file, topic: topic.to_string(), channels: chans.join(", ") });
+        }
+        samples.sort_by_key(|s| s.header.stamp.to_nanos());
+        let name = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| file.clone());
+        let mut d = RigData::from_samples(&name, samples, None);
+        d.origin = file;
+        let text = |n: &str| reader.attachment(n).and_then(|a| String::from_utf8(a.data.clone()).ok());
+        d.params_toml = text("params.toml");
+        d.truth_toml = text("truth.toml");
+        if let Some(m) = reader.metadata_named("evdp") {
+            d.metadata = m.clone();
+        }
+        Ok(d)
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// No samples.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// One column.
+    pub fn column(&self, s: Signal) -> Vec<f64> {
+        self.samples.iter().map(|x| s.of(x)).collect()
+    }
+
+    /// Mean sample interval, s.
+    pub fn sample_interval_s(&self) -> f64 {
+        if self.t_s.len() < 2 {
+            return f64::NAN;
+        }
+        (self.t_s[self.t_s.len() - 1] - self.t_s[0]) / (self.t_s.len() - 1) as f64
+    }
+
+    /// Duration, s.
+    pub fn duration_s(&self) -> f64 {
+        self.t_s.last().copied().unwrap_or(0.0)
+    }
+
+    /// Whether a signal is measured (finite in most samples).
+    pub fn has(&self, s: Signal) -> bool {
+        let n = self.samples.iter().filter(|x| s.of(x).is_finite()).count();
+        n * 10 >= self.samples.len() * 9 && n > 0
+    }
+
+    /// Samples `[i0, i1)` as a new recording (times re-based).
+    pub fn slice(&self, i0: usize, i1: usize) -> RigData {
+        let i1 = i1.min(self.samples.len());
+        let i0 = i0.min(i1);
+        let mut d = RigData::from_samples(&self.name, self.samples[i0..i1].to_vec(), self.params_toml.clone());
+        d.origin = self.origin.clone();
+        d.metadata = self.metadata.clone();
+        d
+    }
+}
+
+/// The twin's predictions for a recording, the columns the calibration and the report use.
+#[derive(Debug, Clone, Default)]
+pub struct Prediction {
+    pub swash_angle: Vec<f64>,
+    pub flow_a: Vec<f64>,
+    pub flow_b: Vec<f64>,
+    pub shaft_torque: Vec<f64>,
+    pub servo_current: Vec<f64>,
+    pub servo_speed: Vec<f64>,
+    pub pressure_a: Vec<f64>,
+    pub pressure_b: Vec<f64>,
+    pub pressure_drain: Vec<f64>,
+    pub temperature_drain: Vec<f64>,
+    pub temperature_port_a: Vec<f64>,
+    pub temperature_port_b: Vec<f64>,
+    pub screw_force: Vec<f64>,
+}
+
+impl Prediction {
+    /// Append one prediction.
+    pub fn push(&mut self, p: &TwinPrediction) {
+        self.swash_angle.push(p.swash_angle);
+        self.flow_a.push(p.flow_a);
+        self.flow_b.push(p.flow_b);
+        self.shaft_torque.push(p.shaft_torque);
+        self.servo_current.push(p.servo_current);
+        self.servo_speed.push(p.servo_speed);
+        self.pressure_a.push(p.pressure_a);
+        self.pressure_b.push(p.pressure_b);
+        self.pressure_drain.push(p.pressure_drain);
+        self.temperature_drain.push(p.temperature_drain);
+        self.temperature_port_a.push(p.temperature_port_a);
+        self.temperature_port_b.push(p.temperature_port_b);
+        self.screw_force.push(p.screw_force);
+    }
+
+    /// Number of predictions.
+    pub fn len(&self) -> usize {
+        self.flow_a.len()
+    }
+
+    /// None yet.
+    pub fn is_empty(&self) -> bool {
+        self.flow_a.is_empty()
+    }
+}
+
+/// Replay rig samples through the twin built from `params` (the `evdp replay` code path).
+pub fn replay(params: &ModelParams, samples: &[RigSample], what: &str) -> Result<Prediction, CalibError> {
+    let mut runner = Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin { what: what.to_string(), message: e.to_string() })?;
+    let mut out = Prediction::default();
+    for (i, s) in samples.iter().enumerate() {
+        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
+        out.push(&p);
+    }
+    Ok(out)
+}
+
+/// Rig samples resampled `factor` times finer between the recorded ones, for replay: the
+/// angle command by cubic (Catmull-Rom) interpolation, every other input and output linearly.
+/// A recorded command is a sampled smooth signal; holding it between samples (what a replay of
+/// the raw samples does) feeds the twin a staircase, which changes a saturating loop's response
+/// at high frequency (at 250 Hz sampling and 12.5 Hz, several degrees of phase). Returns the
+/// samples and, for each recorded sample, its index in the resampled list.
+pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<usize>) {
+    let factor = factor.max(1);
+    let n = samples.len();
+    if factor == 1 || n < 2 {
+        return (samples.to_vec(), (0..n).collect());
+    }
+    let mut out = Vec::with_capacity(n * factor);
+    let mut idx = Vec::with_capacity(n);
+    let cmd = |i: isize| samples[i.clamp(0, n as isize - 1) as usize].swash_angle_cmd;
+    for k in 0..n {
+        if k > 0 {
+            let (a, b) = (&samples[k - 1], &samples[k]);
+            let (ta, tb) = (a.header.stamp.to_nanos(), b.header.stamp.to_nanos());
+            let (p0, p1, p2, p3) = (cmd(k as isize - 2), cmd(k as isize - 1), cmd(k as isize), cmd(k as isize + 1));
+            for j in 1..factor {
+                let u = j as f64 / factor as f64;
+                let lin = |x: f64, y: f64| x + (y - x) * u;
+                // Catmull-Rom through p1 (u = 0) and p2 (u = 1)
+                let u2 = u * u;
+                let u3 = u2 * u;
+                let c = 0.5 * (2.0 * p1 + (-p0 + p2) * u + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u2 + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * u3);
+                let stamp = ta + ((tb - ta) as f64 * u).round() as u64;
+                out.push(RigSample {
+                    header: recordings::msgs::Header::new(stamp, b.header.frame_id.clone()),
+                    swash_angle_cmd: if c.is_finite() { c } else { lin(a.swash_angle_cmd, b.swash_angle_cmd) },
+                    swash_angle: lin(a.swash_angle, b.swash_angle),
+                    shaft_speed: lin(a.shaft_speed, b.shaft_speed),
+                    shaft_torque: lin(a.shaft_torque, b.shaft_torque),
+                    pressure_a: lin(a.pressure_a, b.pressure_a),
+                    pressure_b: lin(a.pressure_b, b.pressure_b),
+                    flow_a: lin(a.flow_a, b.flow_a),
+                    flow_b: lin(a.flow_b, b.flow_b),
+                    servo_current: lin(a.servo_current, b.servo_current),
+                    servo_speed: lin(a.servo_speed, b.servo_speed),
+                    case_temperature: lin(a.case_temperature, b.case_temperature),
+                });
+            }
+        }
+        idx.push(out.len());
+        out.push(samples[k].clone());
+    }
+    (out, idx)
+}
+
+/// [`replay`] of samples resampled to at least `min_rate_hz` ([`upsample`]); predictions at
+/// the recorded sample times.
+pub fn replay_resampled(params: &ModelParams, samples: &[RigSample], min_rate_hz: f64, what: &str) -> Result<Prediction, CalibError> {
+    let n = samples.len();
+    if n < 2 || !(min_rate_hz > 0.0) {
+        return replay(params, samples, what);
+    }
+    let span = (samples[n - 1].header.stamp.to_nanos().saturating_sub(samples[0].header.stamp.to_nanos())) as f64 * 1e-9;
+    let rate = (n - 1) as f64 / span.max(1e-12);
+    let factor = (min_rate_hz / rate).ceil().max(1.0) as usize;
+    if factor <= 1 {
+        return replay(params, samples, what);
+    }
+    let (up, idx) = upsample(samples, factor);
+    let mut runner = Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin { what: what.to_string(), message: e.to_string() })?;
+    let mut out = Prediction::default();
+    let mut next = 0usize;
+    for (i, s) in up.iter().enumerate() {
+        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
+        if idx.get(next) == Some(&i) {
+            out.push(&p);
+            next += 1;
+        }
+    }
+    Ok(out)
+}
