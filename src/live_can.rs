@@ -51,9 +51,9 @@ use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
 use recordings::msgs::{topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction};
 use recordings::writer::Recorder;
-use rig_io::can::bus::{link_problem, now_ns, LinkProblem};
+use rig_io::can::bus::{iface_up, link_problem, now_ns, LinkProblem};
 use rig_io::can::tokio;
-use rig_io::can::{AsyncBus, Assembled, BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role, SampleAssembler, SyncBus, TwinStatusValues, DBC_FILE_NAME, DBC_TEXT};
+use rig_io::can::{Assembled, BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role, SampleAssembler, SyncBus, TwinStatusValues, DBC_FILE_NAME, DBC_TEXT};
 use rig_io::emulator::{protocol_duties, Emulator};
 use rig_io::runner::{AlarmConfig, Runner, RunnerError, RunnerOptions};
 use serde_json::json;
@@ -278,6 +278,7 @@ impl LogClock {
 
 #[derive(Debug, Clone)]
 struct Gap {
+    /// Stamp of the last sample before the gap (kernel receive time), ns; 0 before any.
     start_ns: u64,
     started: Instant,
     cause: String,
@@ -392,12 +393,12 @@ impl<'a> CanLive<'a> {
         }
     }
 
-    fn send(&mut self, bus: Option<&AsyncBus>, f: &RawFrame) {
+    fn send(&mut self, bus: Option<&SyncBus>, f: &RawFrame) {
         let Some(bus) = bus else {
             self.tx_errors += 1;
             return;
         };
-        match bus.try_send(f) {
+        match bus.send(f) {
             Ok(()) => {
                 self.frames_tx += 1;
                 let t = now_ns();
@@ -417,7 +418,7 @@ impl<'a> CanLive<'a> {
         }
     }
 
-    fn send_command(&mut self, bus: Option<&AsyncBus>, kind: CommandKind, protocol: Option<String>, duration_s: Option<f64>) -> CliResult<()> {
+    fn send_command(&mut self, bus: Option<&SyncBus>, kind: CommandKind, protocol: Option<String>, duration_s: Option<f64>) -> CliResult<()> {
         if !self.allow_commands {
             return Ok(()); // passive: never a command frame
         }
@@ -438,24 +439,32 @@ impl<'a> CanLive<'a> {
                 }
             }
             None => {
+                // the gap runs from the last sample (or from now, before any)
                 let since = self.last_sample_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
                 self.note(format!("gap: {cause} (last sample {since:.3} s ago); the twin keeps running and waits for the rig"));
-                self.gap = Some(Gap { start_ns: now_ns(), started: Instant::now(), cause });
+                let started = self.last_sample_at.unwrap_or_else(Instant::now);
+                let start_ns = self.last_stamp.unwrap_or_else(|| now_ns().saturating_sub((since * 1e9) as u64));
+                self.gap = Some(Gap { start_ns, started, cause });
                 self.diagnostics(false);
             }
         }
     }
 
-    fn end_gap(&mut self, missed: u64) {
+    /// Ends the gap at the sample stamped `stamp_ns` (None: at the stop): its duration is in
+    /// the rig's time (stamps), which a backlog of queued frames cannot distort.
+    fn end_gap(&mut self, missed: u64, stamp_ns: Option<u64>) {
         if let Some(g) = self.gap.take() {
-            let d = g.started.elapsed().as_secs_f64();
+            let d = match stamp_ns {
+                Some(t) if g.start_ns > 0 && t > g.start_ns => (t - g.start_ns) as f64 * 1e-9,
+                _ => g.started.elapsed().as_secs_f64(),
+            };
             self.note(format!("rig samples resumed after a {d:.3} s gap ({}); {missed} samples missed", g.cause));
             self.gaps.push(GapRecord { start_ns: g.start_ns, duration_s: d, cause: g.cause, samples_missed: missed });
             self.diagnostics(false);
         }
     }
 
-    fn on_event(&mut self, ev: std::io::Result<BusEvent>, bus: Option<&AsyncBus>) -> CliResult<Option<LinkProblem>> {
+    fn on_event(&mut self, ev: std::io::Result<BusEvent>, bus: Option<&SyncBus>) -> CliResult<Option<LinkProblem>> {
         let ev = match ev {
             Ok(ev) => ev,
             Err(e) => {
@@ -524,11 +533,11 @@ impl<'a> CanLive<'a> {
         Ok(None)
     }
 
-    fn on_sample(&mut self, a: Assembled, bus: Option<&AsyncBus>) -> CliResult<()> {
+    fn on_sample(&mut self, a: Assembled, bus: Option<&SyncBus>) -> CliResult<()> {
         let t_log = self.clock.now();
         let stamp = a.sample.header.stamp.to_nanos();
         if self.gap.is_some() {
-            self.end_gap(a.missing_before);
+            self.end_gap(a.missing_before, Some(stamp));
         }
         self.last_sample_at = Some(Instant::now());
         if let Some(prev) = self.last_stamp {
@@ -611,14 +620,17 @@ impl<'a> CanLive<'a> {
         }
     }
 
-    fn on_tick(&mut self, bus: Option<&AsyncBus>) {
+    fn on_tick(&mut self, bus: Option<&SyncBus>) {
         // no samples for a while: a gap (the rig stopped sending, or frames are lost)
         let timeout = self.asm.period_s().map_or(0.1, |p| (100.0 * p).clamp(0.1, 1.0));
-        if self.gap.is_none() {
-            if let Some(t) = self.last_sample_at {
-                if t.elapsed().as_secs_f64() > timeout {
-                    self.start_gap(format!("no rig samples for {:.0} ms", t.elapsed().as_secs_f64() * 1e3));
-                }
+        if let Some(t) = self.last_sample_at {
+            if t.elapsed().as_secs_f64() > timeout {
+                let cause = match iface_up(&self.iface) {
+                    Some(false) => format!("interface {} down", self.iface),
+                    None => format!("interface {} gone", self.iface),
+                    Some(true) => format!("no rig samples for {:.0} ms", t.elapsed().as_secs_f64() * 1e3),
+                };
+                self.start_gap(cause);
             }
         }
         let st = TwinStatusValues { state: self.state_name(), alarm_count: self.alarms(), overruns: self.overruns, samples_dropped: self.dropped(), step_time_max_s: self.period_step_max };
@@ -744,13 +756,6 @@ impl<'a> CanLive<'a> {
     }
 }
 
-async fn recv_opt(bus: &Option<AsyncBus>) -> std::io::Result<BusEvent> {
-    match bus {
-        Some(b) => b.recv().await,
-        None => std::future::pending().await,
-    }
-}
-
 /// One `--send-command` value: `stop`, `start`, `start:PROTOCOL` or `start:PROTOCOL:SECONDS`.
 fn parse_command(s: &str) -> CliResult<(CommandKind, Option<String>, Option<f64>)> {
     let mut it = s.split(':');
@@ -811,171 +816,258 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         }
     }
     let bus_name = format!("can:{iface}");
-    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().map_err(|e| fail(anyhow!("cannot start the async runtime: {e}")))?;
-    rt.block_on(async move {
-        let bus = AsyncBus::open(iface).map_err(|e| open_error(iface, &e))?;
-        let ts = bus.timestamps();
-        let info = run_info(
-            &cfg,
-            &mp,
-            false,
-            &[
-                ("source", format!("evdp live --bus {bus_name}")),
-                ("bus", bus_name.clone()),
-                ("dbc", DBC_FILE_NAME.to_string()),
-                ("dbc_sha256", dbc_sha256()),
-                ("can_timestamps", ts.describe().to_string()),
-                ("sample_assembly", "one sample per RigAngle/RigHydraulic/RigDrive group with the same SampleCounter; stamp = kernel receive time of RigAngle; RigThermal latest value".into()),
-                ("passive", (!a.allow_commands).to_string()),
-            ],
-        )?;
-        let rec = match &a.record {
-            Some(p) => {
-                let mut r = open_recorder(p, &info, false)?;
-                r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes()).map_err(|e| fail(anyhow::Error::from(e)))?;
-                Some(RecorderThread::start(r)?)
-            }
-            None => None,
-        };
-        let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt()).map_err(|e| fail(anyhow!("cannot handle SIGINT: {e}")))?;
-        let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).map_err(|e| fail(anyhow!("cannot handle SIGTERM: {e}")))?;
+    let bus = SyncBus::open(iface, POLL).map_err(|e| open_error(iface, &e))?;
+    let ts = bus.timestamps();
+    let info = run_info(
+        &cfg,
+        &mp,
+        false,
+        &[
+            ("source", format!("evdp live --bus {bus_name}")),
+            ("bus", bus_name.clone()),
+            ("dbc", DBC_FILE_NAME.to_string()),
+            ("dbc_sha256", dbc_sha256()),
+            ("can_timestamps", ts.describe().to_string()),
+            ("sample_assembly", "one sample per RigAngle/RigHydraulic/RigDrive group with the same SampleCounter; stamp = kernel receive time of RigAngle; RigThermal latest value".into()),
+            ("passive", (!a.allow_commands).to_string()),
+        ],
+    )?;
+    let rec = match &a.record {
+        Some(p) => {
+            let mut r = open_recorder(p, &info, false)?;
+            r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes()).map_err(|e| fail(anyhow::Error::from(e)))?;
+            Some(RecorderThread::start(r)?)
+        }
+        None => None,
+    };
+    let signals = Signals::start()?;
+    let now = Instant::now();
+    let asm = SampleAssembler::new(&codec);
+    let mut st = CanLive {
+        iface: iface.to_string(),
+        quiet: a.quiet,
+        mp: &mp,
+        opts,
+        runner,
+        codec,
+        asm,
+        rec,
+        clock: LogClock(0),
+        allow_commands: a.allow_commands,
+        stop_on_alarm: a.stop_on_alarm,
+        command_counter: 0,
+        commands_sent: 0,
+        stop_sent: false,
+        frames_rx: 0,
+        frames_tx: 0,
+        unknown: 0,
+        malformed: 0,
+        remote: 0,
+        error_frames: 0,
+        bus_off_events: 0,
+        foreign_twin_frames: 0,
+        foreign_commands: 0,
+        read_errors: 0,
+        tx_errors: 0,
+        rejected: 0,
+        resyncs: 0,
+        overruns: 0,
+        late: 0,
+        steps_before: 0,
+        alarms_before: 0,
+        warned: 0,
+        step_times: Hist::new(),
+        compute: Hist::new(),
+        latency: Hist::new(),
+        period_sim_ns: 0,
+        period_start: now,
+        last_diag: now,
+        wall0: now,
+        last_stamp: None,
+        next_slow_ns: 0,
+        last_sample_at: None,
+        period_step_max: 0.0,
+        gap: None,
+        gaps: Vec::new(),
+        tx_buf: Vec::with_capacity(8),
+    };
+    if !a.quiet {
+        eprintln!(
+            "live: twin on {bus_name} ({DBC_FILE_NAME}, {} timestamps, {}){}: SIGINT/SIGTERM to stop",
+            if matches!(ts, rig_io::can::TimestampSource::Kernel) { "kernel" } else { "user-space" },
+            if a.allow_commands { "commands allowed" } else { "passive" },
+            a.record.as_ref().map_or(String::new(), |p| format!("; recording to {}", p.display()))
+        );
+    }
+    let mut bus = Some(bus);
+    for (k, p, d) in commands {
+        st.send_command(bus.as_ref(), k, p, d)?;
+    }
+    let tick = Duration::from_secs_f64(st.codec.twin_status_period_s());
+    let mut next_tick = Instant::now() + tick;
+    let end = a.duration.map(|d| Instant::now() + Duration::from_secs_f64(d));
+    let stop_reason = loop {
+        if let Some(r) = signals.received() {
+            break r;
+        }
         let now = Instant::now();
-        let asm = SampleAssembler::new(&codec);
-        let mut st = CanLive {
-            iface: iface.to_string(),
-            quiet: a.quiet,
-            mp: &mp,
-            opts,
-            runner,
-            codec,
-            asm,
-            rec,
-            clock: LogClock(0),
-            allow_commands: a.allow_commands,
-            stop_on_alarm: a.stop_on_alarm,
-            command_counter: 0,
-            commands_sent: 0,
-            stop_sent: false,
-            frames_rx: 0,
-            frames_tx: 0,
-            unknown: 0,
-            malformed: 0,
-            remote: 0,
-            error_frames: 0,
-            bus_off_events: 0,
-            foreign_twin_frames: 0,
-            foreign_commands: 0,
-            read_errors: 0,
-            tx_errors: 0,
-            rejected: 0,
-            resyncs: 0,
-            overruns: 0,
-            late: 0,
-            steps_before: 0,
-            alarms_before: 0,
-            warned: 0,
-            step_times: Hist::new(),
-            compute: Hist::new(),
-            latency: Hist::new(),
-            period_sim_ns: 0,
-            period_start: now,
-            last_diag: now,
-            wall0: now,
-            last_stamp: None,
-            next_slow_ns: 0,
-            last_sample_at: None,
-            period_step_max: 0.0,
-            gap: None,
-            gaps: Vec::new(),
-            tx_buf: Vec::with_capacity(8),
+        if end.is_some_and(|t| now >= t) {
+            break "--duration";
+        }
+        if now >= next_tick {
+            next_tick = (next_tick + tick).max(now);
+            if bus.is_none() {
+                if let Ok(b) = SyncBus::open(iface, POLL) {
+                    st.note("interface back: socket reopened".into());
+                    bus = Some(b);
+                }
+            }
+            st.on_tick(bus.as_ref());
+        }
+        let ev = match bus.as_ref() {
+            Some(b) => match b.recv() {
+                Ok(None) => continue,
+                Ok(Some(ev)) => Ok(ev),
+                Err(e) => Err(e),
+            },
+            None => {
+                std::thread::sleep(POLL);
+                continue;
+            }
         };
-        if !a.quiet {
+        match st.on_event(ev, bus.as_ref())? {
+            Some(LinkProblem::Gone) => bus = None,
+            Some(LinkProblem::Other) => std::thread::sleep(Duration::from_millis(10)),
+            _ => {}
+        }
+    };
+    // stop reading: what the kernel received before the stop still goes through the twin
+    let stop_ns = now_ns();
+    let mut drained = 0u64;
+    while let Some(b) = bus.as_ref() {
+        match b.recv() {
+            Ok(Some(ev)) if ev.rx_ns() <= stop_ns => {
+                drained += 1;
+                st.on_event(Ok(ev), bus.as_ref())?;
+            }
+            _ => break,
+        }
+    }
+    signals.finish();
+    if let Some(f) = st.codec.twin_status_frame(&TwinStatusValues { state: "Stopping", alarm_count: st.alarms(), overruns: st.overruns, samples_dropped: st.dropped(), step_time_max_s: st.period_step_max }) {
+        st.send(bus.as_ref(), &f);
+    }
+    if st.gap.is_some() {
+        st.end_gap(0, None);
+    }
+    st.diagnostics(true);
+    let summary = st.summary(stop_reason, drained);
+    if !a.quiet {
+        eprintln!("live: stopped ({stop_reason}): {}; {}", st.counters(), st.latency_text());
+        if st.step_times.count() > 0 {
             eprintln!(
-                "live: twin on {bus_name} ({DBC_FILE_NAME}, {} timestamps, {}){}: SIGINT/SIGTERM to stop",
-                if matches!(ts, rig_io::can::TimestampSource::Kernel) { "kernel" } else { "user-space" },
-                if a.allow_commands { "commands allowed" } else { "passive" },
-                a.record.as_ref().map_or(String::new(), |p| format!("; recording to {}", p.display()))
+                "live: twin step {:.2} us mean, {:.2} us p99, {:.2} us max (step size {:.0} us); {} overruns",
+                st.step_times.mean() * 1e6,
+                st.step_times.quantile(0.99) * 1e6,
+                st.step_times.max() * 1e6,
+                st.runner.dt() * 1e6,
+                st.overruns
             );
         }
-        let mut bus = Some(bus);
-        for (k, p, d) in commands {
-            st.send_command(bus.as_ref(), k, p, d)?;
-        }
-        let mut tick = tokio::time::interval(Duration::from_secs_f64(st.codec.twin_status_period_s()));
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let end = a.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
-        let stop_reason;
-        loop {
-            tokio::select! {
-                biased;
-                _ = sigint.recv() => { stop_reason = "SIGINT"; break; }
-                _ = sigterm.recv() => { stop_reason = "SIGTERM"; break; }
-                _ = async { match end { Some(t) => tokio::time::sleep_until(t).await, None => std::future::pending().await } } => { stop_reason = "--duration"; break; }
-                ev = recv_opt(&bus) => {
-                    match st.on_event(ev, bus.as_ref())? {
-                        Some(LinkProblem::Gone) => bus = None,
-                        Some(LinkProblem::Other) => tokio::time::sleep(Duration::from_millis(10)).await,
-                        _ => {}
-                    }
-                }
-                _ = tick.tick() => {
-                    if bus.is_none() {
-                        match AsyncBus::open(iface) {
-                            Ok(b) => {
-                                st.note("interface back: socket reopened".into());
-                                bus = Some(b);
-                            }
-                            Err(_) => {}
+        eprintln!("summary: {summary}");
+    }
+    if let Some(p) = &a.summary {
+        std::fs::write(p, serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n").map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
+    }
+    match (st.rec.take(), &a.record) {
+        (Some(r), Some(p)) => r.finish(p, a.quiet),
+        _ => Ok(()),
+    }
+}
+
+/// Read timeout of the receive loop: the longest it waits before looking at signals and the
+/// 100 ms status tick.
+const POLL: Duration = Duration::from_millis(20);
+
+/// SIGINT/SIGTERM, caught by a tokio signal handler on a helper thread (installed before the
+/// program says it is ready, so a signal never kills it half-way).
+struct Signals {
+    stop: Arc<AtomicBool>,
+    reason: Arc<std::sync::Mutex<Option<&'static str>>>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Signals {
+    fn start() -> CliResult<Signals> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let reason = Arc::new(std::sync::Mutex::new(None::<&'static str>));
+        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
+        let handle = {
+            let stop = Arc::clone(&stop);
+            let reason = Arc::clone(&reason);
+            std::thread::Builder::new()
+                .name("evdp-signals".into())
+                .spawn(move || {
+                    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+                        Ok(rt) => rt,
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e.to_string()));
+                            return;
                         }
-                    }
-                    st.on_tick(bus.as_ref());
-                }
-            }
+                    };
+                    rt.block_on(async move {
+                        use tokio::signal::unix::{signal, SignalKind};
+                        let (mut i, mut t) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {
+                            (Ok(i), Ok(t)) => (i, t),
+                            (Err(e), _) | (_, Err(e)) => {
+                                let _ = ready_tx.send(Err(e.to_string()));
+                                return;
+                            }
+                        };
+                        let _ = ready_tx.send(Ok(()));
+                        let mut poll = tokio::time::interval(Duration::from_millis(50));
+                        let got = loop {
+                            tokio::select! {
+                                _ = i.recv() => break Some("SIGINT"),
+                                _ = t.recv() => break Some("SIGTERM"),
+                                _ = poll.tick() => { if stop.load(Ordering::Relaxed) { break None; } }
+                            }
+                        };
+                        if let (Some(g), Ok(mut r)) = (got, reason.lock()) {
+                            *r = Some(g);
+                        }
+                        stop.store(true, Ordering::Relaxed);
+                    });
+                })
+                .map_err(|e| fail(anyhow!("cannot start the signal thread: {e}")))?
+        };
+        match ready_rx.recv() {
+            Ok(Ok(())) => Ok(Signals { stop, reason, handle: Some(handle) }),
+            Ok(Err(e)) => Err(fail(anyhow!("cannot handle signals: {e}"))),
+            Err(_) => Err(fail(anyhow!("the signal thread ended early"))),
         }
-        // stop reading: what the kernel received before the stop still goes through the twin
-        let stop_ns = now_ns();
-        let mut drained = 0u64;
-        if bus.is_some() {
-            loop {
-                match tokio::time::timeout(Duration::from_millis(20), recv_opt(&bus)).await {
-                    Ok(Ok(ev)) if ev.rx_ns() <= stop_ns => {
-                        drained += 1;
-                        st.on_event(Ok(ev), bus.as_ref())?;
-                    }
-                    _ => break,
-                }
-            }
+    }
+
+    /// The signal received, if any.
+    fn received(&self) -> Option<&'static str> {
+        if self.stop.load(Ordering::Relaxed) {
+            Some(self.reason.lock().ok().and_then(|r| *r).unwrap_or("signal"))
+        } else {
+            None
         }
-        if let Some(f) = st.codec.twin_status_frame(&TwinStatusValues { state: "Stopping", alarm_count: st.alarms(), overruns: st.overruns, samples_dropped: st.dropped(), step_time_max_s: st.period_step_max }) {
-            st.send(bus.as_ref(), &f);
+    }
+
+    /// The stop flag, for loops on other threads.
+    fn flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    fn finish(mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
         }
-        if st.gap.is_some() {
-            st.end_gap(0);
-        }
-        st.diagnostics(true);
-        let summary = st.summary(stop_reason, drained);
-        if !a.quiet {
-            eprintln!("live: stopped ({stop_reason}): {}; {}", st.counters(), st.latency_text());
-            if st.step_times.count() > 0 {
-                eprintln!(
-                    "live: twin step {:.2} us mean, {:.2} us p99, {:.2} us max (step size {:.0} us); {} overruns",
-                    st.step_times.mean() * 1e6,
-                    st.step_times.quantile(0.99) * 1e6,
-                    st.step_times.max() * 1e6,
-                    st.runner.dt() * 1e6,
-                    st.overruns
-                );
-            }
-            eprintln!("summary: {summary}");
-        }
-        if let Some(p) = &a.summary {
-            std::fs::write(p, serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n").map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
-        }
-        match (st.rec.take(), &a.record) {
-            (Some(r), Some(p)) => r.finish(p, a.quiet),
-            _ => Ok(()),
-        }
-    })
+    }
 }
 
 // ------------------------------------------------------------------------------ emulate
@@ -1016,9 +1108,8 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     let mut em = Emulator::new(&truth_params, duties_for(&a.protocol)?, truth.sensors, epoch).map_err(bad_input)?;
     let mut total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
     let bus_name = format!("can:{iface}");
-    let tx = SyncBus::open(iface).map_err(|e| open_error(iface, &e))?;
-    let _ = tx.set_nonblocking_writes();
-    let rx = SyncBus::open(iface).map_err(|e| open_error(iface, &e))?;
+    let tx = SyncBus::open_sender(iface).map_err(|e| open_error(iface, &e))?;
+    let rx = SyncBus::open(iface, Duration::from_millis(100)).map_err(|e| open_error(iface, &e))?;
     if let Some((id, _)) = codec.command_id() {
         rx.only(&[id]).map_err(|e| fail(anyhow!("can:{iface}: cannot set the command filter: {e}")))?;
     }
@@ -1045,50 +1136,8 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
         None => None,
     };
     // signals and commands on helper threads; the paced sender runs here
-    let stop = Arc::new(AtomicBool::new(false));
-    let signal_reason = Arc::new(std::sync::Mutex::new(None::<&'static str>));
-    let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
-    let sig_thread = {
-        let stop = Arc::clone(&stop);
-        let reason = Arc::clone(&signal_reason);
-        std::thread::Builder::new()
-            .name("evdp-signals".into())
-            .spawn(move || {
-                let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-                    Ok(rt) => rt,
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(e.to_string()));
-                        return;
-                    }
-                };
-                rt.block_on(async move {
-                    use tokio::signal::unix::{signal, SignalKind};
-                    let (mut i, mut t) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {
-                        (Ok(i), Ok(t)) => (i, t),
-                        (Err(e), _) | (_, Err(e)) => {
-                            let _ = ready_tx.send(Err(e.to_string()));
-                            return;
-                        }
-                    };
-                    let _ = ready_tx.send(Ok(()));
-                    let mut poll = tokio::time::interval(Duration::from_millis(50));
-                    loop {
-                        tokio::select! {
-                            _ = i.recv() => { if let Ok(mut r) = reason.lock() { *r = Some("SIGINT"); } break; }
-                            _ = t.recv() => { if let Ok(mut r) = reason.lock() { *r = Some("SIGTERM"); } break; }
-                            _ = poll.tick() => { if stop.load(Ordering::Relaxed) { break; } }
-                        }
-                    }
-                    stop.store(true, Ordering::Relaxed);
-                });
-            })
-            .map_err(|e| fail(anyhow!("cannot start the signal thread: {e}")))?
-    };
-    match ready_rx.recv() {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => return Err(fail(anyhow!("cannot handle signals: {e}"))),
-        Err(_) => return Err(fail(anyhow!("the signal thread ended early"))),
-    }
+    let signals = Signals::start()?;
+    let stop = signals.flag();
     let (cmd_tx, cmd_rx) = mpsc::channel::<EmuCommand>();
     let cmd_thread = {
         let stop = Arc::clone(&stop);
@@ -1098,7 +1147,7 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
             .spawn(move || {
                 let mut last_counter = None;
                 while !stop.load(Ordering::Relaxed) {
-                    match rx.recv_timeout(Duration::from_millis(100)) {
+                    match rx.recv() {
                         Ok(Some(BusEvent::Data { frame, .. })) => {
                             if let Some(c) = codec.decode_command(&frame) {
                                 if last_counter == Some(c.counter) {
@@ -1126,9 +1175,8 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
         eprintln!("emulate: rig on {bus_name} ({DBC_FILE_NAME}): `{what}`, {total:.1} s at {} Hz [synthetic]; SIGINT/SIGTERM to stop", truth.sensors.rate_hz);
     }
     let mut clock = LogClock(0);
-    let modulus = codec.counter_modulus().max(1);
     let latest_period_ns = (codec.latest_period_s().unwrap_or(0.1) * 1e9) as u64;
-    let mut counter: u32 = 0;
+    let mut index: u64 = 0;
     let mut next_latest_ns = 0u64;
     let mut anchor = (Instant::now(), epoch);
     let (mut sent, mut tx_errors, mut down_errors, mut queue_full, mut samples, mut late_events, mut commands) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
@@ -1200,8 +1248,8 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
             codec.rig_latest_frames(&e.sample, &mut buf);
             next_latest_ns = stamp + latest_period_ns;
         }
-        codec.rig_group_frames(&e.sample, counter as u8, "Running", u8::try_from(e.protocol).ok(), &mut buf);
-        counter = (counter + 1) % modulus;
+        codec.rig_group_frames(&e.sample, index, "Running", u8::try_from(e.protocol).ok(), &mut buf);
+        index += 1;
         for f in &buf {
             match tx.send(f) {
                 Ok(()) => {
@@ -1233,12 +1281,11 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
             r.send(Rec::Sample(t, stamp, e.sample));
         }
     }
-    stop.store(true, Ordering::Relaxed);
-    let _ = cmd_thread.join();
-    let _ = sig_thread.join();
     if end_reason == "signal" {
-        end_reason = signal_reason.lock().ok().and_then(|r| *r).unwrap_or("signal");
+        end_reason = signals.received().unwrap_or("signal");
     }
+    signals.finish();
+    let _ = cmd_thread.join();
     let summary = json!({
         "bus": bus_name,
         "protocol": current,

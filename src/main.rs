@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
 //! the expected unit or range), 1 runtime failure.
 
+mod cli_calib;
 mod cli_live;
 mod cli_rig;
 mod cli_sim;
@@ -121,6 +122,15 @@ enum Cmd {
     Replay(cli_rig::ReplayArgs),
     /// The twin beside a running rig in real time (SocketCAN or ROS 2).
     Live(cli_live::LiveArgs),
+    /// Refit leakage, friction, motor Kt/inertia/damping, S-N and wear constants from recorded
+    /// sweeps; writes a fitted configuration overlay for --config and a JSON summary.
+    Calibrate(cli_calib::CalibrateArgs),
+    /// Flow and frequency-response validation report (index.html with SVG plots, summary.json)
+    /// of the generated and the refitted twin against recordings.
+    Report(cli_calib::ReportArgs),
+    /// Demonstration on the bundled sample recordings: replay with the generated parameters,
+    /// calibrate, replay with the refitted parameters, report (no rig, bus or network).
+    Demo(cli_calib::DemoArgs),
     /// List the built-in duty cycles, or print one as TOML (a template for your own).
     Duty {
         /// Name of a built-in duty to print as TOML.
@@ -183,6 +193,9 @@ fn run(cli: Cli) -> CliResult<()> {
         Cmd::Rig { cmd: RigCmd::Emulate(a) } => cli_rig::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
         Cmd::Live(a) => cli_live::cmd_live(&a),
+        Cmd::Calibrate(a) => cli_calib::cmd_calibrate(&a),
+        Cmd::Report(a) => cli_calib::cmd_report(&a),
+        Cmd::Demo(a) => cli_calib::cmd_demo(&a),
         Cmd::Duty { name } => cmd_duty(name.as_deref()),
         Cmd::Rainflow { input, column, residue } => cmd_rainflow(&input, column.as_deref(), residue),
         Cmd::SeedTable { reference_duration, json } => seed_table::cmd_seed_table(reference_duration, json.as_deref()),

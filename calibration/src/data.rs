@@ -272,26 +272,40 @@ pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<us
 /// [`replay`] of samples resampled to at least `min_rate_hz` ([`upsample`]); predictions at
 /// the recorded sample times.
 pub fn replay_resampled(params: &ModelParams, samples: &[RigSample], min_rate_hz: f64, what: &str) -> Result<Prediction, CalibError> {
+    let mut out = Prediction::default();
+    replay_resampled_with(params, samples, min_rate_hz, what, &mut |_, p, _| {
+        out.push(p);
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Like [`replay_resampled`], calling `sink(index of the recorded sample, prediction,
+/// residual)` at every recorded sample.
+pub fn replay_resampled_with(
+    params: &ModelParams,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+    sink: &mut dyn FnMut(usize, &TwinPrediction, &recordings::msgs::Residual) -> Result<(), CalibError>,
+) -> Result<(), CalibError> {
     let n = samples.len();
-    if n < 2 || !(min_rate_hz > 0.0) {
-        return replay(params, samples, what);
-    }
-    let span = (samples[n - 1].header.stamp.to_nanos().saturating_sub(samples[0].header.stamp.to_nanos())) as f64 * 1e-9;
-    let rate = (n - 1) as f64 / span.max(1e-12);
-    let factor = (min_rate_hz / rate).ceil().max(1.0) as usize;
-    if factor <= 1 {
-        return replay(params, samples, what);
-    }
+    let factor = if n >= 2 && min_rate_hz > 0.0 {
+        let span = (samples[n - 1].header.stamp.to_nanos().saturating_sub(samples[0].header.stamp.to_nanos())) as f64 * 1e-9;
+        let rate = (n - 1) as f64 / span.max(1e-12);
+        (min_rate_hz / rate * (1.0 - 1e-9)).ceil().max(1.0) as usize
+    } else {
+        1
+    };
     let (up, idx) = upsample(samples, factor);
     let mut runner = Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin { what: what.to_string(), message: e.to_string() })?;
-    let mut out = Prediction::default();
     let mut next = 0usize;
     for (i, s) in up.iter().enumerate() {
-        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
+        let (p, r) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
         if idx.get(next) == Some(&i) {
-            out.push(&p);
+            sink(next, &p, &r)?;
             next += 1;
         }
     }
-    Ok(out)
+    Ok(())
 }

@@ -145,10 +145,19 @@ pub fn least_squares(f: &ResidualFn<'_>, jac: Option<&JacobianFn<'_>>, theta0: &
             numeric_jacobian(f, &theta, &r, opts.fd_step).ok_or("the Jacobian cannot be evaluated at the solution")?
         }
     };
+    outcome_from_jacobian(theta, r, &jm, p.evals.get(), termination)
+}
+
+/// Standard errors and correlation from the residuals and Jacobian at a solution.
+pub fn outcome_from_jacobian(theta: Vec<f64>, r: Vec<f64>, jm: &DMatrix<f64>, evaluations: usize, termination: String) -> Result<LsqOutcome, String> {
+    let n = theta.len();
     let m = r.len();
+    if m <= n {
+        return Err(format!("{m} residuals for {n} parameters"));
+    }
     let rss: f64 = r.iter().map(|v| v * v).sum();
     let dof = m - n;
-    let jtj = jm.transpose() * &jm;
+    let jtj = jm.transpose() * jm;
     // scaled condition: correlation form
     let d: Vec<f64> = (0..n).map(|i| jtj[(i, i)].sqrt()).collect();
     if d.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -172,7 +181,7 @@ pub fn least_squares(f: &ResidualFn<'_>, jac: Option<&JacobianFn<'_>>, theta0: &
             correlation[i * n + j] = inv[(i, j)] / (inv[(i, i)] * inv[(j, j)]).sqrt();
         }
     }
-    Ok(LsqOutcome { theta, se_theta, correlation, residuals: r, rss, dof, evaluations: p.evals.get(), termination, rcond })
+    Ok(LsqOutcome { theta, se_theta, correlation, residuals: r, rss, dof, evaluations, termination, rcond })
 }
 
 /// RMS of a slice.
@@ -181,4 +190,35 @@ pub fn rms(v: &[f64]) -> f64 {
         return f64::NAN;
     }
     (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+}
+
+/// Derivative-free polish: compass (pattern) search on `cost` from `x0` with initial step
+/// `step` (halved whenever no poll point improves, until below `min_step`); the 2n poll points
+/// of each iteration are evaluated in parallel. Used after Levenberg-Marquardt where the cost
+/// has kinks (a drive-limited response switching branch) that finite differences step over.
+pub fn pattern_search(cost: &(dyn Fn(&[f64]) -> f64 + Sync), x0: &[f64], step: f64, min_step: f64, max_evals: usize) -> (Vec<f64>, f64, usize) {
+    let n = x0.len();
+    let mut x = x0.to_vec();
+    let mut fx = cost(&x);
+    let mut evals = 1;
+    let mut h = step;
+    while h >= min_step && evals < max_evals {
+        let polls: Vec<Vec<f64>> = (0..2 * n)
+            .map(|k| {
+                let mut y = x.clone();
+                y[k / 2] += if k % 2 == 0 { h } else { -h };
+                y
+            })
+            .collect();
+        let vals: Vec<f64> = polls.par_iter().map(|y| cost(y)).collect();
+        evals += polls.len();
+        let (kbest, fbest) = vals.iter().enumerate().fold((usize::MAX, fx), |(kb, fb), (k, &v)| if v < fb { (k, v) } else { (kb, fb) });
+        if kbest == usize::MAX {
+            h *= 0.5;
+        } else {
+            x = polls[kbest].clone();
+            fx = fbest;
+        }
+    }
+    (x, fx, evals)
 }

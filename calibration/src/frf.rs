@@ -24,6 +24,9 @@ pub struct SineFit {
     /// Complex amplitude (peak), phase referred to t = 0 of the time base.
     #[serde(skip)]
     pub c: Complex64,
+    /// Complex amplitudes of the harmonics 1..=3 (zero above the fitted order).
+    #[serde(skip)]
+    pub harmonics: [Complex64; 3],
     pub mean: f64,
     pub trend_per_s: f64,
     /// RMS of the residual.
@@ -127,9 +130,14 @@ pub fn fit_sine(t: &[f64], x: &[f64], freq_hz: f64, harmonics: usize) -> Option<
     let resid_rms = (ss / n as f64).sqrt();
     let fund = 0.5 * c.norm_sqr();
     let ac_power = ac / n as f64;
+    let mut harm = [Complex64::new(0.0, 0.0); 3];
+    for k in 0..h {
+        harm[k] = Complex64::new(coef[2 + 2 * k], -coef[3 + 2 * k]);
+    }
     Some(SineFit {
         freq_hz,
         c,
+        harmonics: harm,
         mean: coef[0],
         trend_per_s: coef[1],
         resid_rms,
@@ -321,7 +329,7 @@ pub struct SteppedSineOptions {
 
 impl Default for SteppedSineOptions {
     fn default() -> Self {
-        SteppedSineOptions { settle_tolerance: 0.01, min_settle_s: 0.1 }
+        SteppedSineOptions { settle_tolerance: 0.002, min_settle_s: 0.15 }
     }
 }
 

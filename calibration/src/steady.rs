@@ -118,15 +118,16 @@ impl SteadyPoint {
     }
 }
 
-/// Robust noise standard deviation of a signal: median |x[i+1] - x[i]| / (0.6745 sqrt 2).
+/// Robust noise standard deviation of a signal from its second differences (insensitive to
+/// slow trends and steps): median |x[i+1] - 2 x[i] + x[i-1]| / (0.6745 sqrt 6).
 pub fn noise_sd(x: &[f64]) -> f64 {
-    let mut d: Vec<f64> = x.windows(2).map(|w| (w[1] - w[0]).abs()).filter(|v| v.is_finite()).collect();
+    let mut d: Vec<f64> = x.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).filter(|v| v.is_finite()).collect();
     if d.is_empty() {
         return 0.0;
     }
     let m = d.len() / 2;
     d.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
-    d[m] / (0.6745 * std::f64::consts::SQRT_2)
+    d[m] / (0.6745 * 6f64.sqrt())
 }
 
 fn stat(x: &[f64], block: usize) -> Stat {
@@ -171,19 +172,21 @@ pub fn detect(d: &RigData, pred: Option<&Prediction>, opts: &SteadyOptions) -> V
     let flow: Vec<f64> = d.samples.iter().map(delivered_flow).collect();
     let cmd = d.column(crate::data::Signal::AngleCmd);
     let has_cmd = cmd.iter().all(|v| v.is_finite());
-    let chans: Vec<(&[f64], f64)> = {
-        let mut c: Vec<(&[f64], f64)> = vec![(&angle, opts.tol_angle_rad), (&p_high, opts.tol_pressure_pa), (&flow, opts.tol_flow_m3_s)];
+    // (signal, absolute tolerance, noise-based tolerance?) - the command is a set value, not a
+    // measurement: it must hold exactly
+    let chans: Vec<(&[f64], f64, bool)> = {
+        let mut c: Vec<(&[f64], f64, bool)> = vec![(&angle, opts.tol_angle_rad, true), (&p_high, opts.tol_pressure_pa, true), (&flow, opts.tol_flow_m3_s, true)];
         if has_cmd {
-            c.push((&cmd, 1e-9));
+            c.push((&cmd, 1e-9, false));
         }
         c
     };
     // block means and per-channel thresholds
     let means: Vec<Vec<f64>> = chans
         .iter()
-        .map(|(x, _)| (0..nb).map(|b| x[b * block..(b + 1) * block].iter().sum::<f64>() / block as f64).collect())
+        .map(|(x, _, _)| (0..nb).map(|b| x[b * block..(b + 1) * block].iter().sum::<f64>() / block as f64).collect())
         .collect();
-    let thr: Vec<f64> = chans.iter().map(|(x, tol)| opts.k_sigma * noise_sd(x) / (block as f64).sqrt() + tol).collect();
+    let thr: Vec<f64> = chans.iter().map(|(x, tol, noisy)| if *noisy { opts.k_sigma * noise_sd(x) / (block as f64).sqrt() + tol } else { *tol }).collect();
     let mut settled = vec![false; nb];
     for b in win - 1..nb {
         let mut ok = true;

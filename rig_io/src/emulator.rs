@@ -52,6 +52,91 @@ pub struct Truth {
     /// Sensor models.
     #[serde(default)]
     pub sensors: SensorModels,
+    /// Pump wear: the plant's leakage coefficient after the operating history of [`Wear`]
+    /// (absent: a new pump).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wear: Option<Wear>,
+}
+
+/// One block of a pump's operating history: hours run at a pressure difference and speed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WearBlock {
+    /// Hours run, h.
+    pub hours: f64,
+    /// Pump pressure difference, Pa.
+    pub pressure_pa: f64,
+    /// Shaft speed, rad/s.
+    pub speed_rad_s: f64,
+}
+
+/// The emulator's documented wear law (MODEL.md Eq. 18, time-domain form).
+///
+/// The pump accumulates Miner damage `D = sum_k h_k / L_h(dp_k, S_k)` over its operating
+/// history, with the Eq. 18 life `L_h(dp, S) = L_ref (dp / dp_ref)^-alpha (S / S_ref)^-beta`
+/// (`p = L_ref dp_ref^alpha S_ref^beta`), and the leakage gaps open with the damage: the leakage
+/// coefficient grows linearly, `E_pv(D) = E_pv,new (1 + (r_eol - 1) D)`, so that end of life
+/// (D = 1) is the point where leakage has reached `r_eol` times that of the new pump (a
+/// volumetric-efficiency criterion). Applied after `[scale]` and `[set]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Wear {
+    /// Pressure exponent alpha of Eq. 18, -.
+    pub alpha: f64,
+    /// Speed exponent beta of Eq. 18, -.
+    pub beta: f64,
+    /// Life at the reference point, h.
+    pub reference_life_h: f64,
+    /// Reference pressure difference, Pa.
+    pub reference_pressure_pa: f64,
+    /// Reference speed, rad/s.
+    pub reference_speed_rad_s: f64,
+    /// Leakage ratio at end of life r_eol (> 1), -.
+    pub end_of_life_leakage_ratio: f64,
+    /// Operating history before the recording.
+    #[serde(default)]
+    pub history: Vec<WearBlock>,
+}
+
+impl Wear {
+    /// Eq. 18 life at a constant operating point, h.
+    pub fn life_h(&self, dp_pa: f64, speed_rad_s: f64) -> f64 {
+        self.reference_life_h * (dp_pa / self.reference_pressure_pa).powf(-self.alpha) * (speed_rad_s.abs() / self.reference_speed_rad_s).powf(-self.beta)
+    }
+    /// Accumulated damage of the history, -.
+    pub fn damage(&self) -> f64 {
+        self.history.iter().filter(|b| b.hours > 0.0 && b.pressure_pa > 0.0 && b.speed_rad_s != 0.0).map(|b| b.hours / self.life_h(b.pressure_pa, b.speed_rad_s)).sum()
+    }
+    /// Accumulated hours, h.
+    pub fn hours(&self) -> f64 {
+        self.history.iter().map(|b| b.hours).sum()
+    }
+    /// Leakage factor `1 + (r_eol - 1) D`.
+    pub fn leakage_factor(&self) -> f64 {
+        1.0 + (self.end_of_life_leakage_ratio - 1.0) * self.damage()
+    }
+    fn validate(&self, origin: &str) -> Result<(), EmulatorError> {
+        let bad = |name: &str, value: f64, expected: &'static str| Err(EmulatorError::BadValue { origin: origin.into(), table: "wear", name: name.into(), value, expected });
+        for (n, v) in [("alpha", self.alpha), ("beta", self.beta)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(n, v, "finite and >= 0");
+            }
+        }
+        for (n, v) in [("reference_life_h", self.reference_life_h), ("reference_pressure_pa", self.reference_pressure_pa), ("reference_speed_rad_s", self.reference_speed_rad_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(n, v, "> 0");
+            }
+        }
+        if !(self.end_of_life_leakage_ratio.is_finite() && self.end_of_life_leakage_ratio > 1.0) {
+            return bad("end_of_life_leakage_ratio", self.end_of_life_leakage_ratio, "> 1");
+        }
+        for b in &self.history {
+            if !(b.hours.is_finite() && b.hours >= 0.0 && b.pressure_pa.is_finite() && b.pressure_pa >= 0.0 && b.speed_rad_s.is_finite()) {
+                return bad("history.hours", b.hours, "hours >= 0, pressure_pa >= 0, finite speed_rad_s");
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for Truth {
@@ -70,6 +155,7 @@ impl Default for Truth {
             scale,
             set: BTreeMap::new(),
             sensors: SensorModels::default(),
+            wear: None,
         }
     }
 }
@@ -77,7 +163,7 @@ impl Default for Truth {
 impl Truth {
     /// Truth equal to the generated parameters (sensor models kept).
     pub fn nominal() -> Self {
-        Truth { description: "nominal: truth equals the generated parameters".into(), scale: BTreeMap::new(), set: BTreeMap::new(), sensors: SensorModels::default() }
+        Truth { description: "nominal: truth equals the generated parameters".into(), scale: BTreeMap::new(), set: BTreeMap::new(), sensors: SensorModels::default(), wear: None }
     }
 
     /// Parse a truth TOML (`description`, `[scale]`, `[set]`, `[sensors]`).
@@ -94,6 +180,9 @@ impl Truth {
             }
         }
         t.sensors.validate(origin)?;
+        if let Some(w) = &t.wear {
+            w.validate(origin)?;
+        }
         Ok(t)
     }
 
@@ -106,6 +195,12 @@ impl Truth {
         }
         for (k, v) in &self.set {
             p.set(k, *v, "emulator truth: set").map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+        }
+        if let Some(w) = &self.wear {
+            let name = "pump.leakage_coefficient_m3";
+            let e = p.get(name).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+            let f = w.leakage_factor();
+            p.set(name, e * f, &format!("emulator truth: worn pump, {:.0} h, damage {:.3}, leakage x {f:.4}", w.hours(), w.damage())).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
         }
         Ok(p)
     }
@@ -397,6 +492,24 @@ mod tests {
         assert!((r("motor.inertia_kgm2") - 1.25).abs() < 1e-12);
         // the controller stays tuned to the generated parameters
         assert_eq!(t.get("controller.kp_speed_a_s_rad").expect("k"), p.get("controller.kp_speed_a_s_rad").expect("k"));
+    }
+
+    #[test]
+    fn wear_law_scales_the_leakage_by_the_miner_damage() {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let text = "[wear]\nalpha = 3.0\nbeta = 1.0\nreference_life_h = 4000.0\nreference_pressure_pa = 21e6\nreference_speed_rad_s = 733.0\nend_of_life_leakage_ratio = 2.0\nhistory = [ { hours = 1000.0, pressure_pa = 21e6, speed_rad_s = 733.0 }, { hours = 2000.0, pressure_pa = 10.5e6, speed_rad_s = 733.0 } ]\n";
+        let t = Truth::from_toml_str(text, "wear.toml").expect("parse");
+        let w = t.wear.as_ref().expect("wear");
+        // 1000/4000 + 2000/(4000 * 8) = 0.25 + 0.0625
+        assert!((w.damage() - 0.3125).abs() < 1e-12, "{}", w.damage());
+        assert_eq!(w.hours(), 3000.0);
+        let tp = t.apply(&p, "wear.toml").expect("apply");
+        let r = tp.get("pump.leakage_coefficient_m3").expect("e") / p.get("pump.leakage_coefficient_m3").expect("e");
+        assert!((r - 1.3125).abs() < 1e-12, "{r}");
+        let back = Truth::from_toml_str(&t.to_toml_string(), "round trip").expect("round trip");
+        assert_eq!(back, t);
+        let e = Truth::from_toml_str(&text.replace("= 2.0", "= 0.5"), "wear.toml").expect_err("ratio");
+        assert!(e.to_string().contains("end_of_life_leakage_ratio"), "{e}");
     }
 
     #[test]

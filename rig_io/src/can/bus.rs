@@ -170,8 +170,19 @@ fn invalid(f: &RawFrame) -> io::Error {
     io::Error::new(io::ErrorKind::InvalidInput, format!("identifier {:#x} out of range", f.id))
 }
 
+/// Receive buffer asked for, bytes: about 5,000 classic frames (a quarter of a second of a
+/// 20,000 frames/s burst) before the kernel drops (the drops then show as sample-counter gaps).
+pub const RECEIVE_BUFFER_BYTES: i32 = 4 << 20;
+
 fn configure<S: SocketOptions>(s: &S) -> io::Result<TimestampSource> {
     s.set_error_filter_accept_all()?;
+    // SOL_SOCKET / SO_RCVBUFFORCE (needs CAP_NET_ADMIN), else SO_RCVBUF (capped by rmem_max)
+    const SOL_SOCKET: i32 = 1;
+    const SO_RCVBUF: i32 = 8;
+    const SO_RCVBUFFORCE: i32 = 33;
+    if s.set_socket_option_int(SOL_SOCKET, SO_RCVBUFFORCE, RECEIVE_BUFFER_BYTES).is_err() {
+        let _ = s.set_socket_option_int(SOL_SOCKET, SO_RCVBUF, RECEIVE_BUFFER_BYTES);
+    }
     Ok(match s.set_recv_timestamp(true) {
         Ok(()) => TimestampSource::Kernel,
         Err(_) => TimestampSource::UserSpace,
@@ -226,17 +237,34 @@ impl AsyncBus {
     }
 }
 
-/// A blocking socket (the emulator's sender and command listener).
+/// A blocking socket: the receive loop of `evdp live` (on its own thread: one `recvmsg` per
+/// frame, where tokio's readiness model costs three system calls, which matters under
+/// emulation), the emulator's paced sender and its command listener.
 pub struct SyncBus {
     iface: String,
     sock: socketcan::CanSocket,
+    ts: TimestampSource,
 }
 
 impl SyncBus {
-    /// Opens `iface` for sending (non-blocking writes) and receiving with a timeout.
-    pub fn open(iface: &str) -> io::Result<Self> {
+    /// Opens `iface` for receiving: kernel receive timestamps, error frames, a large receive
+    /// buffer, reads returning `Ok(None)` after `timeout` without a frame.
+    pub fn open(iface: &str, timeout: Duration) -> io::Result<Self> {
         let sock = socketcan::CanSocket::open(iface)?;
-        Ok(SyncBus { iface: iface.to_string(), sock })
+        let ts = configure(&sock)?;
+        sock.set_read_timeout(timeout)?;
+        // a full send queue fails the write (counted by the caller) instead of stalling reads
+        sock.set_write_timeout(Duration::from_micros(100))?;
+        Ok(SyncBus { iface: iface.to_string(), sock, ts })
+    }
+
+    /// Opens `iface` for sending only (receives nothing, so no queue fills up unread).
+    pub fn open_sender(iface: &str) -> io::Result<Self> {
+        let sock = socketcan::CanSocket::open(iface)?;
+        sock.set_filter_drop_all()?;
+        sock.set_error_filter_drop_all()?;
+        sock.set_write_timeout(Duration::from_millis(1))?;
+        Ok(SyncBus { iface: iface.to_string(), sock, ts: TimestampSource::UserSpace })
     }
 
     /// The interface name.
@@ -244,31 +272,44 @@ impl SyncBus {
         &self.iface
     }
 
-    /// Receive only these identifiers (11-bit, exact match).
+    /// Where receive timestamps come from.
+    pub fn timestamps(&self) -> TimestampSource {
+        self.ts
+    }
+
+    /// Receive only these identifiers (11-bit data frames, exact match).
     pub fn only(&self, ids: &[u32]) -> io::Result<()> {
         let f: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id, 0x7ff | 0x8000_0000 | 0x4000_0000)).collect();
         self.sock.set_filters(&f)
     }
 
-    /// Makes writes fail instead of blocking when the socket buffer is full.
-    pub fn set_nonblocking_writes(&self) -> io::Result<()> {
-        self.sock.set_write_timeout(Duration::from_micros(1)).or_else(|_| self.sock.set_nonblocking(true))
-    }
-
-    /// Sends one frame.
+    /// Sends one frame without waiting: `Err` when it could not be queued (see
+    /// [`link_problem`]).
     pub fn send(&self, f: &RawFrame) -> io::Result<()> {
         let frame = to_socketcan(f).ok_or_else(|| invalid(f))?;
         self.sock.write_frame(&frame)
     }
 
-    /// Waits at most `timeout` for a frame (`Ok(None)` on timeout).
-    pub fn recv_timeout(&self, timeout: Duration) -> io::Result<Option<BusEvent>> {
-        match self.sock.read_frame_timeout(timeout) {
-            Ok(f) => Ok(Some(event_of(f, now_ns()))),
+    /// The next frame with its receive time, or `Ok(None)` after the read timeout.
+    pub fn recv(&self) -> io::Result<Option<BusEvent>> {
+        let r = match self.ts {
+            TimestampSource::Kernel => self.sock.read_frame_with_timestamp().map(|(f, t)| event_of(f, unix_ns(t))),
+            TimestampSource::UserSpace => self.sock.read_frame().map(|f| event_of(f, now_ns())),
+        };
+        match r {
+            Ok(ev) => Ok(Some(ev)),
             Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => Ok(None),
             Err(e) => Err(e),
         }
     }
+}
+
+/// Whether `iface` is administratively up (`IFF_UP` in /sys/class/net/IFACE/flags); `None`
+/// when it does not exist.
+pub fn iface_up(iface: &str) -> Option<bool> {
+    let text = std::fs::read_to_string(format!("/sys/class/net/{iface}/flags")).ok()?;
+    let v = u32::from_str_radix(text.trim().trim_start_matches("0x"), 16).ok()?;
+    Some(v & 1 == 1)
 }
 
 #[cfg(test)]
@@ -304,6 +345,9 @@ mod tests {
     #[test]
     fn opening_a_missing_interface_is_an_error_not_a_panic() {
         // on a host without CAN support this is EAFNOSUPPORT; with CAN, ENODEV
-        assert!(SyncBus::open("evdp-nonexistent0").is_err());
+        assert!(SyncBus::open("evdp-nonexistent0", Duration::from_millis(10)).is_err());
+        assert!(SyncBus::open_sender("evdp-nonexistent0").is_err());
+        assert_eq!(iface_up("evdp-nonexistent0"), None);
+        assert_eq!(iface_up("lo"), Some(true));
     }
 }

@@ -220,6 +220,7 @@ enum Slot {
     Residual(Quantity),
     Alarm(Alarm),
     SampleCounter,
+    SampleSequence,
     RigState,
     ProtocolSegment,
     TwinState,
@@ -326,6 +327,8 @@ pub struct RigCodec {
     twin_status: Option<usize>,
     command: Option<usize>,
     counter_modulus: u32,
+    /// Bits of the `SampleSequence` signal (0: none).
+    sequence_bits: u32,
     origin: String,
 }
 
@@ -365,6 +368,7 @@ impl RigCodec {
         let (mut group, mut latest, mut twin_sample, mut twin_slow) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut twin_status, mut command) = (None, None);
         let mut counter_modulus = 0u32;
+        let mut sequence_bits = 0u32;
         let mut seen = [0usize; 11];
         for &i in &order {
             let m = &db.messages[i];
@@ -399,6 +403,7 @@ impl RigCodec {
                     let q = Quantity::from_signal(&s.name);
                     match (role, s.name.as_str()) {
                         (_, "SampleCounter") => Slot::SampleCounter,
+                        (Role::RigGroup(_), "SampleSequence") => Slot::SampleSequence,
                         (Role::RigGroup(_) | Role::RigLatest(_), "RigState") => Slot::RigState,
                         (Role::RigGroup(_) | Role::RigLatest(_), "ProtocolSegment") => Slot::ProtocolSegment,
                         (Role::RigGroup(_) | Role::RigLatest(_), _) => q.map_or(Slot::Unused, Slot::Rig),
@@ -421,6 +426,9 @@ impl RigCodec {
             for (s, slot) in m.signals.iter().zip(&slots) {
                 if let Slot::Rig(q) = slot {
                     seen[Quantity::ALL.iter().position(|x| x == q).unwrap_or(0)] += 1;
+                }
+                if *slot == Slot::SampleSequence {
+                    sequence_bits = s.size;
                 }
                 if *slot == Slot::SampleCounter && matches!(role, Role::RigGroup(_)) {
                     let modulus = 1u32 << s.size.min(16);
@@ -447,7 +455,7 @@ impl RigCodec {
                 )));
             }
         }
-        Ok(RigCodec { db, plans, group, latest, twin_sample, twin_slow, twin_status, command, counter_modulus, origin: origin.into() })
+        Ok(RigCodec { db, plans, group, latest, twin_sample, twin_slow, twin_status, command, counter_modulus, sequence_bits, origin: origin.into() })
     }
 
     /// The loaded DBC.
@@ -572,14 +580,18 @@ impl RigCodec {
         }))
     }
 
-    /// The rig's sample-group frames for `s` (what the rig sends every sample), in order.
-    /// `state` is a `RigState` choice name (`Idle`, `Running`, `Fault`).
-    pub fn rig_group_frames(&self, s: &RigSample, counter: u8, state: &str, segment: Option<u8>, out: &mut Vec<RawFrame>) {
+    /// The rig's sample-group frames for `s`, the `index`-th sample of the run (what the rig
+    /// sends every sample), in order. `state` is a `RigState` choice name (`Idle`, `Running`,
+    /// `Fault`).
+    pub fn rig_group_frames(&self, s: &RigSample, index: u64, state: &str, segment: Option<u8>, out: &mut Vec<RawFrame>) {
+        let counter = (index % u64::from(self.counter_modulus.max(1))) as f64;
+        let sequence = (index % (1 << self.sequence_bits.min(52))) as f64;
         for &i in &self.group {
             let st = self.choice(i, "RigState", state);
             out.push(self.fill(i, &|slot| match slot {
                 Slot::Rig(q) => q.get(s),
-                Slot::SampleCounter => f64::from(counter),
+                Slot::SampleCounter => counter,
+                Slot::SampleSequence => sequence,
                 Slot::RigState => st,
                 Slot::ProtocolSegment => segment.map_or(f64::NAN, f64::from),
                 _ => f64::NAN,
@@ -729,6 +741,7 @@ pub struct Assembled {
 #[derive(Debug, Clone)]
 struct Group {
     counter: u8,
+    sequence: Option<u64>,
     mask: u32,
     sample: RigSample,
     first_rx_ns: u64,
@@ -744,11 +757,12 @@ pub struct SampleAssembler {
     latest: RigSample,
     current: Option<Group>,
     last_counter: Option<u8>,
+    last_sequence: Option<u64>,
+    sequence_modulus: u64,
     last_stamp_ns: u64,
     period_est_s: Option<f64>,
-    nominal_s: Option<f64>,
-    dts: [f64; 32],
-    dts_next: usize,
+    run_sum_s: f64,
+    run_n: u32,
     first_group_rx_ns: Option<u64>,
     hold_ns: u64,
     modulus: u32,
@@ -788,11 +802,12 @@ impl SampleAssembler {
             latest: nan_sample(),
             current: None,
             last_counter: None,
+            last_sequence: None,
+            sequence_modulus: if codec.sequence_bits > 0 { 1u64 << codec.sequence_bits.min(52) } else { 0 },
             last_stamp_ns: 0,
             period_est_s: codec.nominal_period_s(),
-            nominal_s: codec.nominal_period_s(),
-            dts: [0.0; 32],
-            dts_next: 0,
+            run_sum_s: 0.0,
+            run_n: 0,
             first_group_rx_ns: None,
             hold_ns: (hold_s * 1e9) as u64,
             modulus: codec.counter_modulus.max(1),
@@ -811,29 +826,25 @@ impl SampleAssembler {
         self.period_est_s
     }
 
-    /// Follows the rig's actual rate (it may differ from the DBC's cycle time): the median of
-    /// the last 32 intervals between consecutive samples, within a factor 2 of the DBC's cycle
-    /// time when it gives one (a sender that bunches its frames cannot drag it further).
+    /// Follows the rig's actual rate (it may differ from the DBC's cycle time): the mean
+    /// interval over runs of 64 consecutive samples (no counter gap; or a run of at least 16
+    /// that a gap ends), so a sender that bunches
+    /// its frames (catching up after a stall) still averages to its true rate.
     fn observe_period(&mut self, dt: f64) {
-        self.dts[self.dts_next % self.dts.len()] = dt;
-        self.dts_next += 1;
-        let n = self.dts_next.min(self.dts.len());
-        if n < 8 || self.dts_next % 8 != 0 {
-            return;
+        self.run_sum_s += dt;
+        self.run_n += 1;
+        if self.run_n >= 64 {
+            self.period_est_s = Some(self.run_sum_s / self.run_n as f64);
+            self.run_sum_s = 0.0;
+            self.run_n = 0;
         }
-        let mut v: Vec<f64> = self.dts[..n].to_vec();
-        v.sort_by(f64::total_cmp);
-        let mut p = v[n / 2];
-        if let Some(nominal) = self.nominal_s {
-            p = p.clamp(0.5 * nominal, 2.0 * nominal);
-        }
-        self.period_est_s = Some(p);
     }
 
     /// Forgets the counter history (after a reported gap: the next sample's missing count is
     /// then the caller's to estimate).
     pub fn reset_sequence(&mut self) {
         self.last_counter = None;
+        self.last_sequence = None;
         self.current = None;
     }
 
@@ -865,7 +876,7 @@ impl SampleAssembler {
                         self.current = None;
                     }
                 }
-                let g = self.current.get_or_insert_with(|| Group { counter, mask: 0, sample: nan_sample(), first_rx_ns: rx_ns, have_first: false });
+                let g = self.current.get_or_insert_with(|| Group { counter, sequence: None, mask: 0, sample: nan_sample(), first_rx_ns: rx_ns, have_first: false });
                 if g.mask & (1 << n) != 0 {
                     self.stats.duplicates += 1;
                 }
@@ -875,8 +886,10 @@ impl SampleAssembler {
                     g.have_first = true;
                 }
                 for (s, slot) in m.signals.iter().zip(&plan.slots) {
-                    if let Slot::Rig(q) = slot {
-                        q.set(&mut g.sample, s.decode(f.bytes()));
+                    match slot {
+                        Slot::Rig(q) => q.set(&mut g.sample, s.decode(f.bytes())),
+                        Slot::SampleSequence => g.sequence = Some(s.bits(f.bytes())),
+                        _ => {}
                     }
                 }
                 if g.mask != self.full_mask {
@@ -905,7 +918,15 @@ impl SampleAssembler {
         }
         let stamp = if self.last_stamp_ns == 0 { g.first_rx_ns } else { g.first_rx_ns.max(self.last_stamp_ns + 1) };
         let mut missing = 0u64;
-        if let Some(last) = self.last_counter {
+        if let (Some(seq), Some(last_seq), true) = (g.sequence, self.last_sequence, self.sequence_modulus > 0) {
+            // exact: the 16-bit sequence number
+            let m = self.sequence_modulus;
+            missing = (seq + m - last_seq - 1) % m;
+            let dt = (stamp - self.last_stamp_ns) as f64 * 1e-9;
+            if missing == 0 && dt > 0.0 {
+                self.observe_period(dt);
+            }
+        } else if let Some(last) = self.last_counter {
             let m = u64::from(self.modulus);
             let cgap = (u64::from(g.counter) + m - u64::from(last) - 1) % m;
             let dt = (stamp - self.last_stamp_ns) as f64 * 1e-9;
@@ -920,11 +941,19 @@ impl SampleAssembler {
             }
             if cgap == 0 && dt > 0.0 {
                 self.observe_period(dt);
+            } else {
+                // a run of consecutive samples ends at a gap: long enough, it is an estimate
+                if self.run_n >= 16 {
+                    self.period_est_s = Some(self.run_sum_s / f64::from(self.run_n));
+                }
+                self.run_sum_s = 0.0;
+                self.run_n = 0;
             }
         }
         self.stats.missing += missing;
         self.stats.samples += 1;
         self.last_counter = Some(g.counter);
+        self.last_sequence = g.sequence;
         self.last_stamp_ns = stamp;
         sample.header = Header::new(stamp, self.frame_id.clone());
         Some(Assembled { sample, counter: g.counter, completed_rx_ns: rx_ns, missing_before: missing })
@@ -1019,7 +1048,7 @@ mod tests {
                 continue;
             }
             let mut fr = Vec::new();
-            c.rig_group_frames(&sample(k * period), (k % 16) as u8, "Running", None, &mut fr);
+            c.rig_group_frames(&sample(k * period), k, "Running", None, &mut fr);
             for (j, f) in fr.iter().enumerate() {
                 if k == 10 && j == 1 {
                     continue;
@@ -1038,13 +1067,56 @@ mod tests {
     }
 
     #[test]
+    fn the_period_follows_the_rig_rate_and_ignores_bunching() {
+        // with the DBC's SampleSequence, and without it (counter + time between samples)
+        let without = crate::can::DBC_TEXT.replace(" SG_ SampleSequence : 48|16@1+ (1,0) [0|65535] \"\" Twin\n", "");
+        assert_ne!(without, crate::can::DBC_TEXT);
+        period_and_loss(codec());
+        period_and_loss(RigCodec::from_dbc(&without, "no-sequence.dbc").expect("codec without SampleSequence"));
+    }
+
+    fn period_and_loss(c: RigCodec) {
+        let mut a = SampleAssembler::new(&c);
+        let mut lat = Vec::new();
+        c.rig_latest_frames(&sample(0), &mut lat);
+        let FrameClass::Known { message, .. } = c.classify(&lat[0]) else { panic!() };
+        a.feed(&c, message, &lat[0], 1);
+        // 4 ms rig (250 Hz), frames arriving in bunches of 8 samples 50 us apart
+        let mut t = 1_000u64;
+        let mut k = 0u64;
+        let feed = |a: &mut SampleAssembler, k: u64, t: u64| {
+            let mut fr = Vec::new();
+            c.rig_group_frames(&sample(0), k, "Running", None, &mut fr);
+            for f in &fr {
+                let FrameClass::Known { message, .. } = c.classify(f) else { panic!() };
+                a.feed(&c, message, f, t);
+            }
+        };
+        for burst in 0..40u64 {
+            for j in 0..8u64 {
+                feed(&mut a, k, t + j * 50_000);
+                k += 1;
+            }
+            t = 1_000 + (burst + 1) * 8 * 4_000_000;
+        }
+        let p = a.period_s().expect("estimate");
+        assert!((p / 4e-3 - 1.0).abs() < 0.05, "period {p}");
+        // then a 1 s loss (250 samples): counted from the time, not only the counter
+        let before = a.stats().missing;
+        let t_end = t - 8 * 4_000_000 + 7 * 50_000;
+        feed(&mut a, k + 250, t_end + 251 * 4_000_000);
+        let missed = a.stats().missing - before;
+        assert!((missed as i64 - 250).abs() <= 8, "missed {missed}");
+    }
+
+    #[test]
     fn samples_wait_for_the_slow_frames_then_go_without() {
         let c = codec();
         let mut a = SampleAssembler::new(&c);
         let mut n = 0;
         for k in 0..1200u64 {
             let mut fr = Vec::new();
-            c.rig_group_frames(&sample(0), (k % 16) as u8, "Running", None, &mut fr);
+            c.rig_group_frames(&sample(0), k, "Running", None, &mut fr);
             for f in &fr {
                 let FrameClass::Known { message, .. } = c.classify(f) else { panic!() };
                 if let Some(s) = a.feed(&c, message, f, 1 + k * 1_000_000) {
