@@ -232,6 +232,7 @@ fn tolerances(flow: f64, gain: f64, phase: f64) -> CliResult<Tolerances> {
     Ok(Tolerances { flow_fraction_of_full_flow: flow, frf_gain_db: gain, frf_phase_deg: phase, ..Default::default() })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn write_report(dir: &Path, data: &[RigData], gen: &[Prediction], refit: Option<&[Prediction]>, mp: &ModelParams, cal: Option<&Calibration>, tol: Tolerances, label: &str) -> CliResult<report::ReportSummary> {
     let input = ReportInput { recordings: data, generated: gen, refitted: refit, mp, calibration: cal, tolerances: tol, refitted_label: label.to_string() };
     let s = report::build(&input).map_err(fail)?;

@@ -5,9 +5,11 @@
 //! `rig_io::can` for the sample-assembly and timestamp rules).
 //!
 //! # Live
-//! One tokio current-thread loop reads frames with their kernel receive timestamps, assembles
-//! samples, runs each through the shared [`Runner`] as soon as its last frame is in (the rig's
-//! samples pace the twin) and sends the twin's `TwinPrediction` + `TwinResidual` frames at once
+//! One thread reads frames with their kernel receive timestamps (blocking `recvmsg`, one system
+//! call per frame; tokio's readiness model needs three, which costs under emulation; tokio
+//! catches SIGINT/SIGTERM on a helper thread), assembles samples, runs each through the shared
+//! [`Runner`] as soon as its last frame is in (the rig's samples pace the twin) and sends the
+//! twin's `TwinPrediction` + `TwinResidual` frames at once
 //! (`*Slow` every 10 ms of sample time, `TwinStatus` every 100 ms of wall time). Passive by
 //! default: `RigCommand` frames only with `--allow-commands` (`--send-command`,
 //! `--stop-on-alarm`). With `--record`, a recorder thread writes (bounded queue; a full queue

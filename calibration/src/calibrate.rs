@@ -359,3 +359,33 @@ pub fn fitted_config(cfg: &Config, mp: &ModelParams, overrides: &BTreeMap<String
 pub fn motor_params(mp: &ModelParams, m: &MotorFit) -> Result<ModelParams, CalibError> {
     with_servo(mp, m.kt.value, m.inertia.value, m.damping_factor)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fit_lists_parse() {
+        assert_eq!(FitKind::parse_list("auto").expect("auto"), None);
+        assert_eq!(FitKind::parse_list("all").expect("all").map(|v| v.len()), Some(5));
+        assert_eq!(FitKind::parse_list("leakage, motor").expect("list"), Some(vec![FitKind::Leakage, FitKind::Motor]));
+        let e = FitKind::parse_list("leakage,kt").expect_err("bad").to_string();
+        assert!(e.contains("kt") && e.contains("friction"), "{e}");
+    }
+
+    #[test]
+    fn the_overlay_pins_what_the_generator_would_re_derive() {
+        let cfg = Config::preset("prototype").expect("cfg");
+        let mp = estimate(&cfg).expect("mp");
+        let ov: BTreeMap<String, f64> = [("motor.kt".to_string(), 0.02), ("motor.inertia_kgm2".to_string(), 7e-6)].into_iter().collect();
+        let (text, back) = fitted_config(&cfg, &mp, &ov, "# h\n").expect("overlay");
+        assert!(text.starts_with("# h\n"));
+        assert_eq!(back.get("motor.kt").expect("kt"), 0.02);
+        // Kt feeds R, L, the controller gains and the back-EMF feed-forward in the generator;
+        // all stay at their recorded values
+        for n in ["motor.resistance_ohm", "motor.inertia_kgm2", "controller.kp_speed_a_s_rad", "controller.backemf_constant_v_s_rad", "controller.current_limit_a"] {
+            let want = if n == "motor.inertia_kgm2" { 7e-6 } else { mp.get(n).expect(n) };
+            assert_eq!(back.get(n).expect(n), want, "{n}");
+        }
+    }
+}

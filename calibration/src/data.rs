@@ -309,3 +309,33 @@ pub fn replay_resampled_with(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use recordings::msgs::Header;
+
+    #[test]
+    fn upsampling_keeps_the_recorded_samples_and_interpolates_the_command_smoothly() {
+        let samples: Vec<RigSample> = (0..100)
+            .map(|i| {
+                let t = i as f64 * 0.004;
+                RigSample { header: Header::new(1_000_000_000 + i * 4_000_000, "rig"), swash_angle_cmd: (2.0 * std::f64::consts::PI * 12.5 * t).sin(), pressure_a: 3e6 + i as f64, ..Default::default() }
+            })
+            .collect();
+        let (up, idx) = upsample(&samples, 4);
+        assert_eq!(up.len(), 99 * 4 + 1);
+        for (k, &i) in idx.iter().enumerate() {
+            assert_eq!(up[i], samples[k]);
+        }
+        // cubic interpolation of a 12.5 Hz sine sampled at 250 Hz: error below 1 % of amplitude
+        let mut worst: f64 = 0.0;
+        for s in &up[8..up.len() - 8] {
+            let t = (s.header.stamp.to_nanos() - 1_000_000_000) as f64 * 1e-9;
+            worst = worst.max((s.swash_angle_cmd - (2.0 * std::f64::consts::PI * 12.5 * t).sin()).abs());
+        }
+        assert!(worst < 0.01, "{worst}");
+        assert!((up[2].pressure_a - (3e6 + 0.5)).abs() < 1e-6, "linear for the rest");
+        assert_eq!(upsample(&samples, 1).0.len(), 100);
+    }
+}

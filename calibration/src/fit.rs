@@ -222,3 +222,31 @@ pub fn pattern_search(cost: &(dyn Fn(&[f64]) -> f64 + Sync), x0: &[f64], step: f
     }
     (x, fx, evals)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exponential_decay_is_fitted_with_standard_errors() {
+        // y = A exp(-t / tau), A = 2, tau = 0.3, with a small deterministic "noise"
+        let t: Vec<f64> = (0..60).map(|i| i as f64 * 0.02).collect();
+        let y: Vec<f64> = t.iter().enumerate().map(|(i, &t)| 2.0 * (-t / 0.3).exp() + 1e-3 * ((i * 7919) % 13) as f64 / 13.0 - 5e-4).collect();
+        let f = |th: &[f64]| -> Option<Vec<f64>> { Some(t.iter().zip(&y).map(|(&t, &y)| y - th[0].exp() * (-t / th[1].exp()).exp()).collect()) };
+        let out = least_squares(&f, None, &[0.0, 0.0], &LsqOptions::default()).expect("fit");
+        assert!((out.theta[0].exp() - 2.0).abs() < 5e-3 && (out.theta[1].exp() - 0.3).abs() < 2e-3, "{:?}", out.theta);
+        assert!(out.se_theta.iter().all(|s| *s > 0.0 && *s < 0.01), "{:?}", out.se_theta);
+        assert!(out.rcond > 0.0 && out.rcond <= 1.0);
+        // a parameter without effect is reported, not returned
+        let g = |th: &[f64]| -> Option<Vec<f64>> { Some(t.iter().zip(&y).map(|(&t, &y)| y - th[0].exp() * (-t / 0.3).exp() + 0.0 * th[1]).collect()) };
+        let e = least_squares(&g, None, &[0.0, 0.0], &LsqOptions::default()).expect_err("undetermined");
+        assert!(e.contains("not determined") || e.contains("singular"), "{e}");
+    }
+
+    #[test]
+    fn pattern_search_finds_a_kinked_minimum() {
+        let c = |x: &[f64]| (x[0] - 0.3).abs() + 2.0 * (x[1] + 0.1).abs();
+        let (x, fx, _) = pattern_search(&c, &[0.0, 0.0], 0.1, 1e-4, 500);
+        assert!(fx < 1e-3 && (x[0] - 0.3).abs() < 1e-3 && (x[1] + 0.1).abs() < 1e-3, "{x:?}");
+    }
+}

@@ -224,7 +224,8 @@ fn turning_points(x: &[f64], h: f64) -> Vec<(usize, bool)> {
 
 /// Find the sinusoidal dwells of a command signal from the data alone: upward crossings of
 /// the local mean level (midpoint of the neighbouring min and max), grouped into runs of equal
-/// periods (within 0.5 % + one sample interval), each run confirmed by a sine fit that explains
+/// periods (within 0.2 % + 5 % of a sample interval: the periods of a stepped sine are equal,
+/// those of a chirp drift), each run confirmed by a sine fit that explains
 /// at least 95 % of its variance. Dwells with fewer than one whole period are not returned.
 pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
     let n = t.len().min(cmd.len());
@@ -251,7 +252,22 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
         if is_max0 || !is_max1 {
             continue;
         }
-        let level = 0.5 * (cmd[i1] + cmd[i2]);
+        // extremum values refined by a parabola through the extreme sample and its neighbours
+        // (a sampled peak sits below the true one by up to A (1 - cos(pi f dt)), which would
+        // move each crossing by a different amount)
+        let peak = |i: usize| -> f64 {
+            if i == 0 || i + 1 >= n {
+                return cmd[i];
+            }
+            let (y0, y1, y2) = (cmd[i - 1], cmd[i], cmd[i + 1]);
+            let den = y0 - 2.0 * y1 + y2;
+            if den.abs() < 1e-300 {
+                y1
+            } else {
+                y1 - (y0 - y2) * (y0 - y2) / (8.0 * den)
+            }
+        };
+        let level = 0.5 * (peak(i1) + peak(i2));
         let mut i = i1;
         while i > i0 && cmd[i - 1] > level {
             i -= 1;
@@ -267,8 +283,17 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
     let mut dwells = Vec::new();
     let mut k = 0;
     while k + 1 < cross.len() {
-        let p0 = cross[k + 1].0 - cross[k].0;
-        let tol = |p: f64| 0.005 * p + 1.01 * dt;
+        // reference: the second period where there is one (the first crossing of a dwell sits
+        // on the kink where the frequency steps, so the first period may be off by a fraction
+        // of a sample; it is accepted within 0.5 % + one sample interval)
+        let tol = |p: f64| 0.002 * p + 0.05 * dt;
+        let first = cross[k + 1].0 - cross[k].0;
+        let p0 = if k + 2 < cross.len() {
+            let second = cross[k + 2].0 - cross[k + 1].0;
+            if (first - second).abs() <= 0.005 * second + 1.01 * dt { second } else { first }
+        } else {
+            first
+        };
         let mut j = k + 1;
         while j + 1 < cross.len() {
             let p = cross[j + 1].0 - cross[j].0;
@@ -283,7 +308,13 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
         let period = (crossings[np] - crossings[0]) / np as f64;
         let f = 1.0 / period;
         let (i0, i1) = (index_at(t, crossings[0]), index_at(t, crossings[np]));
-        if i1 > i0 + 8 {
+        // a dwell of one or two periods is told from a stretch of a continuous sweep by a clear
+        // step of at least 25 % to the periods around it
+        let stepped = |q: Option<f64>| q.is_none_or(|q| (q / period - 1.0).abs() >= 0.25);
+        let prev = (k >= 1).then(|| cross[k].0 - cross[k - 1].0);
+        let next = (j + 1 < cross.len()).then(|| cross[j + 1].0 - cross[j].0);
+        let isolated = np >= 3 || (stepped(prev) && stepped(next));
+        if i1 > i0 + 8 && isolated {
             if let Some(fit) = fit_sine(&t[i0..i1], &cmd[i0..i1], f, 1) {
                 if fit.fundamental_fraction > 0.95 {
                     dwells.push(Dwell { freq_hz: f, crossings_s: crossings, mean: fit.mean, amplitude: fit.c.norm() });
@@ -367,7 +398,7 @@ pub fn settle_periods(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, opts: &Stepped
         }
         let m = later.iter().sum::<Complex64>() / later.len() as f64;
         let tol = opts.settle_tolerance * m.norm() + 3.0 * sd;
-        if per[k..].iter().all(|c| c.map_or(false, |c| (c - m).norm() <= tol)) {
+        if per[k..].iter().all(|c| c.is_some_and(|c| (c - m).norm() <= tol)) {
             return k;
         }
     }
@@ -574,4 +605,65 @@ pub fn bandwidth_hz(points: &[FrfPoint]) -> Option<f64> {
         }
     }
     None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sine_fit_is_exact_on_a_window_that_is_not_whole_samples() {
+        let t: Vec<f64> = (0..137).map(|i| i as f64 * 0.004 + 0.0013).collect();
+        let x: Vec<f64> = t.iter().map(|&t| 9.0 + 0.3 * t + 2.5 * (2.0 * PI * 3.3 * t + 0.7).cos()).collect();
+        let f = fit_sine(&t, &x, 3.3, 1).expect("fit");
+        assert!((f.c.norm() - 2.5).abs() < 1e-9 && (f.c.arg() - 0.7).abs() < 1e-9, "{}", f.c);
+        assert!((f.trend_per_s - 0.3).abs() < 1e-9 && f.resid_rms < 1e-9 && (f.fundamental_fraction - 1.0).abs() < 1e-9);
+        // third harmonic in the regression
+        let y: Vec<f64> = t.iter().map(|&t| (2.0 * PI * 3.3 * t).sin() + 0.2 * (3.0 * 2.0 * PI * 3.3 * t).sin()).collect();
+        let f3 = fit_sine(&t, &y, 3.3, 3).expect("fit");
+        assert!((f3.harmonics[2].norm() - 0.2).abs() < 1e-9 && (f3.harmonics[0].norm() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn dwells_of_a_stepped_sine_are_found_from_the_command() {
+        let fs = 500.0;
+        let mut t = Vec::new();
+        let mut x = Vec::new();
+        let mut tt = 0.0;
+        // 1 s constant, then 2 Hz x 5 periods, 7 Hz x 12 periods (phase 0 starts, duty format)
+        while tt < 1.0 {
+            t.push(tt);
+            x.push(0.2);
+            tt += 1.0 / fs;
+        }
+        for (f, n) in [(2.0, 5.0), (7.0, 12.0)] {
+            let t0 = t.last().copied().unwrap_or(0.0) + 1.0 / fs;
+            let mut k = 0;
+            loop {
+                let tau = k as f64 / fs;
+                if tau >= n / f {
+                    break;
+                }
+                t.push(t0 + tau);
+                x.push(0.2 + 0.05 * (2.0 * PI * f * tau).sin());
+                k += 1;
+            }
+        }
+        let d = detect_dwells(&t, &x);
+        assert_eq!(d.len(), 2, "{d:?}");
+        assert!((d[0].freq_hz - 2.0).abs() < 1e-3 && d[0].periods() == 5, "{:?}", d[0]);
+        assert!((d[1].freq_hz - 7.0).abs() < 1e-2 && d[1].periods() >= 11, "{:?}", d[1]);
+        assert!((d[0].mean - 0.2).abs() < 1e-6 && (d[0].amplitude - 0.05).abs() < 1e-4);
+        // a constant or a ramp has none
+        assert!(detect_dwells(&t[..400], &x[..400]).is_empty());
+    }
+
+    #[test]
+    fn bandwidth_is_the_first_of_minus_3_db_and_minus_90_deg() {
+        let p = |f: f64, g: f64, ph: f64| FrfPoint { freq_hz: f, gain_db: g, phase_deg: ph, coherence: 1.0, settle_periods: 0, estimate_periods: 1, gain_se_db: 0.0, phase_se_deg: 0.0 };
+        assert_eq!(bandwidth_hz(&[p(1.0, 0.0, -10.0), p(2.0, -1.0, -60.0), p(4.0, -5.0, -120.0)]), Some(3.0));
+        let b = bandwidth_hz(&[p(1.0, 0.0, -10.0), p(3.0, -2.0, -110.0)]).expect("bw");
+        assert!((b - 2.6).abs() < 1e-9, "{b}");
+        assert_eq!(bandwidth_hz(&[p(1.0, 0.0, -10.0), p(3.0, -1.0, -30.0)]), None);
+    }
 }

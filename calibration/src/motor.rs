@@ -208,6 +208,20 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
         dwells.push((w.clone(), ns));
     }
     let target_frf = meas_frf;
+    // Kt and J are told apart only by the drive's limits: without a dwell that reaches the
+    // current limit the data determine Kt/J alone, and a fit would return one arbitrary pair
+    if !feats.iter().any(|f| f.signal == 2) {
+        let peak = if has_current { cur.iter().fold(0.0f64, |m, v| if v.is_finite() { m.max(v.abs()) } else { m }) } else { f64::NAN };
+        return Err(CalibError::MissingData {
+            fit: WHAT.into(),
+            missing: if has_current {
+                format!("{}: no dwell of the sweep (highest {:.2} Hz) drives the servo into its current limit (largest measured current {:.1} A, limit {:.1} A), so only Kt/J is determined", d.name, fmax, peak, i_lim)
+            } else {
+                format!("{}: RigSample.servo_current is not recorded, so the drive-limited dwells that separate Kt from J cannot be found", d.name)
+            },
+            fix: format!("{fix_sweep}, with the servo current recorded; the upper dwells must reach the drive's current limit"),
+        });
+    }
     let first = dwells.first().map(|x| x.0.t_start_s()).unwrap_or(0.0);
     let last = dwells.last().map(|x| x.0.t_end_s()).unwrap_or(0.0);
     let i0 = index_at(t, first - opts.lead_s);
@@ -325,6 +339,16 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     }
     let th = &out.theta;
     let (kt, j, bf) = (kt0 * th[0].exp(), j0 * th[1].exp(), th[2].exp());
+    // a result far outside the generated values means the data did not determine it
+    for (name, x) in [("motor.kt", kt / kt0), ("motor.inertia_kgm2", j / j0), ("drivetrain damping", bf)] {
+        if !(0.5..=2.0).contains(&x) {
+            return Err(CalibError::NotConverged {
+                fit: WHAT.into(),
+                reason: format!("the best fit puts {name} at {x:.2} times its generated value, outside the plausible 0.5-2 range: the sweep does not determine it"),
+                fix: format!("{fix_sweep}; check that the recording's params.toml is the twin the rig was built from"),
+            });
+        }
+    }
     let alpha_mean = dwells.first().map(|x| x.0.mean).unwrap_or(0.0);
     let b0 = equivalent_damping(mp, alpha_mean)?;
     let fitted = with_servo(mp, kt, j, bf)?;

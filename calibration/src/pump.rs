@@ -88,6 +88,13 @@ fn fit_linear(
         fix: "check that the steady points come from the pump delivering flow (angle away from 0) at several pressures".into(),
     })?;
     let value = e0 * out.theta[0].exp();
+    if !(0.2..=5.0).contains(&(value / e0)) {
+        return Err(CalibError::NotConverged {
+            fit: what.to_string(),
+            reason: format!("the best fit is {:.2} times the generated value, outside the plausible 0.2-5 range", value / e0),
+            fix: "check that the recording's params.toml is the twin the rig was built from and that the flow and torque sensors are scaled in SI units".into(),
+        });
+    }
     let before_r = model(&[0.0]).unwrap_or_default();
     let after_r = out.residuals.clone();
     let maxabs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
@@ -194,7 +201,7 @@ pub fn fit_friction(points: &[SteadyPoint], mp: &ModelParams) -> Result<Coeffici
     let mp_dmax = g("pump.displacement_max_m3_per_rev")?;
     let tan_max = g("pump.swash_angle_max_rad")?.tan();
     let fluid = mp.fluid_model();
-    let pts: Vec<&SteadyPoint> = usable(points).into_iter().filter(|p| p.torque_nm.mean.is_finite() && p.predicted.map_or(false, |x| x.torque_nm.is_finite())).collect();
+    let pts: Vec<&SteadyPoint> = usable(points).into_iter().filter(|p| p.torque_nm.mean.is_finite() && p.predicted.is_some_and(|x| x.torque_nm.is_finite())).collect();
     if pts.len() < 3 {
         let any_torque = points.iter().any(|p| p.torque_nm.mean.is_finite());
         return Err(CalibError::MissingData {

@@ -8,6 +8,8 @@
 //! measurement, the generated-parameter twin and the refitted twin; tables of errors; a
 //! pass/fail verdict against stated tolerances.
 
+#![allow(clippy::write_with_newline, clippy::type_complexity)]
+
 use crate::calibrate::Calibration;
 use crate::data::{Prediction, RigData, Signal};
 use crate::error::CalibError;
@@ -252,7 +254,7 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
         verdict,
         predicted_twin: if inp.refitted.is_some() { format!("refitted ({})", inp.refitted_label) } else { "generated parameters".into() },
         inputs: inp.recordings.iter().map(|d| d.origin.clone()).collect(),
-        calibration: inp.calibration.map(|c| calibration_brief(c)),
+        calibration: inp.calibration.map(calibration_brief),
     })
 }
 
@@ -349,7 +351,10 @@ fn frf_summary(name: &str, method: &str, meas: &[FrfPoint], gen: &[Option<(f64, 
 
 /// FRF of a continuous sweep by Welch H1: segment length from the slowest oscillation of the
 /// command (4 periods, power of two), 50 % overlap.
-fn continuous_sweep(d: &RigData, gen: &Prediction, val: &Prediction) -> Option<(Vec<FrfPoint>, Vec<Option<(f64, f64)>>, Vec<Option<(f64, f64)>>)> {
+/// (measured points, generated-twin and refitted-twin (gain dB, phase deg) at those points)
+type SweepFrf = (Vec<FrfPoint>, Vec<Option<(f64, f64)>>, Vec<Option<(f64, f64)>>);
+
+fn continuous_sweep(d: &RigData, gen: &Prediction, val: &Prediction) -> Option<SweepFrf> {
     let cmd = d.column(Signal::AngleCmd);
     let ang = d.column(Signal::Angle);
     let fs = 1.0 / d.sample_interval_s();
@@ -454,14 +459,23 @@ fn chart(title: &str, x_desc: &str, y_desc: &str, series: &[Series], log_x: bool
                     let pts: Vec<(f64, f64)> = se.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
                     match se.kind {
                         Kind::Measured => {
-                            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled())))?.label(se.label.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 4, col.filled()));
+                            let a = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled())))?;
+                            if !se.label.is_empty() {
+                                a.label(se.label.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 4, col.filled()));
+                            }
                         }
                         Kind::Generated => {
-                            chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, col.stroke_width(2)))?.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+                            let a = chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, col.stroke_width(2)))?;
+                            if !se.label.is_empty() {
+                                a.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+                            }
                             chart.draw_series(pts.iter().map(|&p| Cross::new(p, 4, col.stroke_width(2))))?;
                         }
                         Kind::Refitted => {
-                            chart.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
+                            let a = chart.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?;
+                            if !se.label.is_empty() {
+                                a.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
+                            }
                             chart.draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 4, col.filled())))?;
                         }
                     }
@@ -553,16 +567,16 @@ fn flow_plots(f: &FlowSummary, has_refit: bool) -> Result<Vec<(String, String)>,
             let col = PALETTE[k % PALETTE.len()];
             let pick = |sel: &dyn Fn(&FlowPoint) -> f64| -> Vec<(f64, f64)> { pts.iter().map(|q| (q.pressure_pa / 1e6, lpm(sel(q)))).collect() };
             let ad = a.to_degrees();
-            s.push(Series { label: format!("{ad:.1} deg measured"), kind: Kind::Measured, color: col, points: pick(&|q| q.measured_m3_s) });
-            s.push(Series { label: format!("{ad:.1} deg generated"), kind: Kind::Generated, color: col, points: pick(&|q| q.predicted_generated_m3_s) });
-            e.push(Series { label: format!("{ad:.1} deg generated"), kind: Kind::Generated, color: col, points: pick(&|q| q.error_generated_m3_s) });
+            s.push(Series { label: format!("{ad:.1} deg"), kind: Kind::Measured, color: col, points: pick(&|q| q.measured_m3_s) });
+            s.push(Series { label: String::new(), kind: Kind::Generated, color: col, points: pick(&|q| q.predicted_generated_m3_s) });
+            e.push(Series { label: format!("{ad:.1} deg"), kind: Kind::Generated, color: col, points: pick(&|q| q.error_generated_m3_s) });
             if has_refit {
-                s.push(Series { label: format!("{ad:.1} deg refitted"), kind: Kind::Refitted, color: col, points: pick(&|q| q.predicted_m3_s) });
-                e.push(Series { label: format!("{ad:.1} deg refitted"), kind: Kind::Refitted, color: col, points: pick(&|q| q.error_m3_s) });
+                s.push(Series { label: String::new(), kind: Kind::Refitted, color: col, points: pick(&|q| q.predicted_m3_s) });
+                e.push(Series { label: String::new(), kind: Kind::Refitted, color: col, points: pick(&|q| q.error_m3_s) });
             }
         }
         let angles: Vec<String> = pressure_sweeps.iter().map(|g| format!("{:.1}", g.0.to_degrees())).collect();
-        let title = format!("Flow vs pressure at {} deg (seed Fig. 8B)", angles.join(" / "));
+        let title = format!("Flow vs pressure at {} deg (seed Fig. 8B; dots measured, dashed generated, solid refitted)", angles.join(" / "));
         out.push((title.clone(), chart(&title, "pressure (MPa)", "delivered flow (L/min)", &s, false, (760, 520), None, Legend::MiddleRight).map_err(err)?));
         let t2 = "Flow error vs pressure (twin - measured; dashed: generated, solid: refitted)".to_string();
         out.push((t2.clone(), chart(&t2, "pressure (MPa)", "flow error (L/min)", &e, false, (760, 360), None, Legend::UpperLeft).map_err(err)?));

@@ -17,9 +17,10 @@
 //! twin answers as soon as the last measurement is in). Its stamp is the kernel receive time of
 //! the group's first frame (`RigAngle`, the frame closest to the sampling instant), made
 //! strictly increasing. A group whose counter changes before it is complete is abandoned and
-//! counted (`incomplete_groups`); counter jumps count missing samples, resolved against the
-//! time between samples so that losses longer than a counter period (16 samples) are counted
-//! too. Slow signals (`RigThermal`, 10 Hz: case temperature) are **latest-value**: every sample
+//! counted (`incomplete_groups`). Missing samples are counted exactly from `RigDrive`'s 16-bit
+//! `SampleSequence` (losses shorter than 65,536 samples); with a DBC without it, from counter
+//! jumps resolved against the time between samples (exact below 16 samples, approximate beyond
+//! when the sender's timing is irregular). Slow signals (`RigThermal`, 10 Hz: case temperature) are **latest-value**: every sample
 //! carries the last value received; samples are held back until every latest-value message has
 //! been seen once, for at most 10 of its cycle times, so the twin does not start from an
 //! unknown temperature.

@@ -68,3 +68,19 @@ load_pressure = [
 pub fn rel(a: f64, b: f64) -> f64 {
     (a / b - 1.0).abs()
 }
+
+/// Write a recording to an MCAP file (RigSamples + `params.toml`), as `evdp rig emulate` does.
+pub fn write_mcap(d: &RigData, path: &std::path::Path) {
+    use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
+    let meta = EvdpMetadata { program_version: "test".into(), parameter_hash: "test".into(), step_size_s: 5e-5, integrator: "test".into(), synthetic: true, extra: Default::default() };
+    let opts = RecorderOptions { flush_wall_interval: None, ..Default::default() };
+    let mut rec = Recorder::create(path, &meta, opts).expect("create");
+    if let Some(p) = &d.params_toml {
+        rec.attach("params.toml", "application/toml", p.as_bytes()).expect("attach");
+    }
+    for s in &d.samples {
+        let t = s.header.stamp.to_nanos();
+        rec.write(recordings::msgs::topics::RIG_SAMPLE, t, t, s).expect("write");
+    }
+    rec.finish().expect("finish");
+}

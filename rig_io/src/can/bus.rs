@@ -1,5 +1,6 @@
-//! The SocketCAN source and sink (the `socketcan` crate; async on tokio for `evdp live`,
-//! blocking for the emulator's paced sender).
+//! The SocketCAN source and sink (the `socketcan` crate): [`SyncBus`], blocking, used by
+//! `evdp live` on a dedicated thread (one `recvmsg` per frame, the lowest latency) and by the
+//! emulator; [`AsyncBus`], the same on tokio, for embedding the twin in an async program.
 //!
 //! - Receive timestamps: the kernel's, via `SO_TIMESTAMPNS` (`SocketOptions::set_recv_timestamp`
 //!   and `read_frame_with_timestamp`, which reads the `SCM_TIMESTAMPNS` control message with
