@@ -127,10 +127,19 @@ pub fn load_truth(arg: Option<&str>) -> CliResult<(Truth, String)> {
     }
 }
 
-pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
-    if a.bus != "none" {
-        return crate::cli_live::emulate_on_bus(a);
-    }
+/// What every `rig emulate` bus needs: the generated model, the truth and the duties.
+pub struct EmulationSetup {
+    pub cfg: Config,
+    pub mp: ModelParams,
+    pub truth: Truth,
+    pub truth_params: ModelParams,
+    pub duties: Vec<twin::duty::DutyCycle>,
+    /// The protocol or duty name.
+    pub what: String,
+}
+
+/// Parse and check the emulator's arguments (shared by every bus).
+pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
     let (cfg, mp) = a.model.params()?;
     let (mut truth, truth_origin) = load_truth(a.truth.as_deref())?;
     if let Some(s) = a.seed {
@@ -142,19 +151,27 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
         truth.sensors.rate_hz = r;
     }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
+        }
+    }
     let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
     let duties = match &a.duty {
         Some(d) => vec![crate::cli_sim::load_duty(d)?],
         None => protocol_duties(&a.protocol).map_err(bad_input)?,
     };
     let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
+    Ok(EmulationSetup { cfg, mp, truth, truth_params, duties, what })
+}
+
+pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
+    if a.bus != "none" {
+        return crate::cli_live::emulate_on_bus(a);
+    }
+    let EmulationSetup { cfg, mp, truth, truth_params, duties, what } = prepare_emulation(a)?;
     let mut em = Emulator::new(&truth_params, duties, truth.sensors, a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS)).map_err(bad_input)?;
     let total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
-    if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
-        }
-    }
     let info = run_info(
         &cfg,
         &mp,

@@ -23,7 +23,7 @@
 //! protocol run) restarts the twin from that sample instead of integrating across the gap.
 
 use crate::cli_live::LiveArgs;
-use crate::cli_rig::{finish_recorder, load_truth, open_recorder, run_info, EmulateArgs};
+use crate::cli_rig::{finish_recorder, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
 use recordings::msgs::{topics, Diagnostics, Header, Residual, RigSample, TwinPrediction};
@@ -386,28 +386,8 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
 /// `/evdp/rig/command` (`std_msgs/msg/String`): `start PROTOCOL` restarts the run with that
 /// protocol from now, `stop` ends it.
 pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
-    let (cfg, mp) = a.model.params()?;
-    let (mut truth, truth_origin) = load_truth(a.truth.as_deref())?;
-    if let Some(s) = a.seed {
-        truth.sensors.seed = s;
-    }
-    if let Some(r) = a.rate_hz {
-        if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
-            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 10000 Hz (the twin steps at 10 kHz)")));
-        }
-        truth.sensors.rate_hz = r;
-    }
-    if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
-        }
-    }
-    let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
-    let duties = match &a.duty {
-        Some(d) => vec![crate::cli_sim::load_duty(d)?],
-        None => protocol_duties(&a.protocol).map_err(bad_input)?,
-    };
-    let mut what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
+    let crate::cli_rig::EmulationSetup { cfg, mp, truth, truth_params, duties, what } = crate::cli_rig::prepare_emulation(a)?;
+    let mut what = what;
     let mut epoch = a.epoch_ns.unwrap_or_else(now_ns);
     let mut em = Emulator::new(&truth_params, duties, truth.sensors, epoch).map_err(bad_input)?;
     let limit = |em: &Emulator| a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
