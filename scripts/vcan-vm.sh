@@ -88,19 +88,22 @@ if grep -qs '^CONFIG_PVH=y' "/boot/config-$kver" 2>/dev/null; then
       command -v "${dec[0]}" >/dev/null || continue
       off="$(LC_ALL=C grep -abo "$magic" "$kernel" 2>/dev/null | head -n 1 | cut -d: -f1 || true)"
       [ -n "$off" ] || continue
-      tail -c +"$((off + 1))" "$kernel" | "${dec[@]}" >"$vmlinux.tmp" 2>/dev/null || true
-      if [ "$(head -c 4 "$vmlinux.tmp" 2>/dev/null | od -An -c | tr -d ' ')" = '177ELF' ]; then
-        mv "$vmlinux.tmp" "$vmlinux"; break
+      tail -c +"$((off + 1))" "$kernel" | "${dec[@]}" >"$vmlinux.tmp.$$" 2>/dev/null || true
+      if [ "$(head -c 4 "$vmlinux.tmp.$$" 2>/dev/null | od -An -c | tr -d ' ')" = '177ELF' ]; then
+        mv "$vmlinux.tmp.$$" "$vmlinux"; break
       fi
-      rm -f "$vmlinux.tmp"
+      rm -f "$vmlinux.tmp.$$"
     done
   fi
   [ -s "$vmlinux" ] && boot_image="$vmlinux"
 fi
 
 # --- the initramfs (cached per kernel version and busybox) ---------------------------------
-initrd="$cache/initramfs-$kver-v1.cpio.gz"
-if [ ! -s "$initrd" ] || [ "$initrd" -ot "$busybox" ]; then
+# the cache key covers this script (the init below lives in it), so an edited init is rebuilt
+key="$(cat "$0" "$busybox" | md5sum | cut -c1-12)"
+initrd="$cache/initramfs-$kver-$key.cpio.gz"
+if [ ! -s "$initrd" ]; then
+  rm -f "$cache"/initramfs-"$kver"-*.cpio.gz
   command -v cpio >/dev/null || die "cpio not found: apt-get install cpio"
   build="$(mktemp -d)"
   mkdir -p "$build"/{bin,mods,proc,sys,dev,host}
@@ -144,8 +147,8 @@ sync
 poweroff -f
 INIT
   chmod +x "$build/init"
-  (cd "$build" && find . | cpio -o -H newc --quiet | gzip -1) >"$initrd.tmp"
-  mv "$initrd.tmp" "$initrd"
+  (cd "$build" && find . | cpio -o -H newc --quiet | gzip -1) >"$initrd.tmp.$$"
+  mv "$initrd.tmp.$$" "$initrd"
   rm -rf "$build"
 fi
 

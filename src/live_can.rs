@@ -98,12 +98,13 @@ fn open_error(iface: &str, e: &std::io::Error) -> Failure {
 
 // ------------------------------------------------------------------------------ statistics
 
-/// Durations in a fixed-size histogram (1 us bins to 10 ms, 100 us bins to 1 s): bounded
-/// memory whatever the run length.
+/// Durations in a fixed-size histogram (1 us bins to 10 ms, 100 us bins to 1 s, 10 ms bins to
+/// 100 s): bounded memory whatever the run length.
 #[derive(Clone)]
 struct Hist {
     fine: Vec<u64>,
     coarse: Vec<u64>,
+    slow: Vec<u64>,
     over: u64,
     n: u64,
     sum: f64,
@@ -112,7 +113,7 @@ struct Hist {
 
 impl Hist {
     fn new() -> Hist {
-        Hist { fine: vec![0; 10_000], coarse: vec![0; 10_000], over: 0, n: 0, sum: 0.0, max: 0.0 }
+        Hist { fine: vec![0; 10_000], coarse: vec![0; 10_000], slow: vec![0; 10_000], over: 0, n: 0, sum: 0.0, max: 0.0 }
     }
     fn add(&mut self, s: f64) {
         if !s.is_finite() || s < 0.0 {
@@ -126,6 +127,8 @@ impl Hist {
             self.fine[us as usize] += 1;
         } else if us < 1_000_000.0 {
             self.coarse[(us / 100.0) as usize] += 1;
+        } else if us < 100_000_000.0 {
+            self.slow[(us / 10_000.0) as usize] += 1;
         } else {
             self.over += 1;
         }
@@ -164,6 +167,12 @@ impl Hist {
             acc += c;
             if acc >= target {
                 return (i + 1) as f64 * 1e-4;
+            }
+        }
+        for (i, c) in self.slow.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                return (i + 1) as f64 * 1e-2;
             }
         }
         self.max
@@ -1325,10 +1334,12 @@ mod tests {
             h.add(i as f64 * 1e-6);
         }
         h.add(0.5);
-        assert_eq!(h.count(), 1001);
+        h.add(3.0);
+        assert_eq!(h.count(), 1002);
         assert!((h.quantile(0.5) - 501e-6).abs() < 2e-6, "{}", h.quantile(0.5));
         assert!((h.quantile(0.99) - 991e-6).abs() < 2e-6);
-        assert_eq!(h.max(), 0.5);
+        assert_eq!(h.max(), 3.0);
+        assert!((h.quantile(1.0) - 3.0).abs() < 0.011);
         assert!(Hist::new().quantile(0.5).is_nan());
     }
 

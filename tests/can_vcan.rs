@@ -757,7 +757,7 @@ fn env_secs(name: &str, default: f64) -> f64 {
 /// The bench: (a) CAN frame in -> prediction frame out, measured on the bus by a monitor socket
 /// with kernel receive timestamps on both frames (the rig's group-completing `RigDrive` and the
 /// twin's `TwinPrediction` with the same counter), over an `EVDP_VCAN_BENCH_S` run of the
-/// emulated rig at 1 kHz, with the twin's overruns; (b) a burst of 20,000 frames/s for
+/// emulated rig at 1 kHz (duty `evdp37kw-reference`, 1800 s long), with the twin's overruns; (b) a burst of 20,000 frames/s for
 /// `EVDP_VCAN_BURST_S`: the twin's memory stays bounded and every missing sample is counted.
 /// Prints `BENCH {json}` lines; asserts only what must hold on any machine.
 #[test]
@@ -776,7 +776,7 @@ fn vcan_bench_latency_and_burst() {
         // the frame path alone (no recording: the burst below records)
         let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, false, &[]), &dir);
         live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
-        let mut emu = Proc::evdp("emulate", &emulate_args(&can.bus(), secs, 1000.0, &["--protocol", "all"]), &dir);
+        let mut emu = Proc::evdp("emulate", &emulate_args(&can.bus(), secs, 1000.0, &["--duty", "evdp37kw-reference"]), &dir);
         // per counter value, the RigDrive times not yet answered (FIFO: the twin answers in
         // order, so a prediction belongs to the oldest unanswered sample with its counter)
         let mut pending: Vec<std::collections::VecDeque<u64>> = vec![std::collections::VecDeque::new(); 16];
