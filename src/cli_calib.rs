@@ -4,7 +4,9 @@
 use crate::cli_rig::{finish_recorder, model_of_recording, open_recorder, run_info};
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::{anyhow, Context};
-use calibration::calibrate::{calibrate, fitted_config, replay_all, CalibrateOptions, Calibration, FitKind, Replayed};
+use calibration::calibrate::{
+    calibrate, fitted_config, replay_all, CalibrateOptions, Calibration, FitKind, Replayed,
+};
 use calibration::data::{replay_resampled_with, Prediction, RigData};
 use calibration::report::{self, ReportInput, Tolerances};
 use calibration::sn::FatigueCampaign;
@@ -17,7 +19,10 @@ use std::time::Instant;
 use twin::params::{estimate, Config, ModelParams};
 
 fn fail(e: CalibError) -> Failure {
-    Failure { code: e.exit_code(), err: anyhow::Error::from(e) }
+    Failure {
+        code: e.exit_code(),
+        err: anyhow::Error::from(e),
+    }
 }
 
 /// Resampling rate of every replay here, Hz (the command is interpolated, see
@@ -58,8 +63,14 @@ pub struct CalibrateArgs {
 }
 
 /// Load the recordings and the model they were made with.
-fn load_inputs(inputs: &[PathBuf], model: &ModelSource, topic: &str) -> CliResult<(Vec<RigData>, Config, ModelParams)> {
-    let first = inputs.first().ok_or_else(|| bad_input(anyhow!("no input recordings")))?;
+fn load_inputs(
+    inputs: &[PathBuf],
+    model: &ModelSource,
+    topic: &str,
+) -> CliResult<(Vec<RigData>, Config, ModelParams)> {
+    let first = inputs
+        .first()
+        .ok_or_else(|| bad_input(anyhow!("no input recordings")))?;
     let (cfg, mp, _) = model_of_recording(first, model)?;
     let mut data = Vec::new();
     for p in inputs {
@@ -71,8 +82,16 @@ fn load_inputs(inputs: &[PathBuf], model: &ModelSource, topic: &str) -> CliResul
         for d in &data[1..] {
             match (&d.params_toml, &base) {
                 (Some(a), Some(b)) if a != b => {
-                    let other = Config::from_toml_str(a, &d.origin).and_then(|c| estimate(&c)).map_err(bad_input)?;
-                    let differs: Vec<&str> = mp.params.iter().filter(|p| other.get(&p.name).map_or(true, |v| v != p.value)).map(|p| p.name.as_str()).take(5).collect();
+                    let other = Config::from_toml_str(a, &d.origin)
+                        .and_then(|c| estimate(&c))
+                        .map_err(bad_input)?;
+                    let differs: Vec<&str> = mp
+                        .params
+                        .iter()
+                        .filter(|p| other.get(&p.name).map_or(true, |v| v != p.value))
+                        .map(|p| p.name.as_str())
+                        .take(5)
+                        .collect();
                     if !differs.is_empty() {
                         return Err(bad_input(anyhow!(
                             "{} was recorded with other parameters than {} (e.g. {}): calibrate them separately, or give --preset/--config to use one model for all",
@@ -89,58 +108,137 @@ fn load_inputs(inputs: &[PathBuf], model: &ModelSource, topic: &str) -> CliResul
     Ok((data, cfg, mp))
 }
 
-fn load_options(fit: &str, fatigue: Option<&Path>, wear: Option<&Path>) -> CliResult<CalibrateOptions> {
-    let mut o = CalibrateOptions { fits: FitKind::parse_list(fit).map_err(fail)?, replay_rate_hz: REPLAY_RATE_HZ, ..Default::default() };
-    let dir_of = |p: &Path| p.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+fn load_options(
+    fit: &str,
+    fatigue: Option<&Path>,
+    wear: Option<&Path>,
+) -> CliResult<CalibrateOptions> {
+    let mut o = CalibrateOptions {
+        fits: FitKind::parse_list(fit).map_err(fail)?,
+        replay_rate_hz: REPLAY_RATE_HZ,
+        ..Default::default()
+    };
+    let dir_of = |p: &Path| {
+        p.parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_else(|| PathBuf::from("."))
+    };
     if let Some(p) = fatigue {
-        let text = std::fs::read_to_string(p).with_context(|| format!("cannot read fatigue campaign {}", p.display())).map_err(bad_input)?;
-        o.fatigue = Some((FatigueCampaign::from_toml_str(&text, &p.display().to_string()).map_err(fail)?, dir_of(p)));
+        let text = std::fs::read_to_string(p)
+            .with_context(|| format!("cannot read fatigue campaign {}", p.display()))
+            .map_err(bad_input)?;
+        o.fatigue = Some((
+            FatigueCampaign::from_toml_str(&text, &p.display().to_string()).map_err(fail)?,
+            dir_of(p),
+        ));
     }
     if let Some(p) = wear {
-        let text = std::fs::read_to_string(p).with_context(|| format!("cannot read wear series {}", p.display())).map_err(bad_input)?;
-        o.wear = Some((WearSeries::from_toml_str(&text, &p.display().to_string()).map_err(fail)?, dir_of(p)));
+        let text = std::fs::read_to_string(p)
+            .with_context(|| format!("cannot read wear series {}", p.display()))
+            .map_err(bad_input)?;
+        o.wear = Some((
+            WearSeries::from_toml_str(&text, &p.display().to_string()).map_err(fail)?,
+            dir_of(p),
+        ));
     }
     Ok(o)
 }
 
 fn header(inputs: &[RigData], c: &Calibration) -> String {
     let mut h = String::from("# evdp calibrate: fitted configuration (an overlay for --config; the recording's configuration\n# with the fitted values under [overrides], and every value the generator would re-derive from a\n# fitted one pinned at its recorded value).\n");
-    h.push_str(&format!("# inputs: {}\n", inputs.iter().map(|d| d.origin.as_str()).collect::<Vec<_>>().join(", ")));
+    h.push_str(&format!(
+        "# inputs: {}\n",
+        inputs
+            .iter()
+            .map(|d| d.origin.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    ));
     for (k, v) in &c.overrides {
         h.push_str(&format!("# fitted: {k} = {v:e}\n"));
     }
     for n in &c.not_fitted {
-        h.push_str(&format!("# not fitted: {}: {}\n", n.fit, n.reason.replace('\n', " ")));
+        h.push_str(&format!(
+            "# not fitted: {}: {}\n",
+            n.fit,
+            n.reason.replace('\n', " ")
+        ));
     }
     h.push('\n');
     h
 }
 
 fn print_calibration(c: &Calibration) {
-    eprintln!("{:<44} {:>13} {:>13} {:>10} {:>9}", "coefficient", "generated", "fitted", "std err", "change");
-    let row = |n: &str, b: f64, a: f64, se: f64| eprintln!("{n:<44} {b:>13.5e} {a:>13.5e} {:>9.2}% {:>+8.2}%", 100.0 * se / a.abs(), 100.0 * (a / b - 1.0));
+    eprintln!(
+        "{:<44} {:>13} {:>13} {:>10} {:>9}",
+        "coefficient", "generated", "fitted", "std err", "change"
+    );
+    let row = |n: &str, b: f64, a: f64, se: f64| {
+        eprintln!(
+            "{n:<44} {b:>13.5e} {a:>13.5e} {:>9.2}% {:>+8.2}%",
+            100.0 * se / a.abs(),
+            100.0 * (a / b - 1.0)
+        )
+    };
     if let Some(f) = &c.pump.leakage_coefficient_m3 {
         row(&f.parameter, f.before, f.value, f.std_error);
-        eprintln!("    flow residual RMS {:.4} -> {:.4} L/min over {} settled points", f.residual_rms_before * 6e4, f.residual_rms_after * 6e4, f.points);
+        eprintln!(
+            "    flow residual RMS {:.4} -> {:.4} L/min over {} settled points",
+            f.residual_rms_before * 6e4,
+            f.residual_rms_after * 6e4,
+            f.points
+        );
     }
     if let Some(f) = &c.pump.friction_coefficient_m3 {
         row(&f.parameter, f.before, f.value, f.std_error);
-        eprintln!("    torque residual RMS {:.4} -> {:.4} N m", f.residual_rms_before, f.residual_rms_after);
+        eprintln!(
+            "    torque residual RMS {:.4} -> {:.4} N m",
+            f.residual_rms_before, f.residual_rms_after
+        );
     }
     if let Some(m) = &c.motor {
         for p in [&m.kt, &m.inertia, &m.damping] {
             row(&p.parameter, p.before, p.value, p.std_error);
         }
-        eprintln!("    response residual RMS {:.4} -> {:.4} (relative), dwells {:?} Hz, {:.1} s", m.residual_rms_before, m.residual_rms_after, m.dwells_used.iter().map(|f| (f * 100.0).round() / 100.0).collect::<Vec<_>>(), m.wall_time_s);
+        eprintln!(
+            "    response residual RMS {:.4} -> {:.4} (relative), dwells {:?} Hz, {:.1} s",
+            m.residual_rms_before,
+            m.residual_rms_after,
+            m.dwells_used
+                .iter()
+                .map(|f| (f * 100.0).round() / 100.0)
+                .collect::<Vec<_>>(),
+            m.wall_time_s
+        );
     }
     if let Some(s) = &c.ball_screw_sn {
-        row("life.screw_sn_exponent", s.slope_before, s.slope, s.slope_std_error);
-        row("life.screw_sn_reference_revolutions", s.reference_revolutions_before, s.reference_revolutions, s.reference_revolutions_std_error);
+        row(
+            "life.screw_sn_exponent",
+            s.slope_before,
+            s.slope,
+            s.slope_std_error,
+        );
+        row(
+            "life.screw_sn_reference_revolutions",
+            s.reference_revolutions_before,
+            s.reference_revolutions,
+            s.reference_revolutions_std_error,
+        );
     }
     if let Some(w) = &c.pump_wear {
-        row("life.pump_alpha", w.alpha_before, w.alpha, w.alpha_std_error);
+        row(
+            "life.pump_alpha",
+            w.alpha_before,
+            w.alpha,
+            w.alpha_std_error,
+        );
         row("life.pump_beta", w.beta_before, w.beta, w.beta_std_error);
-        row("life.pump_reference_life_h", w.reference_life_before, w.reference_life_h, w.reference_life_std_error);
+        row(
+            "life.pump_reference_life_h",
+            w.reference_life_before,
+            w.reference_life_h,
+            w.reference_life_std_error,
+        );
     }
     for n in &c.not_fitted {
         eprintln!("not fitted: {}: {}", n.fit, n.reason);
@@ -157,7 +255,15 @@ fn calibration_json(c: &Calibration, fitted_path: Option<&Path>) -> CliResult<St
 }
 
 /// Calibrate already-replayed inputs and write the overlay and summary.
-fn run_calibration(replayed: &[Replayed], cfg: &Config, mp: &ModelParams, opts: &CalibrateOptions, out: Option<&Path>, summary: Option<&Path>, quiet: bool) -> CliResult<(Calibration, ModelParams, String)> {
+fn run_calibration(
+    replayed: &[Replayed],
+    cfg: &Config,
+    mp: &ModelParams,
+    opts: &CalibrateOptions,
+    out: Option<&Path>,
+    summary: Option<&Path>,
+    quiet: bool,
+) -> CliResult<(Calibration, ModelParams, String)> {
     let c = calibrate(replayed, mp, opts).map_err(fail)?;
     let data: Vec<RigData> = replayed.iter().map(|r| r.data.clone()).collect();
     let (text, fitted) = fitted_config(cfg, mp, &c.overrides, &header(&data, &c)).map_err(fail)?;
@@ -165,7 +271,8 @@ fn run_calibration(replayed: &[Replayed], cfg: &Config, mp: &ModelParams, opts: 
         std::fs::write(p, &text).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if let Some(p) = summary {
-        std::fs::write(p, calibration_json(&c, out)?).with_context(|| format!("cannot write {}", p.display()))?;
+        std::fs::write(p, calibration_json(&c, out)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if !quiet {
         print_calibration(&c);
@@ -178,12 +285,28 @@ pub fn cmd_calibrate(a: &CalibrateArgs) -> CliResult<()> {
     let (data, cfg, mp) = load_inputs(&a.inputs, &a.model, &a.topic)?;
     let opts = load_options(&a.fit, a.fatigue.as_deref(), a.wear_series.as_deref())?;
     let replayed = replay_all(data, &mp, REPLAY_RATE_HZ).map_err(fail)?;
-    let (_, _, text) = run_calibration(&replayed, &cfg, &mp, &opts, a.out.as_deref(), a.summary.as_deref(), a.quiet)?;
+    let (_, _, text) = run_calibration(
+        &replayed,
+        &cfg,
+        &mp,
+        &opts,
+        a.out.as_deref(),
+        a.summary.as_deref(),
+        a.quiet,
+    )?;
     if a.out.is_none() {
         print!("{text}");
     }
     if !a.quiet {
-        eprintln!("calibrated {} recording(s) in {:.2} s{}", replayed.len(), t0.elapsed().as_secs_f64(), a.out.as_ref().map_or(String::new(), |p| format!("; fitted configuration: {}", p.display())));
+        eprintln!(
+            "calibrated {} recording(s) in {:.2} s{}",
+            replayed.len(),
+            t0.elapsed().as_secs_f64(),
+            a.out.as_ref().map_or(String::new(), |p| format!(
+                "; fitted configuration: {}",
+                p.display()
+            ))
+        );
     }
     Ok(())
 }
@@ -224,17 +347,43 @@ pub struct ReportArgs {
 }
 
 fn tolerances(flow: f64, gain: f64, phase: f64) -> CliResult<Tolerances> {
-    for (n, v) in [("--flow-tolerance", flow), ("--gain-tolerance-db", gain), ("--phase-tolerance-deg", phase)] {
+    for (n, v) in [
+        ("--flow-tolerance", flow),
+        ("--gain-tolerance-db", gain),
+        ("--phase-tolerance-deg", phase),
+    ] {
         if !(v.is_finite() && v > 0.0) {
             return Err(bad_input(anyhow!("{n} {v}: must be > 0")));
         }
     }
-    Ok(Tolerances { flow_fraction_of_full_flow: flow, frf_gain_db: gain, frf_phase_deg: phase, ..Default::default() })
+    Ok(Tolerances {
+        flow_fraction_of_full_flow: flow,
+        frf_gain_db: gain,
+        frf_phase_deg: phase,
+        ..Default::default()
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
-fn write_report(dir: &Path, data: &[RigData], gen: &[Prediction], refit: Option<&[Prediction]>, mp: &ModelParams, cal: Option<&Calibration>, tol: Tolerances, label: &str) -> CliResult<report::ReportSummary> {
-    let input = ReportInput { recordings: data, generated: gen, refitted: refit, mp, calibration: cal, tolerances: tol, refitted_label: label.to_string() };
+fn write_report(
+    dir: &Path,
+    data: &[RigData],
+    gen: &[Prediction],
+    refit: Option<&[Prediction]>,
+    mp: &ModelParams,
+    cal: Option<&Calibration>,
+    tol: Tolerances,
+    label: &str,
+) -> CliResult<report::ReportSummary> {
+    let input = ReportInput {
+        recordings: data,
+        generated: gen,
+        refitted: refit,
+        mp,
+        calibration: cal,
+        tolerances: tol,
+        refitted_label: label.to_string(),
+    };
     let s = report::build(&input).map_err(fail)?;
     report::write(dir, &s, cal).map_err(fail)?;
     Ok(s)
@@ -242,7 +391,13 @@ fn write_report(dir: &Path, data: &[RigData], gen: &[Prediction], refit: Option<
 
 fn print_verdict(s: &report::ReportSummary) {
     if let Some(f) = &s.flow {
-        eprintln!("flow: max error {:.3} % of full flow ({:.3} L/min; generated parameters {:.3} %): {}", 100.0 * f.max_error_fraction_of_full_flow, f.max_abs_error_m3_s * 6e4, 100.0 * f.generated_max_error_fraction_of_full_flow, s.verdict.flow);
+        eprintln!(
+            "flow: max error {:.3} % of full flow ({:.3} L/min; generated parameters {:.3} %): {}",
+            100.0 * f.max_error_fraction_of_full_flow,
+            f.max_abs_error_m3_s * 6e4,
+            100.0 * f.generated_max_error_fraction_of_full_flow,
+            s.verdict.flow
+        );
     }
     if let Some(f) = &s.frf {
         eprintln!(
@@ -265,19 +420,34 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     let (refit_mp, cal, label) = if a.no_refit {
         (None, None, String::new())
     } else if let Some(p) = &a.fitted {
-        let text = std::fs::read_to_string(p).with_context(|| format!("cannot read fitted configuration {}", p.display())).map_err(bad_input)?;
+        let text = std::fs::read_to_string(p)
+            .with_context(|| format!("cannot read fitted configuration {}", p.display()))
+            .map_err(bad_input)?;
         let c = Config::from_toml_str(&text, &p.display().to_string()).map_err(bad_input)?;
-        (Some(estimate(&c).map_err(bad_input)?), None, p.display().to_string())
+        (
+            Some(estimate(&c).map_err(bad_input)?),
+            None,
+            p.display().to_string(),
+        )
     } else {
-        let opts = CalibrateOptions { replay_rate_hz: REPLAY_RATE_HZ, ..Default::default() };
+        let opts = CalibrateOptions {
+            replay_rate_hz: REPLAY_RATE_HZ,
+            ..Default::default()
+        };
         match calibrate(&replayed, &mp, &opts) {
             Ok(c) => {
                 let (_, fitted) = fitted_config(&cfg, &mp, &c.overrides, "").map_err(fail)?;
-                (Some(fitted), Some(c), "calibrated from these inputs".to_string())
+                (
+                    Some(fitted),
+                    Some(c),
+                    "calibrated from these inputs".to_string(),
+                )
             }
             Err(e) => {
                 if !a.quiet {
-                    eprintln!("note: no refit ({e}); the report validates the generated parameters only");
+                    eprintln!(
+                        "note: no refit ({e}); the report validates the generated parameters only"
+                    );
                 }
                 (None, None, String::new())
             }
@@ -286,10 +456,25 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     let data: Vec<RigData> = replayed.iter().map(|r| r.data.clone()).collect();
     let gen: Vec<Prediction> = replayed.iter().map(|r| r.pred.clone()).collect();
     let refit: Option<Vec<Prediction>> = match &refit_mp {
-        Some(p) => Some(replay_all(data.clone(), p, REPLAY_RATE_HZ).map_err(fail)?.into_iter().map(|r| r.pred).collect()),
+        Some(p) => Some(
+            replay_all(data.clone(), p, REPLAY_RATE_HZ)
+                .map_err(fail)?
+                .into_iter()
+                .map(|r| r.pred)
+                .collect(),
+        ),
         None => None,
     };
-    let s = write_report(&a.out, &data, &gen, refit.as_deref(), &mp, cal.as_ref(), tol, &label)?;
+    let s = write_report(
+        &a.out,
+        &data,
+        &gen,
+        refit.as_deref(),
+        &mp,
+        cal.as_ref(),
+        tol,
+        &label,
+    )?;
     if !a.quiet {
         print_verdict(&s);
         eprintln!("report: {}", a.out.join("index.html").display());
@@ -317,10 +502,16 @@ const SAMPLES: [&str; 3] = ["flow-angle", "flow-pressure", "frequency-sweep"];
 fn samples_dir(arg: Option<&Path>) -> CliResult<PathBuf> {
     let candidates: Vec<PathBuf> = match arg {
         Some(p) => vec![p.to_path_buf()],
-        None => vec![PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("recordings/samples"), PathBuf::from("recordings/samples")],
+        None => vec![
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("recordings/samples"),
+            PathBuf::from("recordings/samples"),
+        ],
     };
     for c in &candidates {
-        if SAMPLES.iter().all(|n| c.join(format!("{n}.mcap")).is_file()) {
+        if SAMPLES
+            .iter()
+            .all(|n| c.join(format!("{n}.mcap")).is_file())
+        {
             return Ok(c.clone());
         }
     }
@@ -333,8 +524,25 @@ fn samples_dir(arg: Option<&Path>) -> CliResult<PathBuf> {
 
 /// Replay with `mp` and write the replay recording (rig samples, predictions, residuals), as
 /// `evdp replay --record` does, but with the command resampled to 1 kHz.
-fn replay_to_file(d: &RigData, cfg: &Config, mp: &ModelParams, path: &Path, label: &str) -> CliResult<Prediction> {
-    let info = run_info(cfg, mp, true, &[("source", format!("evdp demo: replay of {} with the {label}", d.origin)), ("replay_input", d.origin.clone())])?;
+fn replay_to_file(
+    d: &RigData,
+    cfg: &Config,
+    mp: &ModelParams,
+    path: &Path,
+    label: &str,
+) -> CliResult<Prediction> {
+    let info = run_info(
+        cfg,
+        mp,
+        true,
+        &[
+            (
+                "source",
+                format!("evdp demo: replay of {} with the {label}", d.origin),
+            ),
+            ("replay_input", d.origin.clone()),
+        ],
+    )?;
     let mut rec = open_recorder(path, &info, true)?;
     let mut pred = Prediction::default();
     let w = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
@@ -351,7 +559,10 @@ fn replay_to_file(d: &RigData, cfg: &Config, mp: &ModelParams, path: &Path, labe
         })();
         if let Err(e) = res {
             err = Some(w(e));
-            return Err(CalibError::Io { what: path.display().to_string(), message: "write failed".into() });
+            return Err(CalibError::Io {
+                what: path.display().to_string(),
+                message: "write failed".into(),
+            });
         }
         Ok(())
     })
@@ -363,47 +574,149 @@ fn replay_to_file(d: &RigData, cfg: &Config, mp: &ModelParams, path: &Path, labe
 pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
     let t0 = Instant::now();
     let dir = samples_dir(a.samples.as_deref())?;
-    let inputs: Vec<PathBuf> = SAMPLES.iter().map(|n| dir.join(format!("{n}.mcap"))).collect();
-    let (data, cfg, mp) = load_inputs(&inputs, &ModelSource { preset: None, config: None }, topics::RIG_SAMPLE)?;
+    let inputs: Vec<PathBuf> = SAMPLES
+        .iter()
+        .map(|n| dir.join(format!("{n}.mcap")))
+        .collect();
+    let (data, cfg, mp) = load_inputs(
+        &inputs,
+        &ModelSource {
+            preset: None,
+            config: None,
+        },
+        topics::RIG_SAMPLE,
+    )?;
     let out = &a.out;
     for sub in ["replay-generated", "replay-refitted", "report"] {
-        std::fs::create_dir_all(out.join(sub)).with_context(|| format!("cannot create {}", out.join(sub).display()))?;
+        std::fs::create_dir_all(out.join(sub))
+            .with_context(|| format!("cannot create {}", out.join(sub).display()))?;
     }
     let say = |s: String| {
         if !a.quiet {
             eprintln!("{s}");
         }
     };
-    say(format!("evdp demo: {} sample recordings from {} (synthetic: the rig emulator with known truth)", data.len(), dir.display()));
+    say(format!(
+        "evdp demo: {} sample recordings from {} (synthetic: the rig emulator with known truth)",
+        data.len(),
+        dir.display()
+    ));
     // 1. replay with the generated parameters
     let t = Instant::now();
     let gen: Vec<Prediction> = std::thread::scope(|s| {
-        let hs: Vec<_> = data.iter().map(|d| s.spawn(|| replay_to_file(d, &cfg, &mp, &out.join("replay-generated").join(format!("{}.mcap", d.name)), "generated parameters"))).collect();
-        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))).collect::<CliResult<Vec<_>>>()
+        let hs: Vec<_> = data
+            .iter()
+            .map(|d| {
+                s.spawn(|| {
+                    replay_to_file(
+                        d,
+                        &cfg,
+                        &mp,
+                        &out.join("replay-generated")
+                            .join(format!("{}.mcap", d.name)),
+                        "generated parameters",
+                    )
+                })
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))
+            })
+            .collect::<CliResult<Vec<_>>>()
     })?;
-    say(format!("1. replay, generated parameters: {} ({:.1} s)", out.join("replay-generated").display(), t.elapsed().as_secs_f64()));
+    say(format!(
+        "1. replay, generated parameters: {} ({:.1} s)",
+        out.join("replay-generated").display(),
+        t.elapsed().as_secs_f64()
+    ));
     // 2. calibrate (S-N from the bundled fatigue campaign)
     let t = Instant::now();
-    let replayed: Vec<Replayed> = data.iter().cloned().zip(gen.iter().cloned()).map(|(data, pred)| Replayed { data, pred }).collect();
-    let campaign = FatigueCampaign::from_toml_str(calibration::DEMO_FATIGUE_TOML, "bundled fatigue campaign (calibration/fixtures/ballscrew-fatigue.toml)").map_err(fail)?;
-    let opts = CalibrateOptions { replay_rate_hz: REPLAY_RATE_HZ, fatigue: Some((campaign, PathBuf::from("."))), ..Default::default() };
+    let replayed: Vec<Replayed> = data
+        .iter()
+        .cloned()
+        .zip(gen.iter().cloned())
+        .map(|(data, pred)| Replayed { data, pred })
+        .collect();
+    let campaign = FatigueCampaign::from_toml_str(
+        calibration::DEMO_FATIGUE_TOML,
+        "bundled fatigue campaign (calibration/fixtures/ballscrew-fatigue.toml)",
+    )
+    .map_err(fail)?;
+    let opts = CalibrateOptions {
+        replay_rate_hz: REPLAY_RATE_HZ,
+        fatigue: Some((campaign, PathBuf::from("."))),
+        ..Default::default()
+    };
     let fitted_path = out.join("fitted.toml");
-    let (cal, fitted, _) = run_calibration(&replayed, &cfg, &mp, &opts, Some(&fitted_path), Some(&out.join("calibration.json")), a.quiet)?;
-    say(format!("2. calibrate: {} and {} ({:.1} s)", fitted_path.display(), out.join("calibration.json").display(), t.elapsed().as_secs_f64()));
+    let (cal, fitted, _) = run_calibration(
+        &replayed,
+        &cfg,
+        &mp,
+        &opts,
+        Some(&fitted_path),
+        Some(&out.join("calibration.json")),
+        a.quiet,
+    )?;
+    say(format!(
+        "2. calibrate: {} and {} ({:.1} s)",
+        fitted_path.display(),
+        out.join("calibration.json").display(),
+        t.elapsed().as_secs_f64()
+    ));
     // 3. replay with the refitted parameters
     let t = Instant::now();
-    let fitted_cfg = Config::from_toml_str(&std::fs::read_to_string(&fitted_path).context("fitted.toml")?, &fitted_path.display().to_string()).map_err(bad_input)?;
+    let fitted_cfg = Config::from_toml_str(
+        &std::fs::read_to_string(&fitted_path).context("fitted.toml")?,
+        &fitted_path.display().to_string(),
+    )
+    .map_err(bad_input)?;
     let refit: Vec<Prediction> = std::thread::scope(|s| {
-        let hs: Vec<_> = data.iter().map(|d| s.spawn(|| replay_to_file(d, &fitted_cfg, &fitted, &out.join("replay-refitted").join(format!("{}.mcap", d.name)), "refitted parameters"))).collect();
-        hs.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))).collect::<CliResult<Vec<_>>>()
+        let hs: Vec<_> = data
+            .iter()
+            .map(|d| {
+                s.spawn(|| {
+                    replay_to_file(
+                        d,
+                        &fitted_cfg,
+                        &fitted,
+                        &out.join("replay-refitted").join(format!("{}.mcap", d.name)),
+                        "refitted parameters",
+                    )
+                })
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))
+            })
+            .collect::<CliResult<Vec<_>>>()
     })?;
-    say(format!("3. replay, refitted parameters: {} ({:.1} s)", out.join("replay-refitted").display(), t.elapsed().as_secs_f64()));
+    say(format!(
+        "3. replay, refitted parameters: {} ({:.1} s)",
+        out.join("replay-refitted").display(),
+        t.elapsed().as_secs_f64()
+    ));
     // 4. report
-    let s = write_report(&out.join("report"), &data, &gen, Some(&refit), &mp, Some(&cal), Tolerances::default(), &fitted_path.display().to_string())?;
+    let s = write_report(
+        &out.join("report"),
+        &data,
+        &gen,
+        Some(&refit),
+        &mp,
+        Some(&cal),
+        Tolerances::default(),
+        &fitted_path.display().to_string(),
+    )?;
     if !a.quiet {
         print_verdict(&s);
     }
     say(format!("done in {:.1} s", t0.elapsed().as_secs_f64()));
-    println!("report: {}", out.join("report").join("index.html").display());
+    println!(
+        "report: {}",
+        out.join("report").join("index.html").display()
+    );
     Ok(())
 }

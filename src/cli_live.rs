@@ -46,10 +46,15 @@ pub fn cmd_live(a: &LiveArgs) -> CliResult<()> {
     if let Some(domain) = rig_io::ros2::domain_for_bus_env(&a.bus).map_err(bad_input)? {
         return crate::live_ros2::live(a, domain);
     }
-    if let Some(iface) = rig_io::can::iface_for_bus(&a.bus).map_err(|e| bad_input(anyhow::anyhow!(e)))? {
+    if let Some(iface) =
+        rig_io::can::iface_for_bus(&a.bus).map_err(|e| bad_input(anyhow::anyhow!(e)))?
+    {
         return crate::live_can::live(a, iface);
     }
-    Err(bad_input(anyhow::anyhow!("--bus {}: live mode is not available in this build yet", a.bus)))
+    Err(bad_input(anyhow::anyhow!(
+        "--bus {}: live mode is not available in this build yet",
+        a.bus
+    )))
 }
 
 pub fn emulate_on_bus(a: &crate::cli_rig::EmulateArgs) -> CliResult<()> {
@@ -57,8 +62,13 @@ pub fn emulate_on_bus(a: &crate::cli_rig::EmulateArgs) -> CliResult<()> {
     if let Some(domain) = rig_io::ros2::domain_for_bus_env(&a.bus).map_err(bad_input)? {
         return crate::live_ros2::emulate(a, domain);
     }
-    if let Some(iface) = rig_io::can::iface_for_bus(&a.bus).map_err(|e| bad_input(anyhow::anyhow!(e)))? {
+    if let Some(iface) =
+        rig_io::can::iface_for_bus(&a.bus).map_err(|e| bad_input(anyhow::anyhow!(e)))?
+    {
         return crate::live_can::emulate(a, iface);
     }
-    Err(bad_input(anyhow::anyhow!("--bus {}: only `none` is available in this build yet", a.bus)))
+    Err(bad_input(anyhow::anyhow!(
+        "--bus {}: only `none` is available in this build yet",
+        a.bus
+    )))
 }

@@ -29,7 +29,12 @@ pub fn params_hash(params_toml: &str) -> String {
 }
 
 /// Metadata and `params.toml` of a run.
-pub fn run_info(cfg: &Config, mp: &ModelParams, synthetic: bool, extra: &[(&str, String)]) -> CliResult<RunInfo> {
+pub fn run_info(
+    cfg: &Config,
+    mp: &ModelParams,
+    synthetic: bool,
+    extra: &[(&str, String)],
+) -> CliResult<RunInfo> {
     let params_toml = params::config_toml(cfg, mp);
     let metadata = EvdpMetadata {
         program_version: format!("evdp {}", env!("CARGO_PKG_VERSION")),
@@ -37,9 +42,15 @@ pub fn run_info(cfg: &Config, mp: &ModelParams, synthetic: bool, extra: &[(&str,
         step_size_s: mp.get("numerics.step_s").map_err(bad_input)?,
         integrator: twin::sim::INTEGRATOR.to_string(),
         synthetic,
-        extra: extra.iter().map(|(k, v)| (k.to_string(), v.clone())).collect(),
+        extra: extra
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.clone()))
+            .collect(),
     };
-    Ok(RunInfo { params_toml, metadata })
+    Ok(RunInfo {
+        params_toml,
+        metadata,
+    })
 }
 
 /// Recorder options: deterministic output (no wall-clock chunking) when `deterministic`.
@@ -55,14 +66,28 @@ pub fn recorder_options(deterministic: bool) -> RecorderOptions {
 }
 
 /// Create a recording with `params.toml` attached.
-pub fn open_recorder(path: &Path, info: &RunInfo, deterministic: bool) -> CliResult<Recorder<BufWriter<std::fs::File>>> {
-    let mut rec = Recorder::create(path, &info.metadata, recorder_options(deterministic)).map_err(bad_input)?;
-    rec.attach("params.toml", "application/toml", info.params_toml.as_bytes()).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+pub fn open_recorder(
+    path: &Path,
+    info: &RunInfo,
+    deterministic: bool,
+) -> CliResult<Recorder<BufWriter<std::fs::File>>> {
+    let mut rec = Recorder::create(path, &info.metadata, recorder_options(deterministic))
+        .map_err(bad_input)?;
+    rec.attach(
+        "params.toml",
+        "application/toml",
+        info.params_toml.as_bytes(),
+    )
+    .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
     Ok(rec)
 }
 
 /// Finish a recording, reporting its summary on stderr.
-pub fn finish_recorder<W: Write + Seek>(rec: Recorder<W>, path: &Path, quiet: bool) -> CliResult<()> {
+pub fn finish_recorder<W: Write + Seek>(
+    rec: Recorder<W>,
+    path: &Path,
+    quiet: bool,
+) -> CliResult<()> {
     let file = rec.file().to_string();
     let s = rec.finish().with_context(|| format!("finishing {file}"))?;
     if !quiet {
@@ -121,8 +146,13 @@ pub fn load_truth(arg: Option<&str>) -> CliResult<(Truth, String)> {
         None => Ok((Truth::default(), "default".into())),
         Some("nominal") => Ok((Truth::nominal(), "nominal".into())),
         Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("cannot read truth file {path}")).map_err(bad_input)?;
-            Ok((Truth::from_toml_str(&text, path).map_err(bad_input)?, path.to_string()))
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read truth file {path}"))
+                .map_err(bad_input)?;
+            Ok((
+                Truth::from_toml_str(&text, path).map_err(bad_input)?,
+                path.to_string(),
+            ))
         }
     }
 }
@@ -147,7 +177,9 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
     }
     if let Some(r) = a.rate_hz {
         if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
-            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 10000 Hz (the twin steps at 10 kHz)")));
+            return Err(bad_input(anyhow!(
+                "--rate-hz {r}: expected > 0 and <= 10000 Hz (the twin steps at 10 kHz)"
+            )));
         }
         truth.sensors.rate_hz = r;
     }
@@ -162,22 +194,47 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
         None => protocol_duties(&a.protocol).map_err(bad_input)?,
     };
     let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
-    Ok(EmulationSetup { cfg, mp, truth, truth_params, duties, what })
+    Ok(EmulationSetup {
+        cfg,
+        mp,
+        truth,
+        truth_params,
+        duties,
+        what,
+    })
 }
 
 pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     if a.bus != "none" {
         return crate::cli_live::emulate_on_bus(a);
     }
-    let EmulationSetup { cfg, mp, truth, truth_params, duties, what } = prepare_emulation(a)?;
-    let mut em = Emulator::new(&truth_params, duties, truth.sensors, a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS)).map_err(bad_input)?;
-    let total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
+    let EmulationSetup {
+        cfg,
+        mp,
+        truth,
+        truth_params,
+        duties,
+        what,
+    } = prepare_emulation(a)?;
+    let mut em = Emulator::new(
+        &truth_params,
+        duties,
+        truth.sensors,
+        a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS),
+    )
+    .map_err(bad_input)?;
+    let total = a
+        .duration
+        .map_or(em.duration_s(), |d| d.min(em.duration_s()));
     let info = run_info(
         &cfg,
         &mp,
         true,
         &[
-            ("source", "evdp rig emulate (synthetic data, not a real rig)".into()),
+            (
+                "source",
+                "evdp rig emulate (synthetic data, not a real rig)".into(),
+            ),
             ("protocol", what.clone()),
             ("truth", truth.description.clone()),
             ("bus", "none".into()),
@@ -186,20 +243,33 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     let mut rec = match &a.record {
         Some(p) => {
             let mut r = open_recorder(p, &info, true)?;
-            r.attach("truth.toml", "application/toml", truth.to_toml_string().as_bytes()).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+            r.attach(
+                "truth.toml",
+                "application/toml",
+                truth.to_toml_string().as_bytes(),
+            )
+            .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
             Some(r)
         }
         None => None,
     };
     let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {what}"));
     let mut n = 0u64;
-    while let Some(e) = em.next_sample().map_err(|e| Failure::from(anyhow::Error::from(e)))? {
+    while let Some(e) = em
+        .next_sample()
+        .map_err(|e| Failure::from(anyhow::Error::from(e)))?
+    {
         if em.time_s() > total + 1e-9 {
             break;
         }
         if let Some(r) = rec.as_mut() {
-            r.write(topics::RIG_SAMPLE, e.log_time_ns, e.sample.header.stamp.to_nanos(), &e.sample)
-                .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+            r.write(
+                topics::RIG_SAMPLE,
+                e.log_time_ns,
+                e.sample.header.stamp.to_nanos(),
+                &e.sample,
+            )
+            .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
         }
         n += 1;
         if n % 1000 == 0 {
@@ -209,7 +279,10 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     pb.finish_and_clear();
     let (produced, dropped) = em.counts();
     if !a.quiet {
-        eprintln!("emulated {:.1} s of `{what}`: {produced} samples ({dropped} dropped) [synthetic]", em.time_s().min(total));
+        eprintln!(
+            "emulated {:.1} s of `{what}`: {produced} samples ({dropped} dropped) [synthetic]",
+            em.time_s().min(total)
+        );
     }
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;
@@ -248,7 +321,10 @@ pub struct ReplayArgs {
 }
 
 /// The model of a recording: `--preset`/`--config` when given, else its `params.toml`.
-pub fn model_of_recording(input: &Path, model: &ModelSource) -> CliResult<(Config, ModelParams, bool)> {
+pub fn model_of_recording(
+    input: &Path,
+    model: &ModelSource,
+) -> CliResult<(Config, ModelParams, bool)> {
     let info = inspect(input, ReadOptions::default()).map_err(bad_input)?;
     let synthetic = info
         .metadata
@@ -266,8 +342,17 @@ pub fn model_of_recording(input: &Path, model: &ModelSource) -> CliResult<(Confi
             input.display()
         ))
     })?;
-    let text = String::from_utf8(att.data.clone()).map_err(|_| bad_input(anyhow!("{}: params.toml attachment is not UTF-8", input.display())))?;
-    let cfg = Config::from_toml_str(&text, &format!("{} (params.toml attachment)", input.display())).map_err(bad_input)?;
+    let text = String::from_utf8(att.data.clone()).map_err(|_| {
+        bad_input(anyhow!(
+            "{}: params.toml attachment is not UTF-8",
+            input.display()
+        ))
+    })?;
+    let cfg = Config::from_toml_str(
+        &text,
+        &format!("{} (params.toml attachment)", input.display()),
+    )
+    .map_err(bad_input)?;
     let mp = params::estimate(&cfg).map_err(bad_input)?;
     Ok((cfg, mp, synthetic))
 }
@@ -290,13 +375,29 @@ pub fn replay_through(
     opts: RunnerOptions,
     speed: Option<f64>,
     quiet: bool,
-    sink: &mut dyn FnMut(&recordings::reader::RecordedMessage, &RigSample, &recordings::msgs::TwinPrediction, &recordings::msgs::Residual) -> CliResult<()>,
+    sink: &mut dyn FnMut(
+        &recordings::reader::RecordedMessage,
+        &RigSample,
+        &recordings::msgs::TwinPrediction,
+        &recordings::msgs::Residual,
+    ) -> CliResult<()>,
 ) -> CliResult<ResidualStats> {
-    let reader = Reader::open(input, ReadOptions::default().topics([topic.to_string()])).map_err(bad_input)?;
+    let reader = Reader::open(input, ReadOptions::default().topics([topic.to_string()]))
+        .map_err(bad_input)?;
     let size = std::fs::metadata(input).map(|m| m.len()).unwrap_or(1);
     let mut runner = Runner::new(mp, opts).map_err(bad_input)?;
-    let pb = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(size) };
-    pb.set_style(indicatif::ProgressStyle::with_template("replay [{bar:40}] {percent:>3}% {bytes}/{total_bytes}, eta {eta}").unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    let pb = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(size)
+    };
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "replay [{bar:40}] {percent:>3}% {bytes}/{total_bytes}, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
     let mut stats = ResidualStats::default();
     let mut sums = [0.0f64; 8];
     let mut maxs = [0.0f64; 8];
@@ -320,7 +421,11 @@ pub fn replay_through(
                 batch.push(item);
                 if batch.len() == 256 || stop {
                     bytes.store(reader.bytes_read(), std::sync::atomic::Ordering::Relaxed);
-                    if tx.send(std::mem::replace(&mut batch, Vec::with_capacity(256))).is_err() || stop {
+                    if tx
+                        .send(std::mem::replace(&mut batch, Vec::with_capacity(256)))
+                        .is_err()
+                        || stop
+                    {
                         break;
                     }
                 }
@@ -328,20 +433,42 @@ pub fn replay_through(
             if !batch.is_empty() {
                 let _ = tx.send(batch);
             }
-            if reader.is_damaged() { Some(format!("{:?}", reader.status())) } else { None }
+            if reader.is_damaged() {
+                Some(format!("{:?}", reader.status()))
+            } else {
+                None
+            }
         });
         for item in rx.into_iter().flatten() {
             let (m, s) = item.map_err(bad_input)?;
-            let (pred, res) = runner.on_sample(&s).map_err(|e| bad_input(anyhow!("{}: channel {}, message {} (log time {} ns): {e}", input.display(), m.topic, idx, m.log_time)))?;
+            let (pred, res) = runner.on_sample(&s).map_err(|e| {
+                bad_input(anyhow!(
+                    "{}: channel {}, message {} (log time {} ns): {e}",
+                    input.display(),
+                    m.topic,
+                    idx,
+                    m.log_time
+                ))
+            })?;
             if let Some(x) = speed {
                 let t0 = *first_log.get_or_insert(m.log_time);
-                let due = Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
+                let due =
+                    Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
                 let el = wall0.elapsed();
                 if due > el {
                     std::thread::sleep(due - el);
                 }
             }
-            let vals = [res.swash_angle, res.flow_a, res.flow_b, res.pressure_a, res.pressure_b, res.shaft_torque, res.servo_current, res.case_temperature];
+            let vals = [
+                res.swash_angle,
+                res.flow_a,
+                res.flow_b,
+                res.pressure_a,
+                res.pressure_b,
+                res.shaft_torque,
+                res.servo_current,
+                res.case_temperature,
+            ];
             for (i, v) in vals.iter().enumerate() {
                 if v.is_finite() {
                     sums[i] += v * v;
@@ -355,31 +482,54 @@ pub fn replay_through(
                 pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
             }
         }
-        handle.join().map_err(|_| Failure::from(anyhow!("the reader thread failed")))
+        handle
+            .join()
+            .map_err(|_| Failure::from(anyhow!("the reader thread failed")))
     })?;
     pb.finish_and_clear();
     if idx == 0 {
         let chans: Vec<String> = Reader::open(input, ReadOptions::default())
             .map(|mut r| {
                 let _ = r.read_to_end();
-                r.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect()
+                r.channels()
+                    .into_iter()
+                    .map(|c| format!("{} ({})", c.topic, c.schema_name))
+                    .collect()
             })
             .unwrap_or_default();
         return Err(bad_input(anyhow!(
             "{}: no RigSample messages on {topic}{}",
             input.display(),
-            if chans.is_empty() { String::new() } else { format!(" (channels: {})", chans.join(", ")) }
+            if chans.is_empty() {
+                String::new()
+            } else {
+                format!(" (channels: {})", chans.join(", "))
+            }
         )));
     }
     if let Some(d) = damaged {
         if !quiet {
-            eprintln!("warning: {}: {d}; replayed every complete message before the damage", input.display());
+            eprintln!(
+                "warning: {}: {d}; replayed every complete message before the damage",
+                input.display()
+            );
         }
     }
-    let names = ["swash_angle_rad", "flow_a_m3_s", "flow_b_m3_s", "pressure_a_pa", "pressure_b_pa", "shaft_torque_nm", "servo_current_a", "case_temperature_k"];
+    let names = [
+        "swash_angle_rad",
+        "flow_a_m3_s",
+        "flow_b_m3_s",
+        "pressure_a_pa",
+        "pressure_b_pa",
+        "shaft_torque_nm",
+        "servo_current_a",
+        "case_temperature_k",
+    ];
     for (i, n) in names.iter().enumerate() {
         if counts[i] > 0 {
-            stats.rms.insert(n.to_string(), (sums[i] / counts[i] as f64).sqrt());
+            stats
+                .rms
+                .insert(n.to_string(), (sums[i] / counts[i] as f64).sqrt());
             stats.max_abs.insert(n.to_string(), maxs[i]);
         }
     }
@@ -389,16 +539,31 @@ pub fn replay_through(
 }
 
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
-    let speed = match a.speed.as_str() {
-        "max" => None,
-        s => match s.parse::<f64>() {
-            Ok(x) if x.is_finite() && x > 0.0 => Some(x),
-            _ => return Err(bad_input(anyhow!("--speed {s}: expected a positive factor of real time (e.g. 1, 10) or `max`"))),
-        },
-    };
+    let speed =
+        match a.speed.as_str() {
+            "max" => None,
+            s => match s.parse::<f64>() {
+                Ok(x) if x.is_finite() && x > 0.0 => Some(x),
+                _ => return Err(bad_input(anyhow!(
+                    "--speed {s}: expected a positive factor of real time (e.g. 1, 10) or `max`"
+                ))),
+            },
+        };
     let (cfg, mp, synthetic) = model_of_recording(&a.input, &a.model)?;
-    let input_name = a.input.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-    let info = run_info(&cfg, &mp, synthetic, &[("source", format!("evdp replay of {input_name}")), ("replay_input", input_name.clone())])?;
+    let input_name = a
+        .input
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    let info = run_info(
+        &cfg,
+        &mp,
+        synthetic,
+        &[
+            ("source", format!("evdp replay of {input_name}")),
+            ("replay_input", input_name.clone()),
+        ],
+    )?;
     let mut rec = match &a.record {
         Some(p) => Some(open_recorder(p, &info, !a.timing)?),
         None => None,
@@ -410,7 +575,11 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let mut t_prev = Instant::now();
     let timing = a.timing;
     let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
-    let mut sink = |m: &recordings::reader::RecordedMessage, _s: &RigSample, pred: &recordings::msgs::TwinPrediction, res: &recordings::msgs::Residual| -> CliResult<()> {
+    let mut sink = |m: &recordings::reader::RecordedMessage,
+                    _s: &RigSample,
+                    pred: &recordings::msgs::TwinPrediction,
+                    res: &recordings::msgs::Residual|
+     -> CliResult<()> {
         n += 1;
         if timing {
             let now = Instant::now();
@@ -422,16 +591,37 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         if let Some(r) = rec.as_mut() {
             let stamp = pred.header.stamp.to_nanos();
             let w = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
-            r.write_serialized(&m.topic, "evdp_msgs/msg/RigSample", &rig_schema, m.log_time, m.publish_time, &m.data).map_err(w)?;
-            r.write(topics::TWIN_PREDICTION, m.log_time, stamp, pred).map_err(w)?;
-            r.write(topics::TWIN_RESIDUAL, m.log_time, stamp, res).map_err(w)?;
+            r.write_serialized(
+                &m.topic,
+                "evdp_msgs/msg/RigSample",
+                &rig_schema,
+                m.log_time,
+                m.publish_time,
+                &m.data,
+            )
+            .map_err(w)?;
+            r.write(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
+                .map_err(w)?;
+            r.write(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
+                .map_err(w)?;
             if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
                 last_diag_ns = Some(m.log_time);
                 let d = Diagnostics {
-                    header: Header { stamp: pred.header.stamp, frame_id: "evdp_twin".into() },
+                    header: Header {
+                        stamp: pred.header.stamp,
+                        frame_id: "evdp_twin".into(),
+                    },
                     steps: n,
-                    step_time_mean_s: if timing { step_wall.as_secs_f64() / n as f64 } else { f64::NAN },
-                    step_time_max_s: if timing { step_max.as_secs_f64() } else { f64::NAN },
+                    step_time_mean_s: if timing {
+                        step_wall.as_secs_f64() / n as f64
+                    } else {
+                        f64::NAN
+                    },
+                    step_time_max_s: if timing {
+                        step_max.as_secs_f64()
+                    } else {
+                        f64::NAN
+                    },
                     step_time_p99_s: f64::NAN,
                     overruns: 0,
                     samples_received: n,
@@ -441,25 +631,39 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                     real_time_factor: f64::NAN,
                     status: "replay".into(),
                 };
-                r.write(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d).map_err(w)?;
+                r.write(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
+                    .map_err(w)?;
             }
         }
         Ok(())
     };
     let t0 = Instant::now();
-    let stats = replay_through(&a.input, &a.topic, &mp, RunnerOptions::default(), speed, a.quiet, &mut sink)?;
+    let stats = replay_through(
+        &a.input,
+        &a.topic,
+        &mp,
+        RunnerOptions::default(),
+        speed,
+        a.quiet,
+        &mut sink,
+    )?;
     let wall = t0.elapsed().as_secs_f64();
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;
     }
     let json = serde_json::to_string_pretty(&stats).context("summary")?;
     match &a.summary {
-        Some(p) => std::fs::write(p, json + "\n").with_context(|| format!("cannot write {}", p.display()))?,
+        Some(p) => std::fs::write(p, json + "\n")
+            .with_context(|| format!("cannot write {}", p.display()))?,
         None if a.quiet => {}
         None => eprintln!("{json}"),
     }
     if !a.quiet {
-        eprintln!("replayed {} samples in {wall:.2} s ({:.0} samples/s)", stats.samples, stats.samples as f64 / wall.max(1e-9));
+        eprintln!(
+            "replayed {} samples in {wall:.2} s ({:.0} samples/s)",
+            stats.samples,
+            stats.samples as f64 / wall.max(1e-9)
+        );
     }
     Ok(())
 }

@@ -52,17 +52,55 @@ pub const CSV_HEADER: &str = "t_s,angle_cmd_rad,angle_rad,motor_speed_rad_s,curr
 
 fn csv_row(o: &Outputs) -> String {
     let pin = o.power_shaft_w + o.power_electric_w;
-    let eff = if pin.abs() > 1e-9 { o.power_hydraulic_w / pin } else { f64::NAN };
+    let eff = if pin.abs() > 1e-9 {
+        o.power_hydraulic_w / pin
+    } else {
+        f64::NAN
+    };
     let v = [
-        o.t_s, o.angle_cmd_rad, o.angle_rad, o.motor_speed_rad_s, o.current_a, o.voltage_v, o.nut_position_m,
-        o.screw_force_n, o.load_moment_nm, o.displacement_m3_rev, o.shaft_speed_rad_s, o.shaft_torque_nm, o.p_a_pa,
-        o.p_b_pa, o.p_drain_pa, o.p_transmission_pa, o.p_motor_volume_pa, o.flow_ideal_m3_s, o.flow_a_m3_s,
-        o.flow_b_m3_s, o.flow_load_m3_s, o.flow_leak_m3_s, o.power_shaft_w, o.power_electric_w, o.power_hydraulic_w,
-        o.loss_copper_w, o.loss_rotor_w, o.loss_volumetric_w, o.loss_mechanical_w, o.loss_gear_w, o.loss_screw_w,
-        o.loss_swash_w, o.loss_compression_w, o.losses_total_w(), eff,
+        o.t_s,
+        o.angle_cmd_rad,
+        o.angle_rad,
+        o.motor_speed_rad_s,
+        o.current_a,
+        o.voltage_v,
+        o.nut_position_m,
+        o.screw_force_n,
+        o.load_moment_nm,
+        o.displacement_m3_rev,
+        o.shaft_speed_rad_s,
+        o.shaft_torque_nm,
+        o.p_a_pa,
+        o.p_b_pa,
+        o.p_drain_pa,
+        o.p_transmission_pa,
+        o.p_motor_volume_pa,
+        o.flow_ideal_m3_s,
+        o.flow_a_m3_s,
+        o.flow_b_m3_s,
+        o.flow_load_m3_s,
+        o.flow_leak_m3_s,
+        o.power_shaft_w,
+        o.power_electric_w,
+        o.power_hydraulic_w,
+        o.loss_copper_w,
+        o.loss_rotor_w,
+        o.loss_volumetric_w,
+        o.loss_mechanical_w,
+        o.loss_gear_w,
+        o.loss_screw_w,
+        o.loss_swash_w,
+        o.loss_compression_w,
+        o.losses_total_w(),
+        eff,
     ];
     let mut s = String::with_capacity(600);
-    for (i, x) in v.iter().chain(o.t_fluid_k.iter()).chain(o.t_solid_k.iter()).enumerate() {
+    for (i, x) in v
+        .iter()
+        .chain(o.t_fluid_k.iter())
+        .chain(o.t_solid_k.iter())
+        .enumerate()
+    {
         if i > 0 {
             s.push(',');
         }
@@ -78,9 +116,11 @@ pub fn progress_bar(total_s: f64, quiet: bool, what: &str) -> ProgressBar {
     }
     let pb = ProgressBar::new((total_s * 1000.0).round().max(1.0) as u64);
     pb.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% sim {pos}/{len} ms, eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{msg} [{bar:40}] {percent:>3}% sim {pos}/{len} ms, eta {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     pb.set_message(what.to_string());
     pb
@@ -119,12 +159,20 @@ pub fn run_duty_recorded(
     quiet: bool,
 ) -> CliResult<Summary> {
     let model = Evdp::new(mp).map_err(bad_input)?;
-    duty.validate_against(mp.get("pump.swash_angle_max_rad").map_err(|e| bad_input(e))?).map_err(bad_input)?;
-    let total = opts.max_time_s.map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
+    duty.validate_against(
+        mp.get("pump.swash_angle_max_rad")
+            .map_err(|e| bad_input(e))?,
+    )
+    .map_err(bad_input)?;
+    let total = opts
+        .max_time_s
+        .map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
     let pb = progress_bar(total, quiet, &format!("{} / {}", mp.name, duty.name()));
     let mut writer = match csv {
         Some(p) => {
-            let f = std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display())).map_err(bad_input)?;
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create {}", p.display()))
+                .map_err(bad_input)?;
             let mut w = BufWriter::new(f);
             let mut header = CSV_HEADER.to_string();
             for n in FLUID_NODES.iter().chain(SOLID_NODES.iter()) {
@@ -138,13 +186,32 @@ pub fn run_duty_recorded(
     let mut io_err: Option<std::io::Error> = None;
     let csv_every = opts.record_every.max(1);
     let (mut recorder, mcap_every, mcap_path) = match &mcap {
-        Some(m) => (Some(crate::cli_rig::open_recorder(m.path, &m.info, true)?), m.every.max(1), Some(m.path)),
+        Some(m) => (
+            Some(crate::cli_rig::open_recorder(m.path, &m.info, true)?),
+            m.every.max(1),
+            Some(m.path),
+        ),
         None => (None, 1, None),
     };
     if recorder.is_some() || writer.is_some() {
-        let csv_n = if writer.is_some() { csv_every } else { u64::MAX };
-        let mcap_n = if recorder.is_some() { mcap_every } else { u64::MAX };
-        opts.record_every = gcd(csv_n.min(mcap_n), if csv_n == u64::MAX || mcap_n == u64::MAX { csv_n.min(mcap_n) } else { csv_n.max(mcap_n) });
+        let csv_n = if writer.is_some() {
+            csv_every
+        } else {
+            u64::MAX
+        };
+        let mcap_n = if recorder.is_some() {
+            mcap_every
+        } else {
+            u64::MAX
+        };
+        opts.record_every = gcd(
+            csv_n.min(mcap_n),
+            if csv_n == u64::MAX || mcap_n == u64::MAX {
+                csv_n.min(mcap_n)
+            } else {
+                csv_n.max(mcap_n)
+            },
+        );
     }
     let rec_every = opts.record_every.max(1);
     let mut mcap_err: Option<recordings::Error> = None;
@@ -163,8 +230,14 @@ pub fn run_duty_recorded(
         if let Some(r) = recorder.as_mut() {
             if mcap_err.is_none() && k % mcap_every == 0 {
                 let t_ns = epoch_ns + (o.t_s * 1e9).round() as u64;
-                let pred = rig_io::runner::prediction_from(o, recordings::msgs::Header::new(t_ns, "evdp_twin"), o.angle_cmd_rad);
-                if let Err(e) = r.write(recordings::msgs::topics::TWIN_PREDICTION, t_ns, t_ns, &pred) {
+                let pred = rig_io::runner::prediction_from(
+                    o,
+                    recordings::msgs::Header::new(t_ns, "evdp_twin"),
+                    o.angle_cmd_rad,
+                );
+                if let Err(e) =
+                    r.write(recordings::msgs::topics::TWIN_PREDICTION, t_ns, t_ns, &pred)
+                {
                     mcap_err = Some(e);
                 }
             }
@@ -174,10 +247,11 @@ pub fn run_duty_recorded(
         pb.set_position((t * 1000.0) as u64);
         true
     };
-    let summary = sim::simulate(&model, mp, duty, opts, &mut rec, &mut prog).map_err(|e| match e {
-        sim::SimError::Duty(_) | sim::SimError::Param(_) => bad_input(e),
-        other => crate::Failure::from(anyhow::Error::from(other)),
-    })?;
+    let summary =
+        sim::simulate(&model, mp, duty, opts, &mut rec, &mut prog).map_err(|e| match e {
+            sim::SimError::Duty(_) | sim::SimError::Param(_) => bad_input(e),
+            other => crate::Failure::from(anyhow::Error::from(other)),
+        })?;
     pb.finish_and_clear();
     if let Some(e) = io_err {
         return Err(anyhow::Error::from(e).context("writing CSV").into());
@@ -199,27 +273,48 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
     let duty = load_duty(&a.duty)?;
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow::anyhow!("--duration {d} s: must be > 0 s")));
+            return Err(bad_input(anyhow::anyhow!(
+                "--duration {d} s: must be > 0 s"
+            )));
         }
     }
     if !(a.csv_interval.is_finite() && a.csv_interval > 0.0) {
-        return Err(bad_input(anyhow::anyhow!("--csv-interval {} s: must be > 0 s", a.csv_interval)));
+        return Err(bad_input(anyhow::anyhow!(
+            "--csv-interval {} s: must be > 0 s",
+            a.csv_interval
+        )));
     }
     let dt = mp.get("numerics.step_s").map_err(bad_input)?;
     let opts = RunOptions {
-        record_every: if a.csv.is_some() { ((a.csv_interval / dt).round() as u64).max(1) } else { 0 },
+        record_every: if a.csv.is_some() {
+            ((a.csv_interval / dt).round() as u64).max(1)
+        } else {
+            0
+        },
         progress_every: 20_000,
         probe_bandwidth: !a.no_bandwidth_probe,
         life: true,
         max_time_s: a.duration,
     };
     if !(a.out_interval.is_finite() && a.out_interval > 0.0) {
-        return Err(bad_input(anyhow::anyhow!("--out-interval {} s: must be > 0 s", a.out_interval)));
+        return Err(bad_input(anyhow::anyhow!(
+            "--out-interval {} s: must be > 0 s",
+            a.out_interval
+        )));
     }
     let mcap = match &a.out {
         Some(p) => Some(McapOut {
             path: p,
-            info: crate::cli_rig::run_info(&_cfg, &mp, false, &[("source", "evdp simulate (model output, no rig)".into()), ("duty_cycle", duty.name().to_string()), ("duty_label", duty.label().to_string())])?,
+            info: crate::cli_rig::run_info(
+                &_cfg,
+                &mp,
+                false,
+                &[
+                    ("source", "evdp simulate (model output, no rig)".into()),
+                    ("duty_cycle", duty.name().to_string()),
+                    ("duty_label", duty.label().to_string()),
+                ],
+            )?,
             every: ((a.out_interval / dt).round() as u64).max(1),
         }),
         None => None,
@@ -230,7 +325,8 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
     let json = serde_json::to_string_pretty(&summary).context("serialising summary")?;
     match &a.summary {
         Some(p) => {
-            std::fs::write(p, json + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+            std::fs::write(p, json + "\n")
+                .with_context(|| format!("cannot write {}", p.display()))?;
         }
         None => println!("{json}"),
     }
@@ -252,13 +348,28 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
 /// The specification table of seed Table 3 from a summary (engineering units).
 pub fn spec_table(s: &Summary) -> String {
     let mut t = String::new();
-    let opt = |v: Option<f64>, k: f64, d: usize| v.map_or("n/a".to_string(), |x| format!("{:.*}", d, x * k));
-    t.push_str(&format!("Specification table: {} over `{}` ({}), {:.0} s\n", s.preset, s.duty, s.duty_label, s.duration_s));
-    t.push_str(&format!("  mass                      {:.2} kg\n", s.mass_total_kg));
+    let opt = |v: Option<f64>, k: f64, d: usize| {
+        v.map_or("n/a".to_string(), |x| format!("{:.*}", d, x * k))
+    };
+    t.push_str(&format!(
+        "Specification table: {} over `{}` ({}), {:.0} s\n",
+        s.preset, s.duty, s.duty_label, s.duration_s
+    ));
+    t.push_str(&format!(
+        "  mass                      {:.2} kg\n",
+        s.mass_total_kg
+    ));
     for (n, v) in &s.temperature_peak_k {
-        t.push_str(&format!("  peak temperature {:<13} {:.1} degC\n", n, v - 273.15));
+        t.push_str(&format!(
+            "  peak temperature {:<13} {:.1} degC\n",
+            n,
+            v - 273.15
+        ));
     }
-    t.push_str(&format!("  hottest fluid node        {}\n", s.hottest_fluid_node));
+    t.push_str(&format!(
+        "  hottest fluid node        {}\n",
+        s.hottest_fluid_node
+    ));
     t.push_str(&format!(
         "  total efficiency          full load {}  part load {}\n",
         opt(s.efficiency_total.full_load, 100.0, 1) + " %",
@@ -269,7 +380,10 @@ pub fn spec_table(s: &Summary) -> String {
         opt(s.losses_w.full_load, 1e-3, 2),
         opt(s.losses_w.part_load, 1e-3, 2)
     ));
-    for (label, p) in [("full load", s.power_levels.full_load), ("part load", s.power_levels.part_load)] {
+    for (label, p) in [
+        ("full load", s.power_levels.full_load),
+        ("part load", s.power_levels.part_load),
+    ] {
         if let Some(p) = p {
             t.push_str(&format!(
                 "  power ({label})          shaft {:.2} kW, servo {:.3} kW, fluid out {:.2} kW\n",
@@ -289,7 +403,11 @@ pub fn spec_table(s: &Summary) -> String {
     }
     t.push_str(&format!(
         "  accuracy (settled)        max {} deg, rms {} deg\n",
-        opt(s.tracking.max_abs_error_rad, 180.0 / std::f64::consts::PI, 4),
+        opt(
+            s.tracking.max_abs_error_rad,
+            180.0 / std::f64::consts::PI,
+            4
+        ),
         opt(s.tracking.rms_error_rad, 180.0 / std::f64::consts::PI, 4)
     ));
     if let (Some(l), Some(r)) = (&s.life_h, &s.reliability_at_50000h) {
@@ -306,5 +424,9 @@ pub fn spec_table(s: &Summary) -> String {
 }
 
 fn gcd(a: u64, b: u64) -> u64 {
-    if b == 0 { a } else { gcd(b, a % b) }
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
 }

@@ -25,7 +25,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use twin::duty::DutyCycle;
 use twin::params::{estimate, Config, ModelParams};
-use twin::study::{self, CaseMetrics, CaseRuns, Perturbation, SizingCriterion, Sizing, METRICS};
+use twin::study::{self, CaseMetrics, CaseRuns, Perturbation, Sizing, SizingCriterion, METRICS};
 
 /// Default Monte Carlo seed (the seed article's number, JoVE e63593).
 pub const DEFAULT_SEED: u64 = 63593;
@@ -134,7 +134,9 @@ fn input_err(msg: String) -> Failure {
 
 fn study_err(e: study::StudyError) -> Failure {
     match e {
-        study::StudyError::Sim(twin::sim::SimError::Model(_)) => Failure::from(anyhow::Error::from(e)),
+        study::StudyError::Sim(twin::sim::SimError::Model(_)) => {
+            Failure::from(anyhow::Error::from(e))
+        }
         other => bad_input(other),
     }
 }
@@ -149,7 +151,9 @@ pub fn cmd_study(a: &StudyArgs) -> CliResult<()> {
 /// Parse `1,2,3`; the error names the offending item.
 pub fn parse_values(text: &str) -> CliResult<Vec<f64>> {
     if text.trim().is_empty() {
-        return Err(input_err("--values is empty: give a comma-separated list of numbers, e.g. 1,2,3".into()));
+        return Err(input_err(
+            "--values is empty: give a comma-separated list of numbers, e.g. 1,2,3".into(),
+        ));
     }
     text.split(',')
         .map(|t| {
@@ -172,7 +176,10 @@ struct Duties {
 
 fn duties() -> CliResult<Duties> {
     let load = |n: &str| DutyCycle::builtin(n).map_err(|e| Failure::from(anyhow::Error::from(e)));
-    Ok(Duties { sweep: load(SWEEP_DUTY)?, reference: load(REFERENCE_DUTY)? })
+    Ok(Duties {
+        sweep: load(SWEEP_DUTY)?,
+        reference: load(REFERENCE_DUTY)?,
+    })
 }
 
 fn case_runs_text(probe: bool) -> String {
@@ -198,20 +205,29 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
         (_, None) => SizingCriterion::None,
     };
     if key != "gear_ratio" && criterion != SizingCriterion::None {
-        return Err(input_err(format!("--sizing applies to --param gear_ratio only (got --param {key})")));
+        return Err(input_err(format!(
+            "--sizing applies to --param gear_ratio only (got --param {key})"
+        )));
     }
     let cfg = a.common.model.config()?;
     let mp0 = estimate(&cfg).map_err(bad_input)?;
     let load_moment = study::nominal_load_moment_nm(&mp0).map_err(study_err)?;
     let d = duties()?;
-    let runs = CaseRuns { sweep: &d.sweep, reference: &d.reference, reference_time_s: REFERENCE_TIME_S, probe_bandwidth: !a.common.no_bandwidth_probe };
+    let runs = CaseRuns {
+        sweep: &d.sweep,
+        reference: &d.reference,
+        reference_time_s: REFERENCE_TIME_S,
+        probe_bandwidth: !a.common.no_bandwidth_probe,
+    };
     let base_value = study::active_get(&cfg.active, key);
 
     let mut cases = Vec::new();
     for &v in &values {
         let mut c = cfg.clone();
-        study::active_set(&mut c.active, key, v).map_err(|e| input_err(format!("--values {v}: {e}")))?;
-        study::validate_config(&c, &mp0, &format!("--param {key} --values {v}")).map_err(bad_input)?;
+        study::active_set(&mut c.active, key, v)
+            .map_err(|e| input_err(format!("--values {v}: {e}")))?;
+        study::validate_config(&c, &mp0, &format!("--param {key} --values {v}"))
+            .map_err(bad_input)?;
         let (sizing, c) = if key == "gear_ratio" {
             let (s, c) = study::size_motor(&cfg, v, criterion, load_moment).map_err(study_err)?;
             (Some(s), c)
@@ -219,7 +235,8 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
             (None, c)
         };
         let mp = estimate(&c).map_err(|e| input_err(format!("--param {key} --values {v}: {e}")))?;
-        study::check_case(&mp, &runs).map_err(|e| input_err(format!("--param {key} --values {v}: {e}")))?;
+        study::check_case(&mp, &runs)
+            .map_err(|e| input_err(format!("--param {key} --values {v}: {e}")))?;
         let is_base = base_value.is_some_and(|b| b == v);
         cases.push(Case {
             header: fmt_plain(v),
@@ -235,10 +252,20 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
                         SizingCriterion::Acceleration => "acceleration criterion",
                         SizingCriterion::None => "motor kept",
                     },
-                    if s.criterion == SizingCriterion::None { String::new() } else if s.met { format!(", met, rel. error {:.1e}", s.rel_error.abs()) } else { format!(", NOT met: {}", s.note) }
+                    if s.criterion == SizingCriterion::None {
+                        String::new()
+                    } else if s.met {
+                        format!(", met, rel. error {:.1e}", s.rel_error.abs())
+                    } else {
+                        format!(", NOT met: {}", s.note)
+                    }
                 ))
             ),
-            kind: if is_base { "baseline".into() } else { "case".into() },
+            kind: if is_base {
+                "baseline".into()
+            } else {
+                "case".into()
+            },
             value: Some(v),
             factors: None,
             sizing,
@@ -253,7 +280,10 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
         notes.push(format!("plain sweep of [active].{key}: everything downstream re-generated (controller re-derived), no motor re-sizing"));
     }
     if baseline.is_none() {
-        notes.push(format!("the baseline value {key} = {} is not among --values: no deviations reported", base_value.map_or("n/a".into(), fmt_plain)));
+        notes.push(format!(
+            "the baseline value {key} = {} is not among --values: no deviations reported",
+            base_value.map_or("n/a".into(), fmt_plain)
+        ));
     }
     let meta = json!({
         "study": "sensitivity",
@@ -262,15 +292,31 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
         "baseline_value": base_value,
         "sizing_criterion": if key == "gear_ratio" { json!({"name": criterion, "statement": criterion.statement()}) } else { Value::Null },
     });
-    run_and_report(&a.common, &cfg, &mp0, load_moment, &runs, cases, baseline, meta, notes, None)
+    run_and_report(
+        &a.common,
+        &cfg,
+        &mp0,
+        load_moment,
+        &runs,
+        cases,
+        baseline,
+        meta,
+        notes,
+        None,
+    )
 }
 
 fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
     if !(a.spread.is_finite() && a.spread > 0.0 && a.spread < 1.0) {
-        return Err(input_err(format!("--spread {}: must be a fraction with 0 < spread < 1 (0.2 = +-20 %)", a.spread)));
+        return Err(input_err(format!(
+            "--spread {}: must be a fraction with 0 < spread < 1 (0.2 = +-20 %)",
+            a.spread
+        )));
     }
     if a.samples == Some(0) {
-        return Err(input_err("--samples 0: give at least 1 sample (or omit --samples for the corners)".into()));
+        return Err(input_err(
+            "--samples 0: give at least 1 sample (or omit --samples for the corners)".into(),
+        ));
     }
     let cfg = a.common.model.config()?;
     let mp0 = estimate(&cfg).map_err(bad_input)?;
@@ -281,7 +327,11 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
             return Err(input_err(format!("--param `{}`: empty name (give comma-separated parameter names, e.g. motor.kt,motor.inertia)", a.param)));
         }
         let n = study::resolve_param_name(&mp0, raw).map_err(|e| {
-            input_err(format!("--param: {e}\nvalid names ({} in all, by component):\n{}", mp0.params.len(), study::names_compact(&mp0)))
+            input_err(format!(
+                "--param: {e}\nvalid names ({} in all, by component):\n{}",
+                mp0.params.len(),
+                study::names_compact(&mp0)
+            ))
         })?;
         if names.contains(&n) {
             return Err(input_err(format!("--param names `{n}` twice")));
@@ -289,20 +339,33 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
         names.push(n);
     }
     if names.len() > 12 {
-        return Err(input_err(format!("--param: {} names give 2^{} corner combinations; use at most 12 (or --samples)", names.len(), names.len())));
+        return Err(input_err(format!(
+            "--param: {} names give 2^{} corner combinations; use at most 12 (or --samples)",
+            names.len(),
+            names.len()
+        )));
     }
     let load_moment = study::nominal_load_moment_nm(&mp0).map_err(study_err)?;
     let d = duties()?;
-    let runs = CaseRuns { sweep: &d.sweep, reference: &d.reference, reference_time_s: REFERENCE_TIME_S, probe_bandwidth: !a.common.no_bandwidth_probe };
+    let runs = CaseRuns {
+        sweep: &d.sweep,
+        reference: &d.reference,
+        reference_time_s: REFERENCE_TIME_S,
+        probe_bandwidth: !a.common.no_bandwidth_probe,
+    };
     let mut notes = vec![case_runs_text(runs.probe_bandwidth), accuracy_note()];
     notes.push("plant perturbed with ModelParams::set after generation: controller gains, limits and the mass budget stay at the nominal design (the model's back-EMF feed-forward term uses the plant Kt)".into());
     for n in &names {
         let v = mp0.get(n).map_err(bad_input)?;
-        let p = study::perturb(&mp0, std::slice::from_ref(n), &[1.0 + a.spread]).map_err(bad_input)?;
-        let reaches = study::perturbation_reaches_model(&mp0, &p).map_err(|e| input_err(format!("--param {n}: {e}")))?;
+        let p =
+            study::perturb(&mp0, std::slice::from_ref(n), &[1.0 + a.spread]).map_err(bad_input)?;
+        let reaches = study::perturbation_reaches_model(&mp0, &p)
+            .map_err(|e| input_err(format!("--param {n}: {e}")))?;
         if v == 0.0 || !reaches {
             let w = if v == 0.0 {
-                format!("warning: {n} is 0 in the nominal set: a relative perturbation leaves it at 0")
+                format!(
+                    "warning: {n} is 0 in the nominal set: a relative perturbation leaves it at 0"
+                )
             } else {
                 format!("warning: {n} is not read by the model directly (it only feeds parameter generation): perturbing it after generation changes nothing; sweep the active parameter with `evdp study sensitivity` or pin a value through [overrides] instead")
             };
@@ -314,13 +377,23 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
         None => (study::corner_cases(names.len(), a.spread), "corners"),
         Some(n) => {
             let mut rng = rand::rngs::StdRng::seed_from_u64(a.seed);
-            (study::monte_carlo_cases(names.len(), a.spread, n as usize, &mut || rng.gen::<f64>()), "monte_carlo")
+            (
+                study::monte_carlo_cases(names.len(), a.spread, n as usize, &mut || {
+                    rng.gen::<f64>()
+                }),
+                "monte_carlo",
+            )
         }
     };
     let mut cases = Vec::with_capacity(perts.len());
     for (i, p) in perts.iter().enumerate() {
         let mp = study::perturb(&mp0, &names, &p.factors).map_err(bad_input)?;
-        study::check_case(&mp, &runs).map_err(|e| input_err(format!("case {i} ({}): {e}", study::perturbation_label(p, &names))))?;
+        study::check_case(&mp, &runs).map_err(|e| {
+            input_err(format!(
+                "case {i} ({}): {e}",
+                study::perturbation_label(p, &names)
+            ))
+        })?;
         cases.push(Case {
             header: study::perturbation_header(p, i),
             label: study::perturbation_label(p, &names),
@@ -331,7 +404,11 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
             mp,
         });
     }
-    let legend: Vec<String> = names.iter().enumerate().map(|(j, n)| format!("P{} = {n}", j + 1)).collect();
+    let legend: Vec<String> = names
+        .iter()
+        .enumerate()
+        .map(|(j, n)| format!("P{} = {n}", j + 1))
+        .collect();
     notes.push(match mode {
         "corners" => format!("corners: nominal; each parameter at x{:.3} and x{:.3} alone{}", 1.0 - a.spread, 1.0 + a.spread, if names.len() >= 2 { format!("; all {} combinations", 1usize << names.len()) } else { String::new() }),
         _ => format!("Monte Carlo: {} samples, factors independent and uniform in [{:.3}, {:.3}], rand StdRng::seed_from_u64({}); statistics over the samples (the nominal row is the reference)", a.samples.unwrap_or(0), 1.0 - a.spread, 1.0 + a.spread, a.seed),
@@ -346,7 +423,18 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
         "seed": if mode == "monte_carlo" { json!(a.seed) } else { Value::Null },
         "distribution": if mode == "monte_carlo" { json!("uniform in [1 - spread, 1 + spread], independent per parameter") } else { Value::Null },
     });
-    run_and_report(&a.common, &cfg, &mp0, load_moment, &runs, cases, Some(0), meta, notes, Some((names, perts)))
+    run_and_report(
+        &a.common,
+        &cfg,
+        &mp0,
+        load_moment,
+        &runs,
+        cases,
+        Some(0),
+        meta,
+        notes,
+        Some((names, perts)),
+    )
 }
 
 fn accuracy_note() -> String {
@@ -372,9 +460,11 @@ fn run_and_report(
     } else {
         let pb = ProgressBar::new(cases.len() as u64);
         pb.set_style(
-            ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} cases, {elapsed} elapsed, eta {eta}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            ProgressStyle::with_template(
+                "{msg} [{bar:40}] {pos}/{len} cases, {elapsed} elapsed, eta {eta}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         pb.set_message(format!("study {}", meta["study"].as_str().unwrap_or("")));
         pb
@@ -406,7 +496,11 @@ fn run_and_report(
             "the sweep's peak angular acceleration demand is {demand:.0} rad/s^2 (2.5 deg at 20 Hz); compare with each case's peak swash acceleration capability against the nominal load moment of {load_moment:.2} N m"
         ));
     }
-    let failed: Vec<(usize, &String)> = results.iter().enumerate().filter_map(|(i, r)| r.as_ref().err().map(|e| (i, e))).collect();
+    let failed: Vec<(usize, &String)> = results
+        .iter()
+        .enumerate()
+        .filter_map(|(i, r)| r.as_ref().err().map(|e| (i, e)))
+        .collect();
     let metrics: Vec<Option<&CaseMetrics>> = results.iter().map(|r| r.as_ref().ok()).collect();
     let is_mc = meta["mode"] == "monte_carlo";
     let reference_m = reference.and_then(|i| metrics[i]);
@@ -450,7 +544,10 @@ fn run_and_report(
         .iter()
         .map(|d| {
             let (st, dev) = &agg[d.key];
-            (d.key.to_string(), json!({"unit": d.unit_si, "stats": st, "deviation_from_reference": dev}))
+            (
+                d.key.to_string(),
+                json!({"unit": d.unit_si, "stats": st, "deviation_from_reference": dev}),
+            )
         })
         .collect();
     let mut doc = json!({
@@ -474,24 +571,47 @@ fn run_and_report(
     }
     let json_text = serde_json::to_string_pretty(&doc).context("serialising the study")? + "\n";
     if let Some(p) = &common.json {
-        std::fs::write(p, &json_text).with_context(|| format!("cannot write {}", p.display())).map_err(bad_input)?;
+        std::fs::write(p, &json_text)
+            .with_context(|| format!("cannot write {}", p.display()))
+            .map_err(bad_input)?;
     }
 
     // ------------------------------------------------------------------ table
     let headers: Vec<String> = cases.iter().map(|c| c.header.clone()).collect();
-    let table = if is_mc { stats_table(&meta, &cases, &metrics, &agg) } else { case_table(&meta, &cases, &headers, &metrics, &failed) };
+    let table = if is_mc {
+        stats_table(&meta, &cases, &metrics, &agg)
+    } else {
+        case_table(&meta, &cases, &headers, &metrics, &failed)
+    };
     {
         use std::io::Write;
         let mut out = std::io::stdout().lock();
-        out.write_all(table.as_bytes()).and_then(|_| out.flush()).context("writing to standard output")?;
+        out.write_all(table.as_bytes())
+            .and_then(|_| out.flush())
+            .context("writing to standard output")?;
     }
 
     // ------------------------------------------------------------------ HTML
     if let Some(dir) = &common.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create directory {}", dir.display())).map_err(bad_input)?;
-        std::fs::write(dir.join("summary.json"), &json_text).with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
-        let html = html_page(&meta, cfg, &cases, &headers, &metrics, &agg, &notes, &table, is_mc, uncertainty.as_ref())?;
-        std::fs::write(dir.join("index.html"), html).with_context(|| format!("cannot write {}", dir.join("index.html").display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create directory {}", dir.display()))
+            .map_err(bad_input)?;
+        std::fs::write(dir.join("summary.json"), &json_text)
+            .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
+        let html = html_page(
+            &meta,
+            cfg,
+            &cases,
+            &headers,
+            &metrics,
+            &agg,
+            &notes,
+            &table,
+            is_mc,
+            uncertainty.as_ref(),
+        )?;
+        std::fs::write(dir.join("index.html"), html)
+            .with_context(|| format!("cannot write {}", dir.join("index.html").display()))?;
     }
     if !common.quiet {
         eprintln!(
@@ -499,11 +619,19 @@ fn run_and_report(
             cases.len(),
             wall,
             common.jobs.unwrap_or_else(rayon::current_num_threads),
-            common.out.as_ref().map_or(String::new(), |d| format!("; wrote {}", Path::new(d).join("index.html").display()))
+            common.out.as_ref().map_or(String::new(), |d| format!(
+                "; wrote {}",
+                Path::new(d).join("index.html").display()
+            ))
         );
     }
     if let Some((i, e)) = failed.first() {
-        return Err(Failure::from(anyhow::anyhow!("{} of {} cases failed; first: case {i} ({}): {e}", failed.len(), cases.len(), cases[*i].label)));
+        return Err(Failure::from(anyhow::anyhow!(
+            "{} of {} cases failed; first: case {i} ({}): {e}",
+            failed.len(),
+            cases.len(),
+            cases[*i].label
+        )));
     }
     Ok(())
 }
@@ -539,19 +667,36 @@ fn row_label(d: &study::MetricDef) -> String {
     format!("{} [{}]", d.label, d.unit)
 }
 
-fn case_table(meta: &Value, cases: &[Case], headers: &[String], metrics: &[Option<&CaseMetrics>], failed: &[(usize, &String)]) -> String {
+fn case_table(
+    meta: &Value,
+    cases: &[Case],
+    headers: &[String],
+    metrics: &[Option<&CaseMetrics>],
+    failed: &[(usize, &String)],
+) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "{}", title(meta));
     for (i, c) in cases.iter().enumerate() {
         let _ = writeln!(t, "  [{}] {}", headers[i], c.label);
     }
     if let Some(l) = meta["legend"].as_array() {
-        let _ = writeln!(t, "  {}", l.iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join(", "));
+        let _ = writeln!(
+            t,
+            "  {}",
+            l.iter()
+                .filter_map(|v| v.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
     }
     for (i, e) in failed {
         let _ = writeln!(t, "  case [{}] FAILED: {e}", headers[*i]);
     }
-    let lw = METRICS.iter().map(|d| row_label(d).len()).max().unwrap_or(20);
+    let lw = METRICS
+        .iter()
+        .map(|d| row_label(d).len())
+        .max()
+        .unwrap_or(20);
     let cw = headers.iter().map(|h| h.len()).max().unwrap_or(4).max(10);
     let _ = write!(t, "{:<lw$}", "metric [unit]");
     for h in headers {
@@ -568,16 +713,39 @@ fn case_table(meta: &Value, cases: &[Case], headers: &[String], metrics: &[Optio
     t
 }
 
-fn stats_table(meta: &Value, cases: &[Case], metrics: &[Option<&CaseMetrics>], agg: &std::collections::BTreeMap<String, (Option<study::Stats>, Option<study::Deviation>)>) -> String {
+fn stats_table(
+    meta: &Value,
+    cases: &[Case],
+    metrics: &[Option<&CaseMetrics>],
+    agg: &std::collections::BTreeMap<String, (Option<study::Stats>, Option<study::Deviation>)>,
+) -> String {
     let mut t = String::new();
     let _ = writeln!(t, "{}", title(meta));
     if let Some(l) = meta["legend"].as_array() {
-        let _ = writeln!(t, "  {}", l.iter().filter_map(|v| v.as_str()).collect::<Vec<_>>().join(", "));
+        let _ = writeln!(
+            t,
+            "  {}",
+            l.iter()
+                .filter_map(|v| v.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
     }
     let n_ok = metrics.iter().skip(1).filter(|m| m.is_some()).count();
-    let _ = writeln!(t, "  {} samples ({} ran), statistics over the samples; `nominal` = unperturbed plant", cases.len() - 1, n_ok);
-    let lw = METRICS.iter().map(|d| row_label(d).len()).max().unwrap_or(20);
-    let cols = ["nominal", "min", "p5", "p50", "p95", "max", "mean", "std", "max|dev|"];
+    let _ = writeln!(
+        t,
+        "  {} samples ({} ran), statistics over the samples; `nominal` = unperturbed plant",
+        cases.len() - 1,
+        n_ok
+    );
+    let lw = METRICS
+        .iter()
+        .map(|d| row_label(d).len())
+        .max()
+        .unwrap_or(20);
+    let cols = [
+        "nominal", "min", "p5", "p50", "p95", "max", "mean", "std", "max|dev|",
+    ];
     let _ = write!(t, "{:<lw$}", "metric [unit]");
     for c in cols {
         let _ = write!(t, "  {c:>10}");
@@ -585,7 +753,11 @@ fn stats_table(meta: &Value, cases: &[Case], metrics: &[Option<&CaseMetrics>], a
     let _ = writeln!(t);
     for d in METRICS.iter() {
         let _ = write!(t, "{:<lw$}", row_label(d));
-        let nominal = metrics.first().copied().flatten().and_then(|m| m.get(d.key));
+        let nominal = metrics
+            .first()
+            .copied()
+            .flatten()
+            .and_then(|m| m.get(d.key));
         let _ = write!(t, "  {:>10}", fmt_eng(nominal, d));
         let (st, dev) = &agg[d.key];
         match st {
@@ -601,7 +773,11 @@ fn stats_table(meta: &Value, cases: &[Case], metrics: &[Option<&CaseMetrics>], a
             }
         }
         let rel = dev.map(|d| d.max_abs_rel).filter(|x| x.is_finite());
-        let _ = write!(t, "  {:>10}", rel.map_or("n/a".into(), |r| format!("{:.2} %", 100.0 * r)));
+        let _ = write!(
+            t,
+            "  {:>10}",
+            rel.map_or("n/a".into(), |r| format!("{:.2} %", 100.0 * r))
+        );
         let _ = writeln!(t);
     }
     t
@@ -625,7 +801,10 @@ fn title(meta: &Value) -> String {
 // ---------------------------------------------------------------------- HTML and SVG
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 type PlotResult = Result<String, Box<dyn std::error::Error>>;
@@ -635,14 +814,31 @@ type PlotResult = Result<String, Box<dyn std::error::Error>>;
 fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) -> PlotResult {
     use plotters::prelude::*;
     use plotters::style::text_anchor::{HPos, Pos, VPos};
-    let fin: Vec<f64> = values.iter().flatten().copied().filter(|v| v.is_finite()).collect();
-    let (vmin, vmax) = fin.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let fin: Vec<f64> = values
+        .iter()
+        .flatten()
+        .copied()
+        .filter(|v| v.is_finite())
+        .collect();
+    let (vmin, vmax) = fin
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     let same_sign = vmin > 0.0 || vmax < 0.0;
     let rel = (vmax - vmin) / vmax.abs().max(vmin.abs()).max(1e-300);
     let zoom = same_sign && rel > 1e-4 && rel < 0.2;
     let equal = fin.len() > 1 && rel <= 1e-4;
-    let (mut lo, mut hi) = if zoom { (vmin, vmax) } else { (vmin.min(0.0), vmax.max(0.0)) };
-    let span = if hi > lo { hi - lo } else { lo.abs().max(1e-12) * 0.05 };
+    let (mut lo, mut hi) = if zoom {
+        (vmin, vmax)
+    } else {
+        (vmin.min(0.0), vmax.max(0.0))
+    };
+    let span = if hi > lo {
+        hi - lo
+    } else {
+        lo.abs().max(1e-12) * 0.05
+    };
     if zoom || lo < 0.0 {
         lo -= 0.15 * span;
     }
@@ -684,14 +880,25 @@ fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) 
             .draw()?;
         chart.draw_series(values.iter().enumerate().filter_map(|(i, v)| {
             v.filter(|v| v.is_finite()).map(|v| {
-                let mut r = Rectangle::new([(SegmentValue::Exact(i), floor), (SegmentValue::Exact(i + 1), v)], RGBColor(52, 101, 164).mix(0.75).filled());
+                let mut r = Rectangle::new(
+                    [
+                        (SegmentValue::Exact(i), floor),
+                        (SegmentValue::Exact(i + 1), v),
+                    ],
+                    RGBColor(52, 101, 164).mix(0.75).filled(),
+                );
                 r.set_margin(0, 0, 6, 6);
                 r
             })
         }))?;
         chart.draw_series(values.iter().enumerate().filter_map(|(i, v)| {
             v.filter(|v| v.is_finite()).map(|v| {
-                let style = TextStyle::from(("sans-serif", 11).into_font()).color(&BLACK).pos(Pos::new(HPos::Center, if v >= floor { VPos::Bottom } else { VPos::Top }));
+                let style = TextStyle::from(("sans-serif", 11).into_font())
+                    .color(&BLACK)
+                    .pos(Pos::new(
+                        HPos::Center,
+                        if v >= floor { VPos::Bottom } else { VPos::Top },
+                    ));
                 Text::new(short_num(v), (SegmentValue::CenterOf(i), v), style)
             })
         }))?;
@@ -701,11 +908,26 @@ fn bar_svg(title: &str, unit: &str, headers: &[String], values: &[Option<f64>]) 
 }
 
 /// Histogram of Monte Carlo values with the nominal (red) and p5/p95 (grey) marked.
-fn hist_svg(title: &str, unit: &str, values: &[f64], nominal: Option<f64>, p5: f64, p95: f64) -> PlotResult {
+fn hist_svg(
+    title: &str,
+    unit: &str,
+    values: &[f64],
+    nominal: Option<f64>,
+    p5: f64,
+    p95: f64,
+) -> PlotResult {
     use plotters::prelude::*;
-    let (vmin, vmax) = values.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (vmin, vmax) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     let nb = ((values.len() as f64).sqrt().round() as usize).clamp(5, 20);
-    let span = if vmax > vmin { vmax - vmin } else { vmin.abs().max(1e-12) * 0.01 };
+    let span = if vmax > vmin {
+        vmax - vmin
+    } else {
+        vmin.abs().max(1e-12) * 0.01
+    };
     let (b0, bw) = (vmin - 0.02 * span, 1.04 * span / nb as f64);
     let mut counts = vec![0u32; nb];
     for &v in values {
@@ -740,13 +962,25 @@ fn hist_svg(title: &str, unit: &str, values: &[f64], nominal: Option<f64>, p5: f
             .draw()?;
         chart.draw_series(counts.iter().enumerate().map(|(k, &c)| {
             let x0 = b0 + bw * k as f64;
-            Rectangle::new([(x0, 0.0), (x0 + bw, c as f64)], RGBColor(52, 101, 164).mix(0.7).filled())
+            Rectangle::new(
+                [(x0, 0.0), (x0 + bw, c as f64)],
+                RGBColor(52, 101, 164).mix(0.7).filled(),
+            )
         }))?;
-        for (x, col) in [(p5, RGBColor(120, 120, 120)), (p95, RGBColor(120, 120, 120))] {
-            chart.draw_series(LineSeries::new(vec![(x, 0.0), (x, cmax * 1.1)], col.stroke_width(1)))?;
+        for (x, col) in [
+            (p5, RGBColor(120, 120, 120)),
+            (p95, RGBColor(120, 120, 120)),
+        ] {
+            chart.draw_series(LineSeries::new(
+                vec![(x, 0.0), (x, cmax * 1.1)],
+                col.stroke_width(1),
+            ))?;
         }
         if let Some(n) = nominal.filter(|n| n.is_finite()) {
-            chart.draw_series(LineSeries::new(vec![(n, 0.0), (n, cmax * 1.1)], RED.stroke_width(2)))?;
+            chart.draw_series(LineSeries::new(
+                vec![(n, 0.0), (n, cmax * 1.1)],
+                RED.stroke_width(2),
+            ))?;
         }
         root.present()?;
     }
@@ -783,7 +1017,8 @@ fn html_page(
     is_mc: bool,
     unc: Option<&(Vec<String>, Vec<Perturbation>)>,
 ) -> CliResult<String> {
-    let plot_err = |e: Box<dyn std::error::Error>| Failure::from(anyhow::anyhow!("drawing a plot: {e}"));
+    let plot_err =
+        |e: Box<dyn std::error::Error>| Failure::from(anyhow::anyhow!("drawing a plot: {e}"));
     let mut h = String::new();
     let t = title(meta);
     let _ = write!(
@@ -806,29 +1041,67 @@ fn html_page(
                 let f: Vec<f64> = perts.iter().skip(1).map(|p| p.factors[j]).collect();
                 let st = study::stats(&f);
                 if let Some(st) = st {
-                    let svg = hist_svg(&format!("sampled factor P{} = {n}", j + 1), "factor [-]", &f, Some(1.0), st.p5, st.p95).map_err(plot_err)?;
+                    let svg = hist_svg(
+                        &format!("sampled factor P{} = {n}", j + 1),
+                        "factor [-]",
+                        &f,
+                        Some(1.0),
+                        st.p5,
+                        st.p95,
+                    )
+                    .map_err(plot_err)?;
                     let _ = writeln!(h, "<div>{svg}</div>");
                 }
             }
         }
         for d in METRICS.iter() {
-            let vals: Vec<f64> = metrics.iter().skip(1).filter_map(|m| m.and_then(|m| m.get(d.key))).filter(|v| v.is_finite()).map(|v| v * d.scale).collect();
-            let Some((Some(st), _)) = agg.get(d.key) else { continue };
+            let vals: Vec<f64> = metrics
+                .iter()
+                .skip(1)
+                .filter_map(|m| m.and_then(|m| m.get(d.key)))
+                .filter(|v| v.is_finite())
+                .map(|v| v * d.scale)
+                .collect();
+            let Some((Some(st), _)) = agg.get(d.key) else {
+                continue;
+            };
             if vals.is_empty() || st.max == st.min {
                 continue;
             }
-            let nominal = metrics.first().copied().flatten().and_then(|m| m.get(d.key)).map(|v| v * d.scale);
-            let svg = hist_svg(&format!("{} ({} samples)", d.label, vals.len()), &format!("{} [{}]", d.label, d.unit), &vals, nominal, st.p5 * d.scale, st.p95 * d.scale).map_err(plot_err)?;
+            let nominal = metrics
+                .first()
+                .copied()
+                .flatten()
+                .and_then(|m| m.get(d.key))
+                .map(|v| v * d.scale);
+            let svg = hist_svg(
+                &format!("{} ({} samples)", d.label, vals.len()),
+                &format!("{} [{}]", d.label, d.unit),
+                &vals,
+                nominal,
+                st.p5 * d.scale,
+                st.p95 * d.scale,
+            )
+            .map_err(plot_err)?;
             let _ = writeln!(h, "<div>{svg}</div>");
         }
         let _ = writeln!(h, "</div><p>Red line: nominal plant; grey lines: p5 and p95. Metrics that do not vary across samples are not plotted.</p>");
     } else {
         for d in METRICS.iter() {
-            let vals: Vec<Option<f64>> = metrics.iter().map(|m| m.and_then(|m| m.get(d.key)).map(|v| v * d.scale)).collect();
+            let vals: Vec<Option<f64>> = metrics
+                .iter()
+                .map(|m| m.and_then(|m| m.get(d.key)).map(|v| v * d.scale))
+                .collect();
             if !vals.iter().any(|v| v.is_some_and(|x| x.is_finite())) {
                 continue;
             }
-            let svg = bar_svg(d.label, &format!("{} [{}]", d.label, d.unit), headers, &vals).map_err(plot_err)?;
+            let svg = bar_svg(
+                d.label,
+                &format!("{} [{}]", d.label, d.unit),
+                headers,
+                &vals,
+            )
+            .map_err(plot_err)?;
             let _ = writeln!(h, "<div>{svg}</div>");
         }
         let _ = writeln!(h, "</div>");

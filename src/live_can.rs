@@ -51,11 +51,16 @@ use crate::cli_live::LiveArgs;
 use crate::cli_rig::{finish_recorder, load_truth, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
-use recordings::msgs::{topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction};
+use recordings::msgs::{
+    topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction,
+};
 use recordings::writer::Recorder;
 use rig_io::can::bus::{iface_up, link_problem, now_ns, LinkProblem};
 use rig_io::can::tokio;
-use rig_io::can::{Assembled, BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role, SampleAssembler, SyncBus, TwinStatusValues, DBC_FILE_NAME, DBC_TEXT};
+use rig_io::can::{
+    Assembled, BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role,
+    SampleAssembler, SyncBus, TwinStatusValues, DBC_FILE_NAME, DBC_TEXT,
+};
 use rig_io::emulator::{protocol_duties, Emulator};
 use rig_io::runner::{AlarmConfig, Runner, RunnerError, RunnerOptions};
 use serde_json::json;
@@ -93,7 +98,9 @@ fn open_error(iface: &str, e: &std::io::Error) -> Failure {
         Some(19) => " (no such interface; for a virtual bus: ip link add dev IFACE type vcan && ip link set IFACE up)",
         _ => "",
     };
-    fail(anyhow!("cannot open SocketCAN interface can:{iface}: {e}{hint}"))
+    fail(anyhow!(
+        "cannot open SocketCAN interface can:{iface}: {e}{hint}"
+    ))
 }
 
 // ------------------------------------------------------------------------------ statistics
@@ -113,7 +120,15 @@ struct Hist {
 
 impl Hist {
     fn new() -> Hist {
-        Hist { fine: vec![0; 10_000], coarse: vec![0; 10_000], slow: vec![0; 10_000], over: 0, n: 0, sum: 0.0, max: 0.0 }
+        Hist {
+            fine: vec![0; 10_000],
+            coarse: vec![0; 10_000],
+            slow: vec![0; 10_000],
+            over: 0,
+            n: 0,
+            sum: 0.0,
+            max: 0.0,
+        }
     }
     fn add(&mut self, s: f64) {
         if !s.is_finite() || s < 0.0 {
@@ -178,7 +193,13 @@ impl Hist {
         self.max
     }
     fn json(&self) -> serde_json::Value {
-        let f = |x: f64| if x.is_finite() { json!(x) } else { serde_json::Value::Null };
+        let f = |x: f64| {
+            if x.is_finite() {
+                json!(x)
+            } else {
+                serde_json::Value::Null
+            }
+        };
         json!({"count": self.n, "mean": f(self.mean()), "p50": f(self.quantile(0.5)), "p99": f(self.quantile(0.99)), "max": f(self.max())})
     }
 }
@@ -227,7 +248,9 @@ impl RecorderThread {
                     }
                     let r = match &m {
                         Rec::Sample(l, p, s) => rec.write(topics::RIG_SAMPLE, *l, *p, s),
-                        Rec::Prediction(l, p, x) => rec.write(topics::TWIN_PREDICTION, *l, *p, x.as_ref()),
+                        Rec::Prediction(l, p, x) => {
+                            rec.write(topics::TWIN_PREDICTION, *l, *p, x.as_ref())
+                        }
                         Rec::Residual(l, p, x) => rec.write(topics::TWIN_RESIDUAL, *l, *p, x),
                         Rec::Diagnostics(l, p, x) => rec.write(topics::TWIN_DIAGNOSTICS, *l, *p, x),
                         Rec::Frame(t, l, p, f) => rec.write(t, *l, *p, f),
@@ -237,7 +260,11 @@ impl RecorderThread {
                 (rec, err)
             })
             .map_err(|e| fail(anyhow!("cannot start the recorder thread: {e}")))?;
-        Ok(RecorderThread { tx: Some(tx), handle: Some(handle), dropped: 0 })
+        Ok(RecorderThread {
+            tx: Some(tx),
+            handle: Some(handle),
+            dropped: 0,
+        })
     }
 
     /// Queues without blocking (drops and counts when full).
@@ -260,18 +287,32 @@ impl RecorderThread {
 
     fn finish(mut self, path: &Path, quiet: bool) -> CliResult<()> {
         self.tx = None;
-        let Some(h) = self.handle.take() else { return Ok(()) };
-        let (rec, err) = h.join().map_err(|_| fail(anyhow!("{}: the recorder thread panicked", path.display())))?;
+        let Some(h) = self.handle.take() else {
+            return Ok(());
+        };
+        let (rec, err) = h
+            .join()
+            .map_err(|_| fail(anyhow!("{}: the recorder thread panicked", path.display())))?;
         let fin = finish_recorder(rec, path, quiet);
         if let Some(e) = err {
-            return Err(fail(anyhow::Error::from(e).context(format!("recording {}", path.display()))));
+            return Err(fail(
+                anyhow::Error::from(e).context(format!("recording {}", path.display())),
+            ));
         }
         fin
     }
 }
 
 fn ros_frame(f: &RawFrame, stamp_ns: u64, is_error: bool, is_rtr: bool) -> CanFrame {
-    CanFrame { header: Header::new(stamp_ns, "can"), id: f.id, is_rtr, is_extended: f.extended, is_error, dlc: f.len, data: f.data }
+    CanFrame {
+        header: Header::new(stamp_ns, "can"),
+        id: f.id,
+        is_rtr,
+        is_extended: f.extended,
+        is_error,
+        dlc: f.len,
+        data: f.data,
+    }
 }
 
 /// Strictly increasing wall clock (ns since the epoch) for log times.
@@ -359,7 +400,15 @@ impl<'a> CanLive<'a> {
     fn warn(&mut self, msg: String) {
         if !self.quiet && self.warned < 20 {
             self.warned += 1;
-            eprintln!("live: can:{}: {msg}{}", self.iface, if self.warned == 20 { " (further warnings suppressed; see the summary)" } else { "" });
+            eprintln!(
+                "live: can:{}: {msg}{}",
+                self.iface,
+                if self.warned == 20 {
+                    " (further warnings suppressed; see the summary)"
+                } else {
+                    ""
+                }
+            );
         }
     }
 
@@ -396,10 +445,22 @@ impl<'a> CanLive<'a> {
         }
     }
 
-    fn record_frame(&mut self, topic: &'static str, f: &RawFrame, stamp_ns: u64, is_error: bool, is_rtr: bool) {
+    fn record_frame(
+        &mut self,
+        topic: &'static str,
+        f: &RawFrame,
+        stamp_ns: u64,
+        is_error: bool,
+        is_rtr: bool,
+    ) {
         if self.rec.is_some() {
             let log = self.clock.now();
-            let m = Rec::Frame(topic, log, stamp_ns, ros_frame(f, stamp_ns, is_error, is_rtr));
+            let m = Rec::Frame(
+                topic,
+                log,
+                stamp_ns,
+                ros_frame(f, stamp_ns, is_error, is_rtr),
+            );
             self.record(m);
         }
     }
@@ -429,16 +490,34 @@ impl<'a> CanLive<'a> {
         }
     }
 
-    fn send_command(&mut self, bus: Option<&SyncBus>, kind: CommandKind, protocol: Option<String>, duration_s: Option<f64>) -> CliResult<()> {
+    fn send_command(
+        &mut self,
+        bus: Option<&SyncBus>,
+        kind: CommandKind,
+        protocol: Option<String>,
+        duration_s: Option<f64>,
+    ) -> CliResult<()> {
         if !self.allow_commands {
             return Ok(()); // passive: never a command frame
         }
         self.command_counter = self.command_counter.wrapping_add(1);
-        let c = Command { counter: self.command_counter, kind, protocol, duration_s };
+        let c = Command {
+            counter: self.command_counter,
+            kind,
+            protocol,
+            duration_s,
+        };
         let f = self.codec.command_frame(&c).map_err(bad_input)?;
         self.send(bus, &f);
         self.commands_sent += 1;
-        self.note(format!("sent command {:?}{} (counter {})", c.kind, c.protocol.as_deref().map_or(String::new(), |p| format!(" {p}")), c.counter));
+        self.note(format!(
+            "sent command {:?}{} (counter {})",
+            c.kind,
+            c.protocol
+                .as_deref()
+                .map_or(String::new(), |p| format!(" {p}")),
+            c.counter
+        ));
         Ok(())
     }
 
@@ -451,11 +530,19 @@ impl<'a> CanLive<'a> {
             }
             None => {
                 // the gap runs from the last sample (or from now, before any)
-                let since = self.last_sample_at.map_or(0.0, |t| t.elapsed().as_secs_f64());
+                let since = self
+                    .last_sample_at
+                    .map_or(0.0, |t| t.elapsed().as_secs_f64());
                 self.note(format!("gap: {cause} (last sample {since:.3} s ago); the twin keeps running and waits for the rig"));
                 let started = self.last_sample_at.unwrap_or_else(Instant::now);
-                let start_ns = self.last_stamp.unwrap_or_else(|| now_ns().saturating_sub((since * 1e9) as u64));
-                self.gap = Some(Gap { start_ns, started, cause });
+                let start_ns = self
+                    .last_stamp
+                    .unwrap_or_else(|| now_ns().saturating_sub((since * 1e9) as u64));
+                self.gap = Some(Gap {
+                    start_ns,
+                    started,
+                    cause,
+                });
                 self.diagnostics(false);
             }
         }
@@ -469,20 +556,36 @@ impl<'a> CanLive<'a> {
                 Some(t) if g.start_ns > 0 && t > g.start_ns => (t - g.start_ns) as f64 * 1e-9,
                 _ => g.started.elapsed().as_secs_f64(),
             };
-            self.note(format!("rig samples resumed after a {d:.3} s gap ({}); {missed} samples missed", g.cause));
-            self.gaps.push(GapRecord { start_ns: g.start_ns, duration_s: d, cause: g.cause, samples_missed: missed });
+            self.note(format!(
+                "rig samples resumed after a {d:.3} s gap ({}); {missed} samples missed",
+                g.cause
+            ));
+            self.gaps.push(GapRecord {
+                start_ns: g.start_ns,
+                duration_s: d,
+                cause: g.cause,
+                samples_missed: missed,
+            });
             self.diagnostics(false);
         }
     }
 
-    fn on_event(&mut self, ev: std::io::Result<BusEvent>, bus: Option<&SyncBus>) -> CliResult<Option<LinkProblem>> {
+    fn on_event(
+        &mut self,
+        ev: std::io::Result<BusEvent>,
+        bus: Option<&SyncBus>,
+    ) -> CliResult<Option<LinkProblem>> {
         let ev = match ev {
             Ok(ev) => ev,
             Err(e) => {
                 let p = link_problem(&e);
                 match p {
-                    LinkProblem::Down => self.start_gap(format!("interface {} down ({e})", self.iface)),
-                    LinkProblem::Gone => self.start_gap(format!("interface {} gone ({e}); reopening", self.iface)),
+                    LinkProblem::Down => {
+                        self.start_gap(format!("interface {} down ({e})", self.iface))
+                    }
+                    LinkProblem::Gone => {
+                        self.start_gap(format!("interface {} gone ({e}); reopening", self.iface))
+                    }
                     _ => {
                         self.read_errors += 1;
                         self.warn(format!("read error: {e}; counted"));
@@ -505,7 +608,13 @@ impl<'a> CanLive<'a> {
                     FrameClass::WrongLength { message, expected } => {
                         self.malformed += 1;
                         if self.malformed <= 5 {
-                            let name = self.codec.database().messages.get(message).map_or("?", |m| m.name.as_str()).to_string();
+                            let name = self
+                                .codec
+                                .database()
+                                .messages
+                                .get(message)
+                                .map_or("?", |m| m.name.as_str())
+                                .to_string();
                             self.warn(format!("frame {name} ({:#x}) with {} data bytes, the DBC says {expected}: not decoded; counted and logged", frame.id, frame.len));
                         }
                     }
@@ -530,7 +639,11 @@ impl<'a> CanLive<'a> {
                 self.remote += 1;
                 self.record_frame(topics::CAN_RX, &frame, rx_ns, false, true);
             }
-            BusEvent::Error { class, frame, rx_ns } => {
+            BusEvent::Error {
+                class,
+                frame,
+                rx_ns,
+            } => {
                 self.error_frames += 1;
                 self.record_frame(topics::CAN_RX, &frame, rx_ns, true, false);
                 if class.bus_off() {
@@ -553,7 +666,10 @@ impl<'a> CanLive<'a> {
         self.last_sample_at = Some(Instant::now());
         if let Some(prev) = self.last_stamp {
             if stamp > prev + RESYNC_GAP_NS {
-                self.warn(format!("sample stamps jumped by {:.3} s: the twin restarts from this sample", (stamp - prev) as f64 * 1e-9));
+                self.warn(format!(
+                    "sample stamps jumped by {:.3} s: the twin restarts from this sample",
+                    (stamp - prev) as f64 * 1e-9
+                ));
                 self.resync()?;
             }
         }
@@ -575,7 +691,9 @@ impl<'a> CanLive<'a> {
             }
         };
         let steps = self.runner.stats().steps - steps0;
-        let advanced = self.last_stamp.map_or((self.runner.dt() * 1e9) as u64, |p| stamp.saturating_sub(p));
+        let advanced = self
+            .last_stamp
+            .map_or((self.runner.dt() * 1e9) as u64, |p| stamp.saturating_sub(p));
         self.last_stamp = Some(stamp);
         self.period_sim_ns += advanced;
         self.compute.add(compute);
@@ -590,7 +708,8 @@ impl<'a> CanLive<'a> {
         // the twin's frames for this sample
         let mut buf = std::mem::take(&mut self.tx_buf);
         buf.clear();
-        self.codec.twin_sample_frames(a.counter, &pred, &res, &mut buf);
+        self.codec
+            .twin_sample_frames(a.counter, &pred, &res, &mut buf);
         if stamp >= self.next_slow_ns {
             self.codec.twin_slow_frames(&pred, &res, &mut buf);
             self.next_slow_ns = stamp + (self.codec.twin_slow_period_s() * 1e9) as u64;
@@ -607,7 +726,10 @@ impl<'a> CanLive<'a> {
         }
         if self.stop_on_alarm && !self.stop_sent && self.alarms() > 0 {
             self.stop_sent = true;
-            self.note(format!("residual alarm raised (count {}): --stop-on-alarm sends Stop", self.alarms()));
+            self.note(format!(
+                "residual alarm raised (count {}): --stop-on-alarm sends Stop",
+                self.alarms()
+            ));
             self.send_command(bus, CommandKind::Stop, None, None)?;
         }
         if self.rec.is_some() {
@@ -633,18 +755,30 @@ impl<'a> CanLive<'a> {
 
     fn on_tick(&mut self, bus: Option<&SyncBus>) {
         // no samples for a while: a gap (the rig stopped sending, or frames are lost)
-        let timeout = self.asm.period_s().map_or(0.1, |p| (100.0 * p).clamp(0.1, 1.0));
+        let timeout = self
+            .asm
+            .period_s()
+            .map_or(0.1, |p| (100.0 * p).clamp(0.1, 1.0));
         if let Some(t) = self.last_sample_at {
             if t.elapsed().as_secs_f64() > timeout {
                 let cause = match iface_up(&self.iface) {
                     Some(false) => format!("interface {} down", self.iface),
                     None => format!("interface {} gone", self.iface),
-                    Some(true) => format!("no rig samples for {:.0} ms", t.elapsed().as_secs_f64() * 1e3),
+                    Some(true) => format!(
+                        "no rig samples for {:.0} ms",
+                        t.elapsed().as_secs_f64() * 1e3
+                    ),
                 };
                 self.start_gap(cause);
             }
         }
-        let st = TwinStatusValues { state: self.state_name(), alarm_count: self.alarms(), overruns: self.overruns, samples_dropped: self.dropped(), step_time_max_s: self.period_step_max };
+        let st = TwinStatusValues {
+            state: self.state_name(),
+            alarm_count: self.alarms(),
+            overruns: self.overruns,
+            samples_dropped: self.dropped(),
+            step_time_max_s: self.period_step_max,
+        };
         if let Some(f) = self.codec.twin_status_frame(&st) {
             self.send(bus, &f);
         }
@@ -680,23 +814,54 @@ impl<'a> CanLive<'a> {
         if self.latency.count() == 0 {
             "no samples yet".into()
         } else {
-            format!("frame-in to frame-out p50 {:.0} us, p99 {:.0} us, max {:.0} us", self.latency.quantile(0.5) * 1e6, self.latency.quantile(0.99) * 1e6, self.latency.max() * 1e6)
+            format!(
+                "frame-in to frame-out p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+                self.latency.quantile(0.5) * 1e6,
+                self.latency.quantile(0.99) * 1e6,
+                self.latency.max() * 1e6
+            )
         }
     }
 
     fn diagnostics(&mut self, final_: bool) {
         let now = Instant::now();
         let period = now.duration_since(self.period_start).as_secs_f64();
-        let rtf = if self.period_sim_ns > 0 && period > 0.0 { self.period_sim_ns as f64 * 1e-9 / period } else { f64::NAN };
-        let what = format!("can:{}; {}; {}", self.iface, self.counters(), self.latency_text());
+        let rtf = if self.period_sim_ns > 0 && period > 0.0 {
+            self.period_sim_ns as f64 * 1e-9 / period
+        } else {
+            f64::NAN
+        };
+        let what = format!(
+            "can:{}; {}; {}",
+            self.iface,
+            self.counters(),
+            self.latency_text()
+        );
         let status = if final_ {
-            format!("stopped: {} samples in {:.1} s; {what}", self.asm.stats().samples, self.wall0.elapsed().as_secs_f64())
+            format!(
+                "stopped: {} samples in {:.1} s; {what}",
+                self.asm.stats().samples,
+                self.wall0.elapsed().as_secs_f64()
+            )
         } else if let Some(g) = &self.gap {
-            format!("gap: {} for {:.3} s; {what}", g.cause, g.started.elapsed().as_secs_f64())
+            format!(
+                "gap: {} for {:.3} s; {what}",
+                g.cause,
+                g.started.elapsed().as_secs_f64()
+            )
         } else if self.asm.stats().samples == 0 {
             format!("waiting: no complete rig sample yet; {what}")
-        } else if self.overruns > 0 || self.dropped() > 0 || self.tx_errors > 0 || self.read_errors > 0 || self.unknown + self.malformed + self.error_frames > 0 {
-            format!("degraded: {} overruns, {} dropped; {what}", self.overruns, self.dropped())
+        } else if self.overruns > 0
+            || self.dropped() > 0
+            || self.tx_errors > 0
+            || self.read_errors > 0
+            || self.unknown + self.malformed + self.error_frames > 0
+        {
+            format!(
+                "degraded: {} overruns, {} dropped; {what}",
+                self.overruns,
+                self.dropped()
+            )
         } else {
             format!("ok: {what}")
         };
@@ -770,7 +935,9 @@ impl<'a> CanLive<'a> {
 /// One `--send-command` value: `stop`, `start`, `start:PROTOCOL` or `start:PROTOCOL:SECONDS`.
 fn parse_command(s: &str) -> CliResult<(CommandKind, Option<String>, Option<f64>)> {
     let mut it = s.split(':');
-    let bad = || bad_input(anyhow!("--send-command {s}: expected `stop`, `start`, `start:PROTOCOL` or `start:PROTOCOL:SECONDS` (protocols: flow-angle, flow-pressure, frequency-sweep, all)"));
+    let bad = || {
+        bad_input(anyhow!("--send-command {s}: expected `stop`, `start`, `start:PROTOCOL` or `start:PROTOCOL:SECONDS` (protocols: flow-angle, flow-pressure, frequency-sweep, all)"))
+    };
     match it.next() {
         Some("stop") if it.next().is_none() => Ok((CommandKind::Stop, None, None)),
         Some("start") => {
@@ -792,11 +959,30 @@ fn parse_command(s: &str) -> CliResult<(CommandKind, Option<String>, Option<f64>
 }
 
 fn load_alarms(path: Option<&Path>) -> CliResult<AlarmConfig> {
-    let Some(p) = path else { return Ok(AlarmConfig::default()) };
-    let text = std::fs::read_to_string(p).map_err(|e| bad_input(anyhow!("cannot read alarm configuration {}: {e}", p.display())))?;
-    let a: AlarmConfig = toml::from_str(&text).map_err(|e| bad_input(anyhow!("{}: {e}", p.display())))?;
-    for (name, t) in [("swash_angle", a.swash_angle), ("flow", a.flow), ("pressure", a.pressure), ("current", a.current), ("temperature", a.temperature)] {
-        if !(t.raise.is_finite() && t.clear.is_finite() && t.raise >= 0.0 && t.clear >= 0.0 && t.clear <= t.raise) {
+    let Some(p) = path else {
+        return Ok(AlarmConfig::default());
+    };
+    let text = std::fs::read_to_string(p).map_err(|e| {
+        bad_input(anyhow!(
+            "cannot read alarm configuration {}: {e}",
+            p.display()
+        ))
+    })?;
+    let a: AlarmConfig =
+        toml::from_str(&text).map_err(|e| bad_input(anyhow!("{}: {e}", p.display())))?;
+    for (name, t) in [
+        ("swash_angle", a.swash_angle),
+        ("flow", a.flow),
+        ("pressure", a.pressure),
+        ("current", a.current),
+        ("temperature", a.temperature),
+    ] {
+        if !(t.raise.is_finite()
+            && t.clear.is_finite()
+            && t.raise >= 0.0
+            && t.clear >= 0.0
+            && t.clear <= t.raise)
+        {
             return Err(bad_input(anyhow!("{}: [{name}] raise = {}, clear = {}: expected 0 <= clear <= raise (SI units; raise = 0 turns the alarm off)", p.display(), t.raise, t.clear)));
         }
     }
@@ -816,14 +1002,28 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
             if a.stop_on_alarm { "--stop-on-alarm" } else { "--send-command" }
         )));
     }
-    let commands = a.send_command.iter().map(|c| parse_command(c)).collect::<CliResult<Vec<_>>>()?;
+    let commands = a
+        .send_command
+        .iter()
+        .map(|c| parse_command(c))
+        .collect::<CliResult<Vec<_>>>()?;
     let (cfg, mp) = a.model.params()?;
-    let opts = RunnerOptions { alarms: load_alarms(a.alarms.as_deref())?, ..RunnerOptions::default() };
+    let opts = RunnerOptions {
+        alarms: load_alarms(a.alarms.as_deref())?,
+        ..RunnerOptions::default()
+    };
     let runner = Runner::new(&mp, opts).map_err(bad_input)?;
     let codec = codec()?;
     for (_, p, _) in &commands {
         if let Some(p) = p {
-            codec.command_frame(&Command { counter: 0, kind: CommandKind::Start, protocol: Some(p.clone()), duration_s: None }).map_err(bad_input)?;
+            codec
+                .command_frame(&Command {
+                    counter: 0,
+                    kind: CommandKind::Start,
+                    protocol: Some(p.clone()),
+                    duration_s: None,
+                })
+                .map_err(bad_input)?;
         }
     }
     let bus_name = format!("can:{iface}");
@@ -846,7 +1046,8 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
     let rec = match &a.record {
         Some(p) => {
             let mut r = open_recorder(p, &info, false)?;
-            r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes()).map_err(|e| fail(anyhow::Error::from(e)))?;
+            r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes())
+                .map_err(|e| fail(anyhow::Error::from(e)))?;
             Some(RecorderThread::start(r)?)
         }
         None => None,
@@ -916,7 +1117,9 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
     }
     let tick = Duration::from_secs_f64(st.codec.twin_status_period_s());
     let mut next_tick = Instant::now() + tick;
-    let end = a.duration.map(|d| Instant::now() + Duration::from_secs_f64(d));
+    let end = a
+        .duration
+        .map(|d| Instant::now() + Duration::from_secs_f64(d));
     let stop_reason = loop {
         if let Some(r) = signals.received() {
             break r;
@@ -965,7 +1168,13 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         }
     }
     signals.finish();
-    if let Some(f) = st.codec.twin_status_frame(&TwinStatusValues { state: "Stopping", alarm_count: st.alarms(), overruns: st.overruns, samples_dropped: st.dropped(), step_time_max_s: st.period_step_max }) {
+    if let Some(f) = st.codec.twin_status_frame(&TwinStatusValues {
+        state: "Stopping",
+        alarm_count: st.alarms(),
+        overruns: st.overruns,
+        samples_dropped: st.dropped(),
+        step_time_max_s: st.period_step_max,
+    }) {
         st.send(bus.as_ref(), &f);
     }
     if st.gap.is_some() {
@@ -974,7 +1183,11 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
     st.diagnostics(true);
     let summary = st.summary(stop_reason, drained);
     if !a.quiet {
-        eprintln!("live: stopped ({stop_reason}): {}; {}", st.counters(), st.latency_text());
+        eprintln!(
+            "live: stopped ({stop_reason}): {}; {}",
+            st.counters(),
+            st.latency_text()
+        );
         if st.step_times.count() > 0 {
             eprintln!(
                 "live: twin step {:.2} us mean, {:.2} us p99, {:.2} us max (step size {:.0} us); {} overruns",
@@ -988,7 +1201,11 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         eprintln!("summary: {summary}");
     }
     if let Some(p) = &a.summary {
-        std::fs::write(p, serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n").map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n",
+        )
+        .map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
     }
     match (st.rec.take(), &a.record) {
         (Some(r), Some(p)) => r.finish(p, a.quiet),
@@ -1053,7 +1270,11 @@ impl Signals {
                 .map_err(|e| fail(anyhow!("cannot start the signal thread: {e}")))?
         };
         match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Signals { stop, reason, handle: Some(handle) }),
+            Ok(Ok(())) => Ok(Signals {
+                stop,
+                reason,
+                handle: Some(handle),
+            }),
             Ok(Err(e)) => Err(fail(anyhow!("cannot handle signals: {e}"))),
             Err(_) => Err(fail(anyhow!("the signal thread ended early"))),
         }
@@ -1097,7 +1318,9 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     }
     if let Some(r) = a.rate_hz {
         if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
-            return Err(bad_input(anyhow!("--rate-hz {r}: expected > 0 and <= 10000 Hz")));
+            return Err(bad_input(anyhow!(
+                "--rate-hz {r}: expected > 0 and <= 10000 Hz"
+            )));
         }
         truth.sensors.rate_hz = r;
     }
@@ -1116,20 +1339,32 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
     let codec = codec()?;
     let epoch = a.epoch_ns.unwrap_or_else(now_ns);
-    let mut em = Emulator::new(&truth_params, duties_for(&a.protocol)?, truth.sensors, epoch).map_err(bad_input)?;
-    let mut total = a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
+    let mut em = Emulator::new(
+        &truth_params,
+        duties_for(&a.protocol)?,
+        truth.sensors,
+        epoch,
+    )
+    .map_err(bad_input)?;
+    let mut total = a
+        .duration
+        .map_or(em.duration_s(), |d| d.min(em.duration_s()));
     let bus_name = format!("can:{iface}");
     let tx = SyncBus::open_sender(iface).map_err(|e| open_error(iface, &e))?;
     let rx = SyncBus::open(iface, Duration::from_millis(100)).map_err(|e| open_error(iface, &e))?;
     if let Some((id, _)) = codec.command_id() {
-        rx.only(&[id]).map_err(|e| fail(anyhow!("can:{iface}: cannot set the command filter: {e}")))?;
+        rx.only(&[id])
+            .map_err(|e| fail(anyhow!("can:{iface}: cannot set the command filter: {e}")))?;
     }
     let info = run_info(
         &cfg,
         &mp,
         true,
         &[
-            ("source", format!("evdp rig emulate --bus {bus_name} (synthetic data, not a real rig)")),
+            (
+                "source",
+                format!("evdp rig emulate --bus {bus_name} (synthetic data, not a real rig)"),
+            ),
             ("protocol", what.clone()),
             ("truth", truth.description.clone()),
             ("bus", bus_name.clone()),
@@ -1140,8 +1375,14 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     let mut rec = match &a.record {
         Some(p) => {
             let mut r = open_recorder(p, &info, false)?;
-            r.attach("truth.toml", "application/toml", truth.to_toml_string().as_bytes()).map_err(|e| fail(anyhow::Error::from(e)))?;
-            r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes()).map_err(|e| fail(anyhow::Error::from(e)))?;
+            r.attach(
+                "truth.toml",
+                "application/toml",
+                truth.to_toml_string().as_bytes(),
+            )
+            .map_err(|e| fail(anyhow::Error::from(e)))?;
+            r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes())
+                .map_err(|e| fail(anyhow::Error::from(e)))?;
             Some(RecorderThread::start(r)?)
         }
         None => None,
@@ -1166,7 +1407,9 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                                 }
                                 last_counter = Some(c.counter);
                                 let m = match c.kind {
-                                    CommandKind::Start => EmuCommand::Start(c.protocol, c.duration_s, c.counter),
+                                    CommandKind::Start => {
+                                        EmuCommand::Start(c.protocol, c.duration_s, c.counter)
+                                    }
                                     CommandKind::Stop => EmuCommand::Stop(c.counter),
                                     _ => continue,
                                 };
@@ -1190,7 +1433,15 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     let mut index: u64 = 0;
     let mut next_latest_ns = 0u64;
     let mut anchor = (Instant::now(), epoch);
-    let (mut sent, mut tx_errors, mut down_errors, mut queue_full, mut samples, mut late_events, mut commands) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let (
+        mut sent,
+        mut tx_errors,
+        mut down_errors,
+        mut queue_full,
+        mut samples,
+        mut late_events,
+        mut commands,
+    ) = (0u64, 0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
     let mut down_reported = false;
     let mut buf: Vec<RawFrame> = Vec::with_capacity(8);
     let mut end_reason = "protocol complete";
@@ -1214,7 +1465,9 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                 EmuCommand::Start(p, d, n) => {
                     let p = p.unwrap_or_else(|| a.protocol.clone());
                     let t0 = now_ns();
-                    match duties_for(&p).and_then(|duties| Emulator::new(&truth_params, duties, truth.sensors, t0).map_err(bad_input)) {
+                    match duties_for(&p).and_then(|duties| {
+                        Emulator::new(&truth_params, duties, truth.sensors, t0).map_err(bad_input)
+                    }) {
                         Ok(new) => {
                             em = new;
                             total = d.map_or(em.duration_s(), |d| d.min(em.duration_s()));
@@ -1226,7 +1479,10 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                         }
                         Err(e) => {
                             if !a.quiet {
-                                eprintln!("emulate: command Start (counter {n}) `{p}` ignored: {:#}", e.err);
+                                eprintln!(
+                                    "emulate: command Start (counter {n}) `{p}` ignored: {:#}",
+                                    e.err
+                                );
                             }
                         }
                     }
@@ -1259,7 +1515,13 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
             codec.rig_latest_frames(&e.sample, &mut buf);
             next_latest_ns = stamp + latest_period_ns;
         }
-        codec.rig_group_frames(&e.sample, index, "Running", u8::try_from(e.protocol).ok(), &mut buf);
+        codec.rig_group_frames(
+            &e.sample,
+            index,
+            "Running",
+            u8::try_from(e.protocol).ok(),
+            &mut buf,
+        );
         index += 1;
         for f in &buf {
             match tx.send(f) {
@@ -1268,7 +1530,12 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                     down_reported = false;
                     if let Some(r) = rec.as_mut() {
                         let t = clock.now();
-                        r.send(Rec::Frame(topics::CAN_TX, t, t, ros_frame(f, t, false, false)));
+                        r.send(Rec::Frame(
+                            topics::CAN_TX,
+                            t,
+                            t,
+                            ros_frame(f, t, false, false),
+                        ));
                     }
                 }
                 Err(err) => {
@@ -1336,7 +1603,11 @@ mod tests {
         h.add(0.5);
         h.add(3.0);
         assert_eq!(h.count(), 1002);
-        assert!((h.quantile(0.5) - 501e-6).abs() < 2e-6, "{}", h.quantile(0.5));
+        assert!(
+            (h.quantile(0.5) - 501e-6).abs() < 2e-6,
+            "{}",
+            h.quantile(0.5)
+        );
         assert!((h.quantile(0.99) - 991e-6).abs() < 2e-6);
         assert_eq!(h.max(), 3.0);
         assert!((h.quantile(1.0) - 3.0).abs() < 0.011);
@@ -1345,8 +1616,13 @@ mod tests {
 
     #[test]
     fn send_command_values() {
-        assert!(matches!(parse_command("stop"), Ok((CommandKind::Stop, None, None))));
-        assert!(matches!(parse_command("start:flow-angle:2.5"), Ok((CommandKind::Start, Some(p), Some(d))) if p == "flow-angle" && d == 2.5));
+        assert!(matches!(
+            parse_command("stop"),
+            Ok((CommandKind::Stop, None, None))
+        ));
+        assert!(
+            matches!(parse_command("start:flow-angle:2.5"), Ok((CommandKind::Start, Some(p), Some(d))) if p == "flow-angle" && d == 2.5)
+        );
         assert!(parse_command("stop:x").is_err());
         assert!(parse_command("start:flow-angle:-1").is_err());
         assert!(parse_command("go").is_err());

@@ -94,7 +94,10 @@ impl RecorderThread {
                 (rec, err)
             })
             .expect("spawn the recorder thread");
-        RecorderThread { tx: Some(tx), handle: Some(handle) }
+        RecorderThread {
+            tx: Some(tx),
+            handle: Some(handle),
+        }
     }
 
     fn send(&self, m: Rec) {
@@ -106,11 +109,17 @@ impl RecorderThread {
     /// Write everything queued, finish the file.
     fn finish(mut self, path: &Path, quiet: bool) -> CliResult<()> {
         self.tx = None;
-        let Some(h) = self.handle.take() else { return Ok(()) };
-        let (rec, err) = h.join().map_err(|_| Failure::from(anyhow!("{}: the recorder thread panicked", path.display())))?;
+        let Some(h) = self.handle.take() else {
+            return Ok(());
+        };
+        let (rec, err) = h.join().map_err(|_| {
+            Failure::from(anyhow!("{}: the recorder thread panicked", path.display()))
+        })?;
         let fin = finish_recorder(rec, path, quiet);
         if let Some(e) = err {
-            return Err(Failure::from(anyhow::Error::from(e).context(format!("recording {}", path.display()))));
+            return Err(Failure::from(
+                anyhow::Error::from(e).context(format!("recording {}", path.display())),
+            ));
         }
         fin
     }
@@ -163,7 +172,14 @@ impl<'a> Live<'a> {
     fn warn(&mut self, quiet: bool, msg: String) {
         if !quiet && self.reported < 10 {
             self.reported += 1;
-            eprintln!("live: {msg}{}", if self.reported == 10 { " (further warnings suppressed)" } else { "" });
+            eprintln!(
+                "live: {msg}{}",
+                if self.reported == 10 {
+                    " (further warnings suppressed)"
+                } else {
+                    ""
+                }
+            );
         }
     }
 
@@ -171,11 +187,22 @@ impl<'a> Live<'a> {
         self.received += 1;
         let stamp = r.sample.header.stamp.to_nanos();
         if let Some(rec) = &self.rec {
-            rec.send(Rec::Sample(self.sample_topic.clone(), r.receive_time_ns, stamp, r.sample.clone()));
+            rec.send(Rec::Sample(
+                self.sample_topic.clone(),
+                r.receive_time_ns,
+                stamp,
+                r.sample.clone(),
+            ));
         }
         if let Some(prev) = self.last_stamp {
             if stamp > prev + RESYNC_GAP_NS || stamp + RESYNC_GAP_NS < prev {
-                self.warn(quiet, format!("sample stamps jumped by {:.3} s: twin restarted from this sample", (stamp as f64 - prev as f64) * 1e-9));
+                self.warn(
+                    quiet,
+                    format!(
+                        "sample stamps jumped by {:.3} s: twin restarted from this sample",
+                        (stamp as f64 - prev as f64) * 1e-9
+                    ),
+                );
                 self.resync()?;
             }
         }
@@ -196,7 +223,9 @@ impl<'a> Live<'a> {
             }
         };
         let steps = self.runner.stats().steps - steps0;
-        let advanced = self.last_stamp.map_or((self.runner.dt() * 1e9) as u64, |p| stamp.saturating_sub(p));
+        let advanced = self
+            .last_stamp
+            .map_or((self.runner.dt() * 1e9) as u64, |p| stamp.saturating_sub(p));
         self.last_stamp = Some(stamp);
         self.period_sim_ns += advanced;
         if steps > 0 {
@@ -205,12 +234,17 @@ impl<'a> Live<'a> {
         if compute > advanced as f64 * 1e-9 {
             self.overruns += 1;
         }
-        let (pred_copy, res_copy) = if self.rec.is_some() { (Some(pred.clone()), Some(res.clone())) } else { (None, None) };
+        let (pred_copy, res_copy) = if self.rec.is_some() {
+            (Some(pred.clone()), Some(res.clone()))
+        } else {
+            (None, None)
+        };
         node.publish_prediction(pred);
         node.publish_residual(res);
         let t_pub = now_ns();
         self.answered += 1;
-        self.latency.add(t_pub.saturating_sub(r.receive_time_ns) as f64 * 1e-9);
+        self.latency
+            .add(t_pub.saturating_sub(r.receive_time_ns) as f64 * 1e-9);
         if let (Some(rec), Some(p), Some(q)) = (&self.rec, pred_copy, res_copy) {
             rec.send(Rec::Prediction(t_pub, stamp, p));
             rec.send(Rec::Residual(t_pub, stamp, q));
@@ -225,19 +259,39 @@ impl<'a> Live<'a> {
     fn diagnostics(&mut self, node: &mut TwinNode, final_: bool) {
         let now = Instant::now();
         let period = now.duration_since(self.period_start).as_secs_f64();
-        let rtf = if self.period_sim_ns > 0 && period > 0.0 { self.period_sim_ns as f64 * 1e-9 / period } else { f64::NAN };
+        let rtf = if self.period_sim_ns > 0 && period > 0.0 {
+            self.period_sim_ns as f64 * 1e-9 / period
+        } else {
+            f64::NAN
+        };
         let lat = if self.latency.count() > 0 {
-            format!("latency p50 {:.3} ms, p99 {:.3} ms", self.latency.quantile_s(0.5) * 1e3, self.latency.quantile_s(0.99) * 1e3)
+            format!(
+                "latency p50 {:.3} ms, p99 {:.3} ms",
+                self.latency.quantile_s(0.5) * 1e3,
+                self.latency.quantile_s(0.99) * 1e3
+            )
         } else {
             "no samples yet".into()
         };
         let dropped = self.dropped(node);
-        let what = format!("ros2 domain {}, {} rig publisher(s), {lat}", self.domain_id, node.sample_publishers());
+        let what = format!(
+            "ros2 domain {}, {} rig publisher(s), {lat}",
+            self.domain_id,
+            node.sample_publishers()
+        );
         let status = if final_ {
-            format!("stopped: {} samples in {:.1} s; {what}", self.received, self.wall0.elapsed().as_secs_f64())
+            format!(
+                "stopped: {} samples in {:.1} s; {what}",
+                self.received,
+                self.wall0.elapsed().as_secs_f64()
+            )
         } else if self.received == 0 {
             format!("waiting: {what}")
-        } else if self.overruns > 0 || dropped > 0 || node.read_errors() > 0 || node.publish_errors() > 0 {
+        } else if self.overruns > 0
+            || dropped > 0
+            || node.read_errors() > 0
+            || node.publish_errors() > 0
+        {
             format!(
                 "degraded: {} overruns, {dropped} dropped, {} unreadable, {} publish errors, {} resyncs; {what}",
                 self.overruns,
@@ -284,7 +338,15 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
     let opts = RunnerOptions::default();
     let runner = Runner::new(&mp, opts).map_err(bad_input)?;
     let bus = format!("ros2:{domain_id}");
-    let info = run_info(&cfg, &mp, false, &[("source", format!("evdp live --bus {bus}")), ("bus", bus.clone())])?;
+    let info = run_info(
+        &cfg,
+        &mp,
+        false,
+        &[
+            ("source", format!("evdp live --bus {bus}")),
+            ("bus", bus.clone()),
+        ],
+    )?;
     let rec = match &a.record {
         Some(p) => Some(RecorderThread::start(open_recorder(p, &info, false)?)),
         None => None,
@@ -300,7 +362,9 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
             t.twin_prediction,
             t.twin_residual,
             t.twin_diagnostics,
-            a.record.as_ref().map_or(String::new(), |p| format!("; recording to {}", p.display()))
+            a.record
+                .as_ref()
+                .map_or(String::new(), |p| format!("; recording to {}", p.display()))
         );
     }
     let now = Instant::now();
@@ -349,7 +413,11 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
         }
     }
     st.diagnostics(&mut node, true);
-    let (lost, unreadable, pub_err) = (node.samples_lost(), node.read_errors(), node.publish_errors());
+    let (lost, unreadable, pub_err) = (
+        node.samples_lost(),
+        node.read_errors(),
+        node.publish_errors(),
+    );
     node.shutdown();
     let fin = match (st.rec.take(), &a.record) {
         (Some(r), Some(p)) => r.finish(p, a.quiet),
@@ -386,11 +454,21 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
 /// `/evdp/rig/command` (`std_msgs/msg/String`): `start PROTOCOL` restarts the run with that
 /// protocol from now, `stop` ends it.
 pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
-    let crate::cli_rig::EmulationSetup { cfg, mp, truth, truth_params, duties, what } = crate::cli_rig::prepare_emulation(a)?;
+    let crate::cli_rig::EmulationSetup {
+        cfg,
+        mp,
+        truth,
+        truth_params,
+        duties,
+        what,
+    } = crate::cli_rig::prepare_emulation(a)?;
     let mut what = what;
     let mut epoch = a.epoch_ns.unwrap_or_else(now_ns);
     let mut em = Emulator::new(&truth_params, duties, truth.sensors, epoch).map_err(bad_input)?;
-    let limit = |em: &Emulator| a.duration.map_or(em.duration_s(), |d| d.min(em.duration_s()));
+    let limit = |em: &Emulator| {
+        a.duration
+            .map_or(em.duration_s(), |d| d.min(em.duration_s()))
+    };
     let mut total = limit(&em);
     let bus = format!("ros2:{domain_id}");
     let info = run_info(
@@ -398,7 +476,10 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
         &mp,
         true,
         &[
-            ("source", "evdp rig emulate (synthetic data, not a real rig)".into()),
+            (
+                "source",
+                "evdp rig emulate (synthetic data, not a real rig)".into(),
+            ),
             ("protocol", what.clone()),
             ("truth", truth.description.clone()),
             ("bus", bus.clone()),
@@ -407,7 +488,12 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
     let rec = match &a.record {
         Some(p) => {
             let mut r = open_recorder(p, &info, false)?;
-            r.attach("truth.toml", "application/toml", truth.to_toml_string().as_bytes()).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+            r.attach(
+                "truth.toml",
+                "application/toml",
+                truth.to_toml_string().as_bytes(),
+            )
+            .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
             Some(RecorderThread::start(r))
         }
         None => None,
@@ -430,11 +516,15 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
         }
     }
     if !a.quiet && node.sample_subscribers() == 0 {
-        eprintln!("emulate: no subscriber after {:.1} s; starting anyway", SUBSCRIBER_WAIT.as_secs_f64());
+        eprintln!(
+            "emulate: no subscriber after {:.1} s; starting anyway",
+            SUBSCRIBER_WAIT.as_secs_f64()
+        );
     }
     if a.epoch_ns.is_none() {
         epoch = now_ns();
-        em = Emulator::new(&truth_params, em.duties().to_vec(), truth.sensors, epoch).map_err(bad_input)?;
+        em = Emulator::new(&truth_params, em.duties().to_vec(), truth.sensors, epoch)
+            .map_err(bad_input)?;
     }
     let mut wall0 = Instant::now();
     let (mut sent, mut late, mut runs) = (0u64, 0u64, 1u32);
@@ -451,10 +541,14 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
                         }
                         break 'run;
                     }
-                    RigCommand::Start(p) => match protocol_duties(&p).map_err(|e| e.to_string()).and_then(|d| {
-                        let e0 = now_ns();
-                        Emulator::new(&truth_params, d, truth.sensors, e0).map(|em| (em, e0)).map_err(|e| e.to_string())
-                    }) {
+                    RigCommand::Start(p) => match protocol_duties(&p)
+                        .map_err(|e| e.to_string())
+                        .and_then(|d| {
+                            let e0 = now_ns();
+                            Emulator::new(&truth_params, d, truth.sensors, e0)
+                                .map(|em| (em, e0))
+                                .map_err(|e| e.to_string())
+                        }) {
                         Ok((new_em, e0)) => {
                             em = new_em;
                             epoch = e0;
@@ -474,7 +568,9 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
                     },
                     RigCommand::Unknown(t) => {
                         if !a.quiet {
-                            eprintln!("emulate: command `{t}` ignored (known: `start PROTOCOL`, `stop`)");
+                            eprintln!(
+                                "emulate: command `{t}` ignored (known: `start PROTOCOL`, `stop`)"
+                            );
                         }
                     }
                 }
@@ -505,7 +601,12 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
         }
         let stamp = e.sample.header.stamp.to_nanos();
         if let Some(r) = &rec {
-            r.send(Rec::Sample(ros.topics.rig_sample.clone(), now_ns(), stamp, e.sample.clone()));
+            r.send(Rec::Sample(
+                ros.topics.rig_sample.clone(),
+                now_ns(),
+                stamp,
+                e.sample.clone(),
+            ));
         }
         node.publish_sample(e.sample);
         sent += 1;

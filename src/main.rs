@@ -27,7 +27,10 @@ pub struct Failure {
 
 /// Bad input (exit 2).
 pub fn bad_input<E: Into<anyhow::Error>>(e: E) -> Failure {
-    Failure { code: 2, err: e.into() }
+    Failure {
+        code: 2,
+        err: e.into(),
+    }
 }
 
 impl From<anyhow::Error> for Failure {
@@ -190,15 +193,24 @@ fn run(cli: Cli) -> CliResult<()> {
         Cmd::Params { model, format } => cmd_params(&model, format),
         Cmd::Simulate(a) => cli_sim::cmd_simulate(&a),
         Cmd::Study(a) => cli_study::cmd_study(&a),
-        Cmd::Rig { cmd: RigCmd::Emulate(a) } => cli_rig::cmd_emulate(&a),
+        Cmd::Rig {
+            cmd: RigCmd::Emulate(a),
+        } => cli_rig::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
         Cmd::Live(a) => cli_live::cmd_live(&a),
         Cmd::Calibrate(a) => cli_calib::cmd_calibrate(&a),
         Cmd::Report(a) => cli_calib::cmd_report(&a),
         Cmd::Demo(a) => cli_calib::cmd_demo(&a),
         Cmd::Duty { name } => cmd_duty(name.as_deref()),
-        Cmd::Rainflow { input, column, residue } => cmd_rainflow(&input, column.as_deref(), residue),
-        Cmd::SeedTable { reference_duration, json } => seed_table::cmd_seed_table(reference_duration, json.as_deref()),
+        Cmd::Rainflow {
+            input,
+            column,
+            residue,
+        } => cmd_rainflow(&input, column.as_deref(), residue),
+        Cmd::SeedTable {
+            reference_duration,
+            json,
+        } => seed_table::cmd_seed_table(reference_duration, json.as_deref()),
     }
 }
 
@@ -230,9 +242,21 @@ fn cmd_params(model: &ModelSource, format: Format) -> CliResult<()> {
             write!(out, "{}", params::config_toml(&cfg, &mp)).context("stdout")?;
         }
         Format::Table => {
-            writeln!(out, "Parameter set `{}` ({}); SI units; {} values", mp.name, cfg.origin, mp.params.len()).context("stdout")?;
+            writeln!(
+                out,
+                "Parameter set `{}` ({}); SI units; {} values",
+                mp.name,
+                cfg.origin,
+                mp.params.len()
+            )
+            .context("stdout")?;
             let w = mp.params.iter().map(|p| p.name.len()).max().unwrap_or(10);
-            writeln!(out, "{:<w$}  {:>13}  {:<11}  {:<9}  source", "name", "value", "unit", "class").context("stdout")?;
+            writeln!(
+                out,
+                "{:<w$}  {:>13}  {:<11}  {:<9}  source",
+                "name", "value", "unit", "class"
+            )
+            .context("stdout")?;
             for p in &mp.params {
                 writeln!(
                     out,
@@ -258,7 +282,15 @@ fn cmd_duty(name: Option<&str>) -> CliResult<()> {
         None => {
             for n in DutyCycle::builtin_names() {
                 let d = DutyCycle::builtin(n).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
-                writeln!(out, "{:<20} {:>8.1} s  {}  [{}]", n, d.duration_s(), d.description(), d.label()).context("stdout")?;
+                writeln!(
+                    out,
+                    "{:<20} {:>8.1} s  {}  [{}]",
+                    n,
+                    d.duration_s(),
+                    d.description(),
+                    d.label()
+                )
+                .context("stdout")?;
             }
         }
         Some(n) => {
@@ -278,18 +310,27 @@ fn cmd_rainflow(input: &str, column: Option<&str>, residue: Residue) -> CliResul
     use twin::rainflow::{count_cycles, parse_series, ResiduePolicy};
     let text = if input == "-" {
         let mut s = String::new();
-        std::io::stdin().read_to_string(&mut s).context("reading standard input").map_err(bad_input)?;
+        std::io::stdin()
+            .read_to_string(&mut s)
+            .context("reading standard input")
+            .map_err(bad_input)?;
         s
     } else {
-        std::fs::read_to_string(input).with_context(|| format!("cannot read {input}")).map_err(bad_input)?
+        std::fs::read_to_string(input)
+            .with_context(|| format!("cannot read {input}"))
+            .map_err(bad_input)?
     };
-    let series = parse_series(&text, column).with_context(|| format!("in {input}")).map_err(bad_input)?;
+    let series = parse_series(&text, column)
+        .with_context(|| format!("in {input}"))
+        .map_err(bad_input)?;
     let policy = match residue {
         Residue::HalfCycles => ResiduePolicy::HalfCycles,
         Residue::FullCycles => ResiduePolicy::FullCycles,
         Residue::Discard => ResiduePolicy::Discard,
     };
-    let cycles = count_cycles(&series, policy).with_context(|| format!("in {input}")).map_err(bad_input)?;
+    let cycles = count_cycles(&series, policy)
+        .with_context(|| format!("in {input}"))
+        .map_err(bad_input)?;
     let v: Vec<serde_json::Value> = cycles
         .iter()
         .map(|c| serde_json::json!({"range": c.range, "mean": c.mean, "count": c.count, "i_start": c.i_start, "i_end": c.i_end}))

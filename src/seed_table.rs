@@ -21,18 +21,33 @@ fn flow_at(mp: &ModelParams, angle_deg: f64) -> CliResult<f64> {
         .set_points()
         .into_iter()
         .find(|s| (s.angle_cmd_rad.to_degrees() - angle_deg).abs() < 1e-6)
-        .ok_or_else(|| Failure::from(anyhow::anyhow!("flow-angle has no {angle_deg} deg set point")))?;
+        .ok_or_else(|| {
+            Failure::from(anyhow::anyhow!(
+                "flow-angle has no {angle_deg} deg set point"
+            ))
+        })?;
     let t0 = sp.t_start_s + 0.4 * (sp.t_end_s - sp.t_start_s);
     let model = Evdp::new(mp).map_err(bad_input)?;
     let (mut sum, mut n) = (0.0, 0u64);
     let mut rec = |o: &Outputs| {
         if o.t_s > t0 && o.t_s <= sp.t_end_s {
-            sum += if angle_deg >= 0.0 { o.flow_a_m3_s } else { o.flow_b_m3_s };
+            sum += if angle_deg >= 0.0 {
+                o.flow_a_m3_s
+            } else {
+                o.flow_b_m3_s
+            };
             n += 1;
         }
     };
-    let opts = RunOptions { record_every: 1, life: false, probe_bandwidth: false, max_time_s: Some(sp.t_end_s), ..Default::default() };
-    sim::simulate(&model, mp, &duty, opts, &mut rec, &mut |_, _| true).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+    let opts = RunOptions {
+        record_every: 1,
+        life: false,
+        probe_bandwidth: false,
+        max_time_s: Some(sp.t_end_s),
+        ..Default::default()
+    };
+    sim::simulate(&model, mp, &duty, opts, &mut rec, &mut |_, _| true)
+        .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
     Ok(sum / n.max(1) as f64)
 }
 
@@ -42,14 +57,33 @@ pub fn cmd_seed_table(reference_duration: Option<f64>, json: Option<&Path>) -> C
     let reference = DutyCycle::builtin("evdp37kw-reference").map_err(bad_input)?;
     let sweep = DutyCycle::builtin("sweep-8-20hz").map_err(bad_input)?;
     let psweep = DutyCycle::builtin("frequency-sweep").map_err(bad_input)?;
-    let ref_opts = RunOptions { max_time_s: reference_duration, ..Default::default() };
+    let ref_opts = RunOptions {
+        max_time_s: reference_duration,
+        ..Default::default()
+    };
     eprintln!("running evdp37kw-reference ({} s), sweep-8-20hz, and the prototype flow and sweep tests ...", reference_duration.unwrap_or(reference.duration_s()));
     let (r_ref, (r_sweep, (r_flow, r_psweep))) = rayon::join(
         || run_duty(&big, &reference, ref_opts, None, false),
         || {
             rayon::join(
                 || run_duty(&big, &sweep, RunOptions::default(), None, true),
-                || rayon::join(|| flow_at(&proto, 18.0), || run_duty(&proto, &psweep, RunOptions { life: false, ..Default::default() }, None, true)),
+                || {
+                    rayon::join(
+                        || flow_at(&proto, 18.0),
+                        || {
+                            run_duty(
+                                &proto,
+                                &psweep,
+                                RunOptions {
+                                    life: false,
+                                    ..Default::default()
+                                },
+                                None,
+                                true,
+                            )
+                        },
+                    )
+                },
             )
         },
     );
@@ -62,12 +96,20 @@ pub fn cmd_seed_table(reference_duration: Option<f64>, json: Option<&Path>) -> C
             "prototype_flow_18deg_3p5mpa_m3_s": q18, "prototype_frequency_sweep": s_psweep,
             "prototype_mass_kg": proto.mass_total_kg(),
         });
-        std::fs::write(p, serde_json::to_string_pretty(&v).context("json")? + "\n").with_context(|| format!("cannot write {}", p.display()))?;
+        std::fs::write(p, serde_json::to_string_pretty(&v).context("json")? + "\n")
+            .with_context(|| format!("cannot write {}", p.display()))?;
     }
     Ok(())
 }
 
-fn render(big: &ModelParams, proto: &ModelParams, r: &Summary, s: &Summary, q18: f64, ps: &Summary) -> String {
+fn render(
+    big: &ModelParams,
+    proto: &ModelParams,
+    r: &Summary,
+    s: &Summary,
+    q18: f64,
+    ps: &Summary,
+) -> String {
     let pct = |v: Option<f64>| v.map_or("n/a".into(), |x| format!("{:.1} %", 100.0 * x));
     let kw = |v: Option<f64>| v.map_or("n/a".into(), |x| format!("{:.2} kW", x * 1e-3));
     let (peak_node, peak_k) = r
@@ -80,22 +122,52 @@ fn render(big: &ModelParams, proto: &ModelParams, r: &Summary, s: &Summary, q18:
     let deg = 180.0 / PI;
     let frf = s.frf.clone().unwrap_or_default();
     let pfrf = ps.frf.clone().unwrap_or_default();
-    let pf_10_20 = pfrf.points.iter().filter(|p| p.in_duty && p.freq_hz >= 10.0);
-    let (pg, pp) = pf_10_20.fold((f64::INFINITY, f64::INFINITY), |(g, p), x| (g.min(x.gain_db), p.min(x.phase_deg)));
+    let pf_10_20 = pfrf
+        .points
+        .iter()
+        .filter(|p| p.in_duty && p.freq_hz >= 10.0);
+    let (pg, pp) = pf_10_20.fold((f64::INFINITY, f64::INFINITY), |(g, p), x| {
+        (g.min(x.gain_db), p.min(x.phase_deg))
+    });
     let full_flow = proto.get("hyd.flow_ideal_max_m3_s").unwrap_or(f64::NAN);
     let mut t = String::new();
     t.push_str(&format!("Seed results (MODEL.md 0.3) next to evdp-twin {} (`evdp seed-table`; reference duty {:.0} s)\n\n", env!("CARGO_PKG_VERSION"), r.duration_s));
     t.push_str("| Result | Seed | evdp-twin | Note |\n|---|---|---|---|\n");
     t.push_str(&format!("| EVDP mass, 37 kW design | 10.82 kg | {:.2} kg ({:+.1} %) | sum of scaled components; prototype {:.2} kg |\n", big.mass_total_kg(), 100.0 * (big.mass_total_kg() / 10.82 - 1.0), proto.mass_total_kg()));
-    t.push_str(&format!("| Total efficiency, full load | ~80 % | {} | mean over 0.5-2 s of the last cycle |\n", pct(r.efficiency_total.full_load)));
-    t.push_str(&format!("| Total efficiency, part load | (falls) | {} | mean over 4-10 s of the last cycle |\n", pct(r.efficiency_total.part_load)));
-    t.push_str(&format!("| Losses, full load | 8.4 kW | {} | shaft + servo power - fluid power out |\n", kw(r.losses_w.full_load)));
-    t.push_str(&format!("| Losses, part load | 2.3 kW | {} | |\n", kw(r.losses_w.part_load)));
+    t.push_str(&format!(
+        "| Total efficiency, full load | ~80 % | {} | mean over 0.5-2 s of the last cycle |\n",
+        pct(r.efficiency_total.full_load)
+    ));
+    t.push_str(&format!(
+        "| Total efficiency, part load | (falls) | {} | mean over 4-10 s of the last cycle |\n",
+        pct(r.efficiency_total.part_load)
+    ));
+    t.push_str(&format!(
+        "| Losses, full load | 8.4 kW | {} | shaft + servo power - fluid power out |\n",
+        kw(r.losses_w.full_load)
+    ));
+    t.push_str(&format!(
+        "| Losses, part load | 2.3 kW | {} | |\n",
+        kw(r.losses_w.part_load)
+    ));
     t.push_str(&format!("| Peak fluid temperature | 175 degC in the drain | {:.1} degC in the {} | over the whole run |\n", peak_k - 273.15, peak_node));
     t.push_str(&format!("| Swept sine 8-20 Hz at 2.5 deg, worst gain | -0.3 dB | {:.2} dB | stepped sine, 10 periods correlated |\n", frf.worst_gain_db));
-    t.push_str(&format!("| Swept sine 8-20 Hz, worst phase | -43 deg | {:.1} deg | |\n", frf.worst_phase_deg));
-    t.push_str(&format!("| Bandwidth | > 20 Hz | {} | first -3 dB or -90 deg ({}) |\n", frf.bandwidth_hz.map_or("n/a".into(), |b| format!("{b:.1} Hz")), frf.bandwidth_criterion.clone().unwrap_or_default()));
-    t.push_str(&format!("| Control accuracy | 0.09 deg | {} | max abs error over settled windows |\n", r.tracking.max_abs_error_rad.map_or("n/a".into(), |e| format!("{:.2e} deg", e * deg))));
+    t.push_str(&format!(
+        "| Swept sine 8-20 Hz, worst phase | -43 deg | {:.1} deg | |\n",
+        frf.worst_phase_deg
+    ));
+    t.push_str(&format!(
+        "| Bandwidth | > 20 Hz | {} | first -3 dB or -90 deg ({}) |\n",
+        frf.bandwidth_hz
+            .map_or("n/a".into(), |b| format!("{b:.1} Hz")),
+        frf.bandwidth_criterion.clone().unwrap_or_default()
+    ));
+    t.push_str(&format!(
+        "| Control accuracy | 0.09 deg | {} | max abs error over settled windows |\n",
+        r.tracking
+            .max_abs_error_rad
+            .map_or("n/a".into(), |e| format!("{:.2e} deg", e * deg))
+    ));
     t.push_str(&format!("| Prototype flow at 18 deg, 3.5 MPa | ~50.6 L/min (implied full flow) | {:.2} L/min | ideal {:.2} L/min at 40 degC |\n", q18 * 6e4, full_flow * 6e4));
     t.push_str(&format!("| Prototype response 10-20 Hz (generated parameters) | larger error above 10 Hz | worst {:.2} dB / {:.1} deg | seed Fig. 9A; no measured data here |\n", pg, pp));
     if let (Some(l), Some(rel)) = (&r.life_h, &r.reliability_at_50000h) {

@@ -6,7 +6,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp")).args(args).output().expect("run evdp")
+    Command::new(env!("CARGO_BIN_EXE_evdp"))
+        .args(args)
+        .output()
+        .expect("run evdp")
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -17,10 +20,26 @@ fn tmp(name: &str) -> PathBuf {
 
 fn emulate(dir: &Path, protocol: &str, extra: &[&str]) -> PathBuf {
     let f = dir.join(format!("{protocol}.mcap"));
-    let mut args = vec!["rig", "emulate", "--preset", "prototype", "--bus", "none", "--protocol", protocol, "--record", f.to_str().expect("path"), "--quiet"];
+    let mut args = vec![
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--bus",
+        "none",
+        "--protocol",
+        protocol,
+        "--record",
+        f.to_str().expect("path"),
+        "--quiet",
+    ];
     args.extend_from_slice(extra);
     let o = evdp(&args);
-    assert!(o.status.success(), "emulate {protocol}: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "emulate {protocol}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     f
 }
 
@@ -34,39 +53,101 @@ fn calibrate_writes_the_contract_keys_and_an_overlay_config_accepts() {
     let fa = emulate(&d, "flow-angle", &[]);
     let fp = emulate(&d, "flow-pressure", &[]);
     let (out, sum) = (d.join("fitted.toml"), d.join("summary.json"));
-    let o = evdp(&["calibrate", s(&fa), s(&fp), "--out", s(&out), "--summary", s(&sum), "--quiet"]);
+    let o = evdp(&[
+        "calibrate",
+        s(&fa),
+        s(&fp),
+        "--out",
+        s(&out),
+        "--summary",
+        s(&sum),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum).expect("summary")).expect("json");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sum).expect("summary")).expect("json");
     for c in ["leakage_coefficient_m3", "friction_coefficient_m3"] {
         let e = &v["pump"][c];
-        for k in ["value", "std_error", "before", "after", "residual_rms_before", "residual_rms_after"] {
+        for k in [
+            "value",
+            "std_error",
+            "before",
+            "after",
+            "residual_rms_before",
+            "residual_rms_after",
+        ] {
             assert!(e[k].is_number(), "pump.{c}.{k} in {e}");
         }
         assert!(e["residual_rms_after"].as_f64() < e["residual_rms_before"].as_f64());
     }
     // default truth: leakage x1.30, friction x0.80
-    let ratio = |c: &str| v["pump"][c]["value"].as_f64().expect("v") / v["pump"][c]["before"].as_f64().expect("b");
-    assert!((ratio("leakage_coefficient_m3") / 1.30 - 1.0).abs() < 0.03, "{}", ratio("leakage_coefficient_m3"));
-    assert!((ratio("friction_coefficient_m3") / 0.80 - 1.0).abs() < 0.03, "{}", ratio("friction_coefficient_m3"));
-    assert!(v["not_fitted"].as_array().expect("list").iter().any(|n| n["fit"] == "motor"));
+    let ratio = |c: &str| {
+        v["pump"][c]["value"].as_f64().expect("v") / v["pump"][c]["before"].as_f64().expect("b")
+    };
+    assert!(
+        (ratio("leakage_coefficient_m3") / 1.30 - 1.0).abs() < 0.03,
+        "{}",
+        ratio("leakage_coefficient_m3")
+    );
+    assert!(
+        (ratio("friction_coefficient_m3") / 0.80 - 1.0).abs() < 0.03,
+        "{}",
+        ratio("friction_coefficient_m3")
+    );
+    assert!(v["not_fitted"]
+        .as_array()
+        .expect("list")
+        .iter()
+        .any(|n| n["fit"] == "motor"));
     // the overlay is a configuration every command accepts
     let o = evdp(&["params", "--config", s(&out), "--format", "json"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let p: serde_json::Value = serde_json::from_slice(&o.stdout).expect("params json");
-    let e = p["params"].as_array().expect("params").iter().find(|x| x["name"] == "pump.leakage_coefficient_m3").expect("E_pv");
-    assert_eq!(e["value"].as_f64(), v["pump"]["leakage_coefficient_m3"]["value"].as_f64());
+    let e = p["params"]
+        .as_array()
+        .expect("params")
+        .iter()
+        .find(|x| x["name"] == "pump.leakage_coefficient_m3")
+        .expect("E_pv");
+    assert_eq!(
+        e["value"].as_f64(),
+        v["pump"]["leakage_coefficient_m3"]["value"].as_f64()
+    );
     let text = std::fs::read_to_string(&out).expect("fitted");
-    assert!(!text.lines().any(|l| l.starts_with("preset")), "preset-free overlay");
+    assert!(
+        !text.lines().any(|l| l.starts_with("preset")),
+        "preset-free overlay"
+    );
     // without --out the overlay goes to stdout
     let o = evdp(&["calibrate", s(&fa), s(&fp), "--quiet"]);
     assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("[overrides]"));
     // report with that overlay
     let rep = d.join("report");
-    let o = evdp(&["report", s(&fa), s(&fp), "--fitted", s(&out), "--out", s(&rep), "--quiet"]);
+    let o = evdp(&[
+        "report",
+        s(&fa),
+        s(&fp),
+        "--fitted",
+        s(&out),
+        "--out",
+        s(&rep),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).expect("summary")).expect("json");
-    assert_eq!(r["verdict"]["flow"], "pass", "{}", r["flow"]["max_error_fraction_of_full_flow"]);
-    assert!(r["flow"]["max_error_fraction_of_full_flow"].as_f64().expect("f") < 0.01);
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rep.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(
+        r["verdict"]["flow"], "pass",
+        "{}",
+        r["flow"]["max_error_fraction_of_full_flow"]
+    );
+    assert!(
+        r["flow"]["max_error_fraction_of_full_flow"]
+            .as_f64()
+            .expect("f")
+            < 0.01
+    );
     assert!(rep.join("index.html").is_file());
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -85,11 +166,23 @@ fn bad_input_exits_2_and_says_what_is_missing() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("frequency-sweep"));
     // a sweep cut before the upper dwells is too short
-    let fs = emulate(&d, "frequency-sweep", &["--duration", "170", "--rate-hz", "250"]);
+    let fs = emulate(
+        &d,
+        "frequency-sweep",
+        &["--duration", "170", "--rate-hz", "250"],
+    );
     let o = evdp(&["calibrate", s(&fs), "--fit", "motor"]);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(e.contains("motor.kt") && e.contains("frequency sweep"), "{e}");
+    assert!(
+        e.contains("motor.kt") && e.contains("frequency sweep"),
+        "{e}"
+    );
     // unknown fit names, missing files, files that are not MCAP
     let o = evdp(&["calibrate", s(&fa), "--fit", "lekage"]);
     assert_eq!(o.status.code(), Some(2));
@@ -115,13 +208,32 @@ fn demo_runs_on_the_bundled_samples_and_says_where_the_report_is() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let out = String::from_utf8_lossy(&o.stdout);
     let page = d.join("report").join("index.html");
-    assert!(out.contains(&format!("report: {}", page.display())), "{out}");
-    for f in ["fitted.toml", "calibration.json", "report/summary.json", "replay-generated/frequency-sweep.mcap", "replay-refitted/flow-pressure.mcap"] {
+    assert!(
+        out.contains(&format!("report: {}", page.display())),
+        "{out}"
+    );
+    for f in [
+        "fitted.toml",
+        "calibration.json",
+        "report/summary.json",
+        "replay-generated/frequency-sweep.mcap",
+        "replay-refitted/flow-pressure.mcap",
+    ] {
         assert!(d.join(f).is_file(), "{f}");
     }
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("report/summary.json")).expect("summary")).expect("json");
-    assert_eq!((r["verdict"]["flow"].as_str(), r["verdict"]["frf"].as_str()), (Some("pass"), Some("pass")), "{}", r["verdict"]);
-    let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("calibration.json")).expect("cal")).expect("json");
+    let r: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(d.join("report/summary.json")).expect("summary"),
+    )
+    .expect("json");
+    assert_eq!(
+        (r["verdict"]["flow"].as_str(), r["verdict"]["frf"].as_str()),
+        (Some("pass"), Some("pass")),
+        "{}",
+        r["verdict"]
+    );
+    let c: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("calibration.json")).expect("cal"))
+            .expect("json");
     assert!(c["motor"]["kt"]["value"].is_number() && c["ball_screw_sn"]["slope"].is_number());
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -50,7 +50,12 @@ fn python() -> String {
 // ------------------------------------------------------------------------------ the driver
 
 fn run_quiet(cmd: &str, args: &[&str]) -> bool {
-    Command::new(cmd).args(args).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success())
+    Command::new(cmd)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
 }
 
 /// Can this host create vcan interfaces and open CAN sockets on them?
@@ -58,15 +63,22 @@ fn host_has_can() -> Result<(), String> {
     let _ = run_quiet("modprobe", &["-q", "vcan"]);
     let name = format!("evprobe{}", std::process::id() % 10_000);
     if !run_quiet("ip", &["link", "add", "dev", &name, "type", "vcan"]) {
-        return Err("`ip link add ... type vcan` fails here (no vcan module or no CAP_NET_ADMIN)".into());
+        return Err(
+            "`ip link add ... type vcan` fails here (no vcan module or no CAP_NET_ADMIN)".into(),
+        );
     }
-    let ok = rig_io::can::SyncBus::open(&name, Duration::from_millis(10)).map(|_| ()).map_err(|e| format!("a CAN socket does not open: {e}"));
+    let ok = rig_io::can::SyncBus::open(&name, Duration::from_millis(10))
+        .map(|_| ())
+        .map_err(|e| format!("a CAN socket does not open: {e}"));
     let _ = run_quiet("ip", &["link", "del", "dev", &name]);
     ok
 }
 
 fn inner_test_names(exe: &Path, filter: &str) -> Vec<String> {
-    let out = Command::new(exe).args(["--list", "--ignored", "--format", "terse"]).output().expect("list tests");
+    let out = Command::new(exe)
+        .args(["--list", "--ignored", "--format", "terse"])
+        .output()
+        .expect("list tests");
     String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter_map(|l| l.strip_suffix(": test"))
@@ -87,45 +99,102 @@ fn vcan_suite() {
     assert!(!names.is_empty(), "no vcan_ tests match `{filter}`");
     // the functional tests two at a time, then the bench alone (so that its figures are not
     // those of a shared CPU)
-    let f = if filter.is_empty() { "vcan_".to_string() } else { filter.clone() };
+    let f = if filter.is_empty() {
+        "vcan_".to_string()
+    } else {
+        filter.clone()
+    };
     let e = shell_quote(&exe.display().to_string());
     let script = format!(
         "{e} --ignored --test-threads 2 --color never --skip vcan_bench {f} && {e} --ignored --test-threads 1 --color never vcan_bench --nocapture | grep -v '^running 0 tests' ; exit ${{PIPESTATUS[0]}}",
         f = shell_quote(&f)
     );
-    let script = if filter.is_empty() || "vcan_bench".contains(&filter) || filter.contains("bench") { script } else { format!("{e} --ignored --test-threads 2 --color never {}", shell_quote(&f)) };
+    let script = if filter.is_empty() || "vcan_bench".contains(&filter) || filter.contains("bench")
+    {
+        script
+    } else {
+        format!(
+            "{e} --ignored --test-threads 2 --color never {}",
+            shell_quote(&f)
+        )
+    };
     let args: Vec<String> = vec!["-c".into(), script];
     let t0 = Instant::now();
     let (how, out): (&str, Output) = match host_has_can() {
-        Ok(()) => ("directly (this host has SocketCAN)", Command::new("bash").args(&args).env("EVDP_VCAN_DIRECT", "1").output().expect("run the vcan tests")),
+        Ok(()) => (
+            "directly (this host has SocketCAN)",
+            Command::new("bash")
+                .args(&args)
+                .env("EVDP_VCAN_DIRECT", "1")
+                .output()
+                .expect("run the vcan tests"),
+        ),
         Err(why_not) => {
-            let vm_ready = Path::new(VM_SCRIPT).exists() && run_quiet("sh", &["-c", "command -v qemu-system-x86_64"]);
+            let vm_ready = Path::new(VM_SCRIPT).exists()
+                && run_quiet("sh", &["-c", "command -v qemu-system-x86_64"]);
             if !vm_ready {
                 let msg = format!("SocketCAN tests cannot run: {why_not}, and no VM (scripts/vcan-vm.sh needs qemu-system-x86, linux-image-amd64, busybox-static, cpio: scripts/deps/40-can.sh)");
                 assert!(!require, "EVDP_REQUIRE_VCAN=1 but {msg}");
                 println!("skipped: {msg}");
                 return;
             }
-            let budget = 420.0 + 2.0 * env_secs("EVDP_VCAN_BENCH_S", 5.0) + 2.0 * env_secs("EVDP_VCAN_BURST_S", 3.0);
-            let mut vm_args: Vec<String> = vec!["--timeout".into(), format!("{budget:.0}"), "--".into(), "bash".into()];
+            let budget = 420.0
+                + 2.0 * env_secs("EVDP_VCAN_BENCH_S", 5.0)
+                + 2.0 * env_secs("EVDP_VCAN_BURST_S", 3.0);
+            let mut vm_args: Vec<String> = vec![
+                "--timeout".into(),
+                format!("{budget:.0}"),
+                "--".into(),
+                "bash".into(),
+            ];
             vm_args.extend(args.iter().cloned());
-            ("inside the qemu VM (scripts/vcan-vm.sh)", Command::new(VM_SCRIPT).args(&vm_args).output().expect("run scripts/vcan-vm.sh"))
+            (
+                "inside the qemu VM (scripts/vcan-vm.sh)",
+                Command::new(VM_SCRIPT)
+                    .args(&vm_args)
+                    .output()
+                    .expect("run scripts/vcan-vm.sh"),
+            )
         }
     };
     let stdout = String::from_utf8_lossy(&out.stdout);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    println!("vcan tests ran {how} in {:.1} s:\n{stdout}", t0.elapsed().as_secs_f64());
+    println!(
+        "vcan tests ran {how} in {:.1} s:\n{stdout}",
+        t0.elapsed().as_secs_f64()
+    );
     eprintln!("{stderr}");
     if out.status.code() == Some(125) && !require {
         println!("skipped: the VM could not run the tests (see above)");
         return;
     }
-    assert!(out.status.success(), "vcan tests failed (exit {:?}); see the output above", out.status.code());
-    let passed: usize = stdout.lines().filter_map(|l| l.strip_prefix("test result: ok. ").and_then(|r| r.split(' ').next()).and_then(|n| n.parse::<usize>().ok())).sum();
-    assert_eq!(passed, names.len(), "every vcan test ran and passed: expected {names:?}");
+    assert!(
+        out.status.success(),
+        "vcan tests failed (exit {:?}); see the output above",
+        out.status.code()
+    );
+    let passed: usize = stdout
+        .lines()
+        .filter_map(|l| {
+            l.strip_prefix("test result: ok. ")
+                .and_then(|r| r.split(' ').next())
+                .and_then(|n| n.parse::<usize>().ok())
+        })
+        .sum();
+    assert_eq!(
+        passed,
+        names.len(),
+        "every vcan test ran and passed: expected {names:?}"
+    );
     for n in &names {
-        let line = stdout.lines().find(|l| l.starts_with(&format!("test {n} ..."))).unwrap_or_else(|| panic!("{n} did not run"));
-        assert!(!line.contains("FAILED") && !line.contains("ignored"), "{n}: {line}");
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(&format!("test {n} ...")))
+            .unwrap_or_else(|| panic!("{n} did not run"));
+        assert!(
+            !line.contains("FAILED") && !line.contains("ignored"),
+            "{n}: {line}"
+        );
     }
 }
 
@@ -160,8 +229,15 @@ impl Vcan {
         let _ = run_quiet("modprobe", &["-q", "vcan"]);
         let name = format!("evc{tag}x{}", std::process::id() % 100_000);
         let _ = run_quiet("ip", &["link", "del", "dev", &name]);
-        let o = Command::new("ip").args(["link", "add", "dev", &name, "type", "vcan"]).output().expect("ip");
-        assert!(o.status.success(), "ip link add {name}: {}", String::from_utf8_lossy(&o.stderr));
+        let o = Command::new("ip")
+            .args(["link", "add", "dev", &name, "type", "vcan"])
+            .output()
+            .expect("ip");
+        assert!(
+            o.status.success(),
+            "ip link add {name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         ip_link(&name, "up");
         Vcan { name }
     }
@@ -177,8 +253,15 @@ impl Drop for Vcan {
 }
 
 fn ip_link(name: &str, state: &str) {
-    let o = Command::new("ip").args(["link", "set", name, state]).output().expect("ip");
-    assert!(o.status.success(), "ip link set {name} {state}: {}", String::from_utf8_lossy(&o.stderr));
+    let o = Command::new("ip")
+        .args(["link", "set", name, state])
+        .output()
+        .expect("ip");
+    assert!(
+        o.status.success(),
+        "ip link set {name} {state}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// A child process, killed on drop; stderr goes to a file.
@@ -199,10 +282,16 @@ impl Proc {
             .args(args)
             .stdin(Stdio::null())
             .stdout(out)
-            .stderr(Stdio::from(std::fs::File::create(&stderr).expect("stderr file")))
+            .stderr(Stdio::from(
+                std::fs::File::create(&stderr).expect("stderr file"),
+            ))
             .spawn()
             .unwrap_or_else(|e| panic!("cannot start {what} ({cmd}): {e}"));
-        Proc { child, what: what.into(), stderr }
+        Proc {
+            child,
+            what: what.into(),
+            stderr,
+        }
     }
     fn evdp(what: &str, args: &[String], dir: &Path) -> Proc {
         Proc::spawn(what, EVDP, args, dir, None)
@@ -224,9 +313,18 @@ impl Proc {
                 return;
             }
             if let Ok(Some(st)) = self.child.try_wait() {
-                panic!("{} exited ({st}) before printing `{needle}`:\n{}", self.what, self.stderr_text());
+                panic!(
+                    "{} exited ({st}) before printing `{needle}`:\n{}",
+                    self.what,
+                    self.stderr_text()
+                );
             }
-            assert!(t0.elapsed() < timeout, "{} did not print `{needle}` within {timeout:?}:\n{}", self.what, self.stderr_text());
+            assert!(
+                t0.elapsed() < timeout,
+                "{} did not print `{needle}` within {timeout:?}:\n{}",
+                self.what,
+                self.stderr_text()
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -239,7 +337,11 @@ impl Proc {
             if t0.elapsed() > timeout {
                 let _ = self.child.kill();
                 let _ = self.child.wait();
-                panic!("{} did not exit within {timeout:?}:\n{}", self.what, self.stderr_text());
+                panic!(
+                    "{} did not exit within {timeout:?}:\n{}",
+                    self.what,
+                    self.stderr_text()
+                );
             }
             std::thread::sleep(Duration::from_millis(50));
         }
@@ -248,7 +350,12 @@ impl Proc {
     fn stop_ok(&mut self, sig: &str, timeout: Duration) {
         self.signal(sig);
         let st = self.wait(timeout);
-        assert!(st.success(), "{} after SIG{sig}: {st}\n{}", self.what, self.stderr_text());
+        assert!(
+            st.success(),
+            "{} after SIG{sig}: {st}\n{}",
+            self.what,
+            self.stderr_text()
+        );
     }
 }
 
@@ -277,10 +384,19 @@ fn live_args(bus: &str, dir: &Path, record: bool, extra: &[&str]) -> Vec<String>
 }
 
 fn emulate_args(bus: &str, duration_s: f64, rate_hz: f64, extra: &[&str]) -> Vec<String> {
-    let protocol = if extra.contains(&"--protocol") { &[][..] } else { &["--protocol", "flow-angle"][..] };
+    let protocol = if extra.contains(&"--protocol") {
+        &[][..]
+    } else {
+        &["--protocol", "flow-angle"][..]
+    };
     let mut a = s(&["rig", "emulate", "--bus", bus, "--preset", "prototype"]);
     a.extend(s(protocol));
-    a.extend(["--duration".to_string(), format!("{duration_s}"), "--rate-hz".into(), format!("{rate_hz}")]);
+    a.extend([
+        "--duration".to_string(),
+        format!("{duration_s}"),
+        "--rate-hz".into(),
+        format!("{rate_hz}"),
+    ]);
     a.extend(extra.iter().map(|x| x.to_string()));
     a
 }
@@ -293,22 +409,38 @@ fn summary(dir: &Path) -> Value {
 /// The `summary: {...}` JSON line a process printed on stderr.
 fn stderr_summary(p: &Proc) -> Value {
     let text = p.stderr_text();
-    let line = text.lines().rev().find_map(|l| l.strip_prefix("summary: ")).unwrap_or_else(|| panic!("{} printed no summary:\n{text}", p.what));
+    let line = text
+        .lines()
+        .rev()
+        .find_map(|l| l.strip_prefix("summary: "))
+        .unwrap_or_else(|| panic!("{} printed no summary:\n{text}", p.what));
     serde_json::from_str(line).expect("summary JSON")
 }
 
 fn n(v: &Value, k: &str) -> u64 {
-    v[k].as_u64().unwrap_or_else(|| panic!("summary lacks {k}: {v}"))
+    v[k].as_u64()
+        .unwrap_or_else(|| panic!("summary lacks {k}: {v}"))
 }
 
 fn recording(path: &Path) -> Recording {
-    let r = read_all(path, ReadOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(r.status, ReadStatus::Complete, "{} is not a complete MCAP file", path.display());
+    let r = read_all(path, ReadOptions::default())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(
+        r.status,
+        ReadStatus::Complete,
+        "{} is not a complete MCAP file",
+        path.display()
+    );
     r
 }
 
 fn raw_of(f: &CanFrame) -> RawFrame {
-    RawFrame { id: f.id, extended: f.is_extended, len: f.dlc, data: f.data }
+    RawFrame {
+        id: f.id,
+        extended: f.is_extended,
+        len: f.dlc,
+        data: f.data,
+    }
 }
 
 /// Runs a Python script (stdin: `input`), returns its stdout as JSON.
@@ -321,8 +453,18 @@ fn run_python(script: &str, args: &[String], input: &str, timeout: Duration) -> 
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .unwrap_or_else(|e| panic!("cannot run {} (set EVDP_PYTHON to a python with cantools and python-can): {e}", python()));
-    child.stdin.take().expect("stdin").write_all(input.as_bytes()).expect("python stdin");
+        .unwrap_or_else(|e| {
+            panic!(
+                "cannot run {} (set EVDP_PYTHON to a python with cantools and python-can): {e}",
+                python()
+            )
+        });
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.as_bytes())
+        .expect("python stdin");
     // a watchdog kills it after `timeout`; the output is read as it comes (a full pipe would
     // block the script)
     let pid = child.id();
@@ -343,10 +485,22 @@ fn run_python(script: &str, args: &[String], input: &str, timeout: Duration) -> 
     };
     let out = child.wait_with_output().expect("python output");
     done.store(true, std::sync::atomic::Ordering::Relaxed);
-    assert!(!watchdog.join().unwrap_or(false), "python did not finish within {timeout:?}");
+    assert!(
+        !watchdog.join().unwrap_or(false),
+        "python did not finish within {timeout:?}"
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "python failed ({}):\n{stderr}", out.status);
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("python printed no JSON ({e}):\n{}\n{stderr}", String::from_utf8_lossy(&out.stdout)))
+    assert!(
+        out.status.success(),
+        "python failed ({}):\n{stderr}",
+        out.status
+    );
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "python printed no JSON ({e}):\n{}\n{stderr}",
+            String::from_utf8_lossy(&out.stdout)
+        )
+    })
 }
 
 const CANTOOLS_DECODE_CANDUMP: &str = r#"
@@ -376,7 +530,9 @@ print(json.dumps(frames))
 "#;
 
 fn unhex(s: &str) -> Vec<u8> {
-    (0..s.len() / 2).map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex")).collect()
+    (0..s.len() / 2)
+        .map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex"))
+        .collect()
 }
 
 // ------------------------------------------------------------------------------ the tests
@@ -393,14 +549,29 @@ fn vcan_emulator_and_live_record_decode_and_stop_on_sigint() {
     live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
     // candump: the twin's identifiers (0x200..0x2ff) and the command frame (0x080)
     let dump_path = dir.join("candump.log");
-    let mut dump = Proc::spawn("candump", "candump", &s(&["-L", "-r", "4194304", &format!("{},200:700,080:7FF", can.name)]), &dir, Some(&dump_path));
+    let mut dump = Proc::spawn(
+        "candump",
+        "candump",
+        &s(&[
+            "-L",
+            "-r",
+            "4194304",
+            &format!("{},200:700,080:7FF", can.name),
+        ]),
+        &dir,
+        Some(&dump_path),
+    );
     std::thread::sleep(Duration::from_millis(300));
     let emu_rec = dir.join("emu.mcap");
-    let mut emu = Proc::evdp("emulate", &{
-        let mut a = emulate_args(&can.bus(), 6.0, 250.0, &[]);
-        a.extend(["--record".into(), emu_rec.display().to_string()]);
-        a
-    }, &dir);
+    let mut emu = Proc::evdp(
+        "emulate",
+        &{
+            let mut a = emulate_args(&can.bus(), 6.0, 250.0, &[]);
+            a.extend(["--record".into(), emu_rec.display().to_string()]);
+            a
+        },
+        &dir,
+    );
     emu.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
     // let samples flow, then SIGINT the twin while the rig still sends
     let t_run = Instant::now();
@@ -418,40 +589,89 @@ fn vcan_emulator_and_live_record_decode_and_stop_on_sigint() {
     let rec = recording(&dir.join("live.mcap"));
     let counts = rec.counts();
     let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
-    let preds: Vec<TwinPrediction> = rec.decode_topic(topics::TWIN_PREDICTION).expect("predictions");
+    let preds: Vec<TwinPrediction> = rec
+        .decode_topic(topics::TWIN_PREDICTION)
+        .expect("predictions");
     let res: Vec<Residual> = rec.decode_topic(topics::TWIN_RESIDUAL).expect("residuals");
-    let diags: Vec<Diagnostics> = rec.decode_topic(topics::TWIN_DIAGNOSTICS).expect("diagnostics");
+    let diags: Vec<Diagnostics> = rec
+        .decode_topic(topics::TWIN_DIAGNOSTICS)
+        .expect("diagnostics");
     let rx: Vec<CanFrame> = rec.decode_topic(topics::CAN_RX).expect("rx");
     let tx: Vec<CanFrame> = rec.decode_topic(topics::CAN_TX).expect("tx");
-    assert!(samples.len() >= 300, "{} samples in ~4 s at 250 Hz: {counts:?}", samples.len());
+    assert!(
+        samples.len() >= 300,
+        "{} samples in ~4 s at 250 Hz: {counts:?}",
+        samples.len()
+    );
     assert_eq!(preds.len(), samples.len());
     assert_eq!(res.len(), samples.len());
-    assert!(diags.len() >= 3 && diags.last().is_some_and(|d| d.status.starts_with("stopped")), "{:?}", diags.last());
-    assert!(rx.len() >= 3 * samples.len(), "every group frame logged raw");
+    assert!(
+        diags.len() >= 3
+            && diags
+                .last()
+                .is_some_and(|d| d.status.starts_with("stopped")),
+        "{:?}",
+        diags.last()
+    );
+    assert!(
+        rx.len() >= 3 * samples.len(),
+        "every group frame logged raw"
+    );
     assert!(tx.len() >= 2 * samples.len(), "two twin frames per sample");
-    assert_eq!(rec.attachment(DBC_FILE_NAME).expect("DBC attached").data, DBC_TEXT.as_bytes());
+    assert_eq!(
+        rec.attachment(DBC_FILE_NAME).expect("DBC attached").data,
+        DBC_TEXT.as_bytes()
+    );
     assert!(rec.attachment("params.toml").is_some());
     let meta = rec.metadata_named("evdp").expect("evdp metadata");
-    assert_eq!(meta.get("bus").map(String::as_str), Some(can.bus().as_str()));
-    assert!(meta.get("can_timestamps").is_some_and(|v| v.contains("kernel")), "{meta:?}");
+    assert_eq!(
+        meta.get("bus").map(String::as_str),
+        Some(can.bus().as_str())
+    );
+    assert!(
+        meta.get("can_timestamps")
+            .is_some_and(|v| v.contains("kernel")),
+        "{meta:?}"
+    );
     // stamps: kernel receive times, increasing, publish_time = stamp; values are the rig's
-    let pubs: Vec<u64> = rec.messages.iter().filter(|m| &*m.topic == topics::RIG_SAMPLE).map(|m| m.publish_time).collect();
+    let pubs: Vec<u64> = rec
+        .messages
+        .iter()
+        .filter(|m| &*m.topic == topics::RIG_SAMPLE)
+        .map(|m| m.publish_time)
+        .collect();
     for (s, p) in samples.iter().zip(&pubs) {
         assert_eq!(s.header.stamp.to_nanos(), *p);
     }
     assert!(pubs.windows(2).all(|w| w[1] > w[0]));
     let mid = &samples[samples.len() / 2];
-    assert!((mid.shaft_speed - 733.0).abs() < 10.0 && (mid.pressure_a.max(mid.pressure_b) - 3.5e6).abs() < 0.5e6, "{mid:?}");
-    assert!(preds.iter().skip(50).all(|p| p.swash_angle.is_finite() && p.flow_a.is_finite()));
+    assert!(
+        (mid.shaft_speed - 733.0).abs() < 10.0
+            && (mid.pressure_a.max(mid.pressure_b) - 3.5e6).abs() < 0.5e6,
+        "{mid:?}"
+    );
+    assert!(preds
+        .iter()
+        .skip(50)
+        .all(|p| p.swash_angle.is_finite() && p.flow_a.is_finite()));
     // what the twin read is what the rig sent: every rig frame in /can/rx is one of the
     // emulator's /can/tx frames (byte for byte)
     let emu = recording(&emu_rec);
-    let emu_tx: HashSet<(u32, Vec<u8>)> = emu.decode_topic::<CanFrame>(topics::CAN_TX).expect("emu tx").iter().map(|f| (f.id, f.data[..f.dlc as usize].to_vec())).collect();
+    let emu_tx: HashSet<(u32, Vec<u8>)> = emu
+        .decode_topic::<CanFrame>(topics::CAN_TX)
+        .expect("emu tx")
+        .iter()
+        .map(|f| (f.id, f.data[..f.dlc as usize].to_vec()))
+        .collect();
     let rig_rx = rx.iter().filter(|f| f.id < 0x200);
     let mut n_rig = 0;
     for f in rig_rx {
         n_rig += 1;
-        assert!(emu_tx.contains(&(f.id, f.data[..f.dlc as usize].to_vec())), "received frame {:#x} not sent by the rig", f.id);
+        assert!(
+            emu_tx.contains(&(f.id, f.data[..f.dlc as usize].to_vec())),
+            "received frame {:#x} not sent by the rig",
+            f.id
+        );
     }
     assert!(n_rig >= 3 * samples.len());
     // the prediction frames carry the recorded predictions (to the DBC's resolution)
@@ -460,12 +680,29 @@ fn vcan_emulator_and_live_record_decode_and_stop_on_sigint() {
     assert_eq!(pred_frames.len(), preds.len());
     for (f, p) in pred_frames.iter().zip(&preds) {
         let (_, v) = codec.decode_signals(&raw_of(f)).expect("known");
-        let angle = v.iter().find(|x| x.0 == "SwashAngle").expect("SwashAngle").1;
-        assert!((angle - p.swash_angle).abs() <= 1.26e-5, "frame {angle} vs prediction {}", p.swash_angle);
+        let angle = v
+            .iter()
+            .find(|x| x.0 == "SwashAngle")
+            .expect("SwashAngle")
+            .1;
+        assert!(
+            (angle - p.swash_angle).abs() <= 1.26e-5,
+            "frame {angle} vs prediction {}",
+            p.swash_angle
+        );
     }
 
     // candump saw the twin's frames; cantools decodes them with our DBC exactly as we do
-    let frames = run_python(CANTOOLS_DECODE_CANDUMP, &[DBC_PATH.into(), dump_path.display().to_string(), "400".into()], "", Duration::from_secs(150));
+    let frames = run_python(
+        CANTOOLS_DECODE_CANDUMP,
+        &[
+            DBC_PATH.into(),
+            dump_path.display().to_string(),
+            "400".into(),
+        ],
+        "",
+        Duration::from_secs(150),
+    );
     let frames = frames.as_array().expect("frames");
     let twin_ids: HashSet<u32> = codec.twin_ids().into_iter().map(|(id, _)| id).collect();
     let mut per_name: BTreeMap<String, u64> = BTreeMap::new();
@@ -473,9 +710,15 @@ fn vcan_emulator_and_live_record_decode_and_stop_on_sigint() {
     for f in frames {
         let id = f["id"].as_u64().expect("id") as u32;
         let name = f["name"].as_str().unwrap_or("?").to_string();
-        assert!(f["name"].is_string() && f.get("bad_length").is_none(), "candump frame unknown to cantools or bad length: {f}");
+        assert!(
+            f["name"].is_string() && f.get("bad_length").is_none(),
+            "candump frame unknown to cantools or bad length: {f}"
+        );
         // passive: nothing from the twin but its own frames
-        assert!(twin_ids.contains(&id), "frame {id:#x} ({name}) on the bus of a passive twin");
+        assert!(
+            twin_ids.contains(&id),
+            "frame {id:#x} ({name}) on the bus of a passive twin"
+        );
         *per_name.entry(name).or_default() += 1;
         if !twin_ids.contains(&id) || f.get("data").is_none() {
             continue;
@@ -485,20 +728,49 @@ fn vcan_emulator_and_live_record_decode_and_stop_on_sigint() {
         let (m, ours) = codec.decode_signals(&raw).expect("ours");
         for (sig, val) in ours {
             let s = m.signal(sig).expect("signal");
-            assert_eq!(Some(s.raw(raw.bytes())), f["raw"][sig].as_i64(), "{}.{sig} raw", m.name);
+            assert_eq!(
+                Some(s.raw(raw.bytes())),
+                f["raw"][sig].as_i64(),
+                "{}.{sig} raw",
+                m.name
+            );
             if val.is_finite() {
                 let theirs = f["value"][sig].as_f64().expect("value");
-                assert!((val - theirs).abs() <= 1e-9 * theirs.abs().max(1.0), "{}.{sig}: ours {val}, cantools {theirs}", m.name);
+                assert!(
+                    (val - theirs).abs() <= 1e-9 * theirs.abs().max(1.0),
+                    "{}.{sig}: ours {val}, cantools {theirs}",
+                    m.name
+                );
             }
         }
     }
-    for name in ["TwinPrediction", "TwinResidual", "TwinPredictionSlow", "TwinResidualSlow", "TwinStatus"] {
-        assert!(per_name.get(name).copied().unwrap_or(0) > 0, "candump saw no {name}: {per_name:?}");
+    for name in [
+        "TwinPrediction",
+        "TwinResidual",
+        "TwinPredictionSlow",
+        "TwinResidualSlow",
+        "TwinStatus",
+    ] {
+        assert!(
+            per_name.get(name).copied().unwrap_or(0) > 0,
+            "candump saw no {name}: {per_name:?}"
+        );
     }
-    assert!(per_name["TwinPrediction"] as usize >= preds.len() * 3 / 4, "{per_name:?} for {} predictions", preds.len());
-    assert!(decoded_twin >= 400, "cantools decoded {decoded_twin} twin frames");
+    assert!(
+        per_name["TwinPrediction"] as usize >= preds.len() * 3 / 4,
+        "{per_name:?} for {} predictions",
+        preds.len()
+    );
+    assert!(
+        decoded_twin >= 400,
+        "cantools decoded {decoded_twin} twin frames"
+    );
     let sm = summary(&dir);
-    assert_eq!(n(&sm, "unknown_frames") + n(&sm, "malformed_frames") + n(&sm, "error_frames"), 0, "{sm}");
+    assert_eq!(
+        n(&sm, "unknown_frames") + n(&sm, "malformed_frames") + n(&sm, "error_frames"),
+        0,
+        "{sm}"
+    );
     assert_eq!(n(&sm, "commands_sent"), 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -535,8 +807,18 @@ fn vcan_cansend_frames_arrive_decoded_and_bad_frames_are_counted() {
     live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
     let truth = serde_json::json!({"n": 5, "swash_angle_cmd": 0.1, "swash_angle": 0.0995, "servo_current": 1.5, "servo_speed": 52.25,
         "pressure_a": 3.5e6, "pressure_b": 0.5e6, "flow_a": 1.0e-4, "flow_b": -0.98e-4, "shaft_speed": 733.05, "case_temperature": 315.5});
-    let lines = run_python(CANTOOLS_ENCODE, &[DBC_PATH.into()], &truth.to_string(), Duration::from_secs(120));
-    let mut lines: Vec<String> = lines.as_array().expect("lines").iter().map(|l| l.as_str().expect("str").to_string()).collect();
+    let lines = run_python(
+        CANTOOLS_ENCODE,
+        &[DBC_PATH.into()],
+        &truth.to_string(),
+        Duration::from_secs(120),
+    );
+    let mut lines: Vec<String> = lines
+        .as_array()
+        .expect("lines")
+        .iter()
+        .map(|l| l.as_str().expect("str").to_string())
+        .collect();
     // the bad ones, between the good groups
     lines.insert(4, "7FF#0102".into()); // unknown identifier
     lines.insert(5, "18FF0001#00".into()); // unknown extended identifier
@@ -545,8 +827,15 @@ fn vcan_cansend_frames_arrive_decoded_and_bad_frames_are_counted() {
     lines.push("20000004#0000100000000000".into()); // error frame (controller problem)
     lines.push("20000040#0000000000000000".into()); // error frame: bus-off (a gap, reported)
     for l in &lines {
-        let o = Command::new("cansend").args([&can.name, l]).output().expect("cansend");
-        assert!(o.status.success(), "cansend {l}: {}", String::from_utf8_lossy(&o.stderr));
+        let o = Command::new("cansend")
+            .args([&can.name, l])
+            .output()
+            .expect("cansend");
+        assert!(
+            o.status.success(),
+            "cansend {l}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
     std::thread::sleep(Duration::from_millis(500));
     live.stop_ok("INT", Duration::from_secs(30));
@@ -557,33 +846,82 @@ fn vcan_cansend_frames_arrive_decoded_and_bad_frames_are_counted() {
     assert_eq!(n(&sm, "remote_frames"), 1, "{sm}");
     assert_eq!(n(&sm, "error_frames"), 2, "{sm}");
     assert_eq!(n(&sm, "bus_off_events"), 1, "{sm}");
-    assert!(sm["gaps"].as_array().expect("gaps").iter().any(|g| g["cause"].as_str().unwrap_or("").contains("bus-off")), "{sm}");
+    assert!(
+        sm["gaps"]
+            .as_array()
+            .expect("gaps")
+            .iter()
+            .any(|g| g["cause"].as_str().unwrap_or("").contains("bus-off")),
+        "{sm}"
+    );
     let err = live.stderr_text();
-    assert!(err.contains("unknown frame id 0x7ff") && err.contains("with 4 data bytes"), "{err}");
+    assert!(
+        err.contains("unknown frame id 0x7ff") && err.contains("with 4 data bytes"),
+        "{err}"
+    );
 
     let rec = recording(&dir.join("live.mcap"));
     let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
     assert_eq!(samples.len(), 5);
     for (k, x) in samples.iter().enumerate() {
         let close = |a: f64, b: f64, q: f64| (a - b).abs() <= 0.5 * q + 1e-12;
-        assert!(close(x.swash_angle_cmd, 0.1 + 0.001 * k as f64, 2.5e-5), "{x:?}");
-        assert!(close(x.swash_angle, 0.0995, 2.5e-5) && close(x.servo_current, 1.5, 0.005) && close(x.servo_speed, 52.25, 0.125), "{x:?}");
-        assert!(close(x.pressure_a, 3.5e6, 2000.0) && close(x.pressure_b, 0.5e6, 2000.0), "{x:?}");
-        assert!(close(x.flow_a, 1.0e-4, 2e-7) && close(x.flow_b, -0.98e-4, 2e-7) && close(x.shaft_speed, 733.05, 0.05), "{x:?}");
+        assert!(
+            close(x.swash_angle_cmd, 0.1 + 0.001 * k as f64, 2.5e-5),
+            "{x:?}"
+        );
+        assert!(
+            close(x.swash_angle, 0.0995, 2.5e-5)
+                && close(x.servo_current, 1.5, 0.005)
+                && close(x.servo_speed, 52.25, 0.125),
+            "{x:?}"
+        );
+        assert!(
+            close(x.pressure_a, 3.5e6, 2000.0) && close(x.pressure_b, 0.5e6, 2000.0),
+            "{x:?}"
+        );
+        assert!(
+            close(x.flow_a, 1.0e-4, 2e-7)
+                && close(x.flow_b, -0.98e-4, 2e-7)
+                && close(x.shaft_speed, 733.05, 0.05),
+            "{x:?}"
+        );
         assert!(close(x.case_temperature, 315.5, 0.01), "{x:?}");
         assert!(x.shaft_torque.is_nan(), "NotAvailable torque -> NaN");
     }
-    let preds: Vec<TwinPrediction> = rec.decode_topic(topics::TWIN_PREDICTION).expect("predictions");
+    let preds: Vec<TwinPrediction> = rec
+        .decode_topic(topics::TWIN_PREDICTION)
+        .expect("predictions");
     assert_eq!(preds.len(), 5, "the twin answered every sample");
     let rx: Vec<CanFrame> = rec.decode_topic(topics::CAN_RX).expect("rx");
-    assert!(rx.iter().any(|f| f.id == 0x7ff && f.dlc == 2 && f.data[..2] == [1, 2] && !f.is_extended), "unknown frame logged raw");
-    assert!(rx.iter().any(|f| f.id == 0x18ff_0001 && f.is_extended), "extended unknown frame logged raw");
-    assert!(rx.iter().any(|f| f.id == 0x100 && f.dlc == 4), "wrong-length frame logged raw");
-    assert!(rx.iter().any(|f| f.is_rtr && f.id == 0x101), "remote frame logged");
+    assert!(
+        rx.iter()
+            .any(|f| f.id == 0x7ff && f.dlc == 2 && f.data[..2] == [1, 2] && !f.is_extended),
+        "unknown frame logged raw"
+    );
+    assert!(
+        rx.iter().any(|f| f.id == 0x18ff_0001 && f.is_extended),
+        "extended unknown frame logged raw"
+    );
+    assert!(
+        rx.iter().any(|f| f.id == 0x100 && f.dlc == 4),
+        "wrong-length frame logged raw"
+    );
+    assert!(
+        rx.iter().any(|f| f.is_rtr && f.id == 0x101),
+        "remote frame logged"
+    );
     assert!(rx.iter().any(|f| f.is_error), "error frame logged");
     let tx: Vec<CanFrame> = rec.decode_topic(topics::CAN_TX).expect("tx");
-    let counters: Vec<u8> = tx.iter().filter(|f| f.id == 0x200).map(|f| f.data[0] & 0x0f).collect();
-    assert_eq!(counters, [0, 1, 2, 3, 4], "predictions echo the sample counters");
+    let counters: Vec<u8> = tx
+        .iter()
+        .filter(|f| f.id == 0x200)
+        .map(|f| f.data[0] & 0x0f)
+        .collect();
+    assert_eq!(
+        counters,
+        [0, 1, 2, 3, 4],
+        "predictions echo the sample counters"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -643,21 +981,53 @@ fn vcan_python_can_peer_drives_the_twin() {
     let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, false, &[]), &dir);
     live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
     let n_samples = 400;
-    let v = run_python(PYTHON_CAN_PEER, &[DBC_PATH.into(), can.name.clone(), n_samples.to_string(), "0.004".into()], "", Duration::from_secs(150));
+    let v = run_python(
+        PYTHON_CAN_PEER,
+        &[
+            DBC_PATH.into(),
+            can.name.clone(),
+            n_samples.to_string(),
+            "0.004".into(),
+        ],
+        "",
+        Duration::from_secs(150),
+    );
     live.stop_ok("INT", Duration::from_secs(30));
     let sm = summary(&dir);
     assert_eq!(v["sent"].as_u64(), Some(n_samples));
     let preds = v["predictions"].as_array().expect("predictions");
-    assert!(preds.len() as u64 >= n_samples * 9 / 10, "python-can received {} predictions for {n_samples} samples; twin: {sm}", preds.len());
+    assert!(
+        preds.len() as u64 >= n_samples * 9 / 10,
+        "python-can received {} predictions for {n_samples} samples; twin: {sm}",
+        preds.len()
+    );
     assert!(v["residuals"].as_u64().unwrap_or(0) as usize >= preds.len() * 9 / 10);
-    assert!(v["status"].as_u64().unwrap_or(0) >= 5, "TwinStatus at 10 Hz: {v}");
-    assert_eq!(v["other"].as_u64(), Some(0), "only the twin's frames besides the peer's own");
+    assert!(
+        v["status"].as_u64().unwrap_or(0) >= 5,
+        "TwinStatus at 10 Hz: {v}"
+    );
+    assert_eq!(
+        v["other"].as_u64(),
+        Some(0),
+        "only the twin's frames besides the peer's own"
+    );
     // the counters come back in order (the twin answers each sample once)
-    let counters: Vec<u64> = preds.iter().map(|p| p[0].as_u64().expect("counter")).collect();
-    let in_order = counters.windows(2).filter(|w| w[1] == (w[0] + 1) % 16).count();
-    assert!(in_order as f64 >= 0.9 * counters.len() as f64, "{counters:?}");
+    let counters: Vec<u64> = preds
+        .iter()
+        .map(|p| p[0].as_u64().expect("counter"))
+        .collect();
+    let in_order = counters
+        .windows(2)
+        .filter(|w| w[1] == (w[0] + 1) % 16)
+        .count();
+    assert!(
+        in_order as f64 >= 0.9 * counters.len() as f64,
+        "{counters:?}"
+    );
     // and the twin tracks the commanded angle (0.05 / 0.10 rad steps)
-    let last = preds.last().expect("a prediction")[1].as_f64().expect("angle");
+    let last = preds.last().expect("a prediction")[1]
+        .as_f64()
+        .expect("angle");
     assert!(last > 0.0 && last < 0.12, "{last}");
     assert!(n(&sm, "samples") as u64 >= n_samples * 9 / 10, "{sm}");
     let _ = std::fs::remove_dir_all(&dir);
@@ -686,22 +1056,50 @@ fn vcan_link_down_up_is_a_reported_gap() {
     emu.stop_ok("INT", Duration::from_secs(30));
     live.stop_ok("TERM", Duration::from_secs(30));
     let es = stderr_summary(&emu);
-    assert!(n(&es, "tx_errors_link_down") > 0, "the emulator saw the link down: {es}");
+    assert!(
+        n(&es, "tx_errors_link_down") > 0,
+        "the emulator saw the link down: {es}"
+    );
     let sm = summary(&dir);
     let gaps = sm["gaps"].as_array().expect("gaps");
-    let big: Vec<&Value> = gaps.iter().filter(|g| g["duration_s"].as_f64().unwrap_or(0.0) > 0.8 * down_s).collect();
+    let big: Vec<&Value> = gaps
+        .iter()
+        .filter(|g| g["duration_s"].as_f64().unwrap_or(0.0) > 0.8 * down_s)
+        .collect();
     assert!(!big.is_empty(), "a gap of about {down_s:.1} s: {sm}");
-    assert!(big.iter().any(|g| g["cause"].as_str().unwrap_or("").contains("down")), "the cause is named: {gaps:?}");
-    assert!(big.iter().any(|g| g["samples_missed"].as_u64().unwrap_or(0) > 100), "missed samples counted: {gaps:?}");
+    assert!(
+        big.iter()
+            .any(|g| g["cause"].as_str().unwrap_or("").contains("down")),
+        "the cause is named: {gaps:?}"
+    );
+    assert!(
+        big.iter()
+            .any(|g| g["samples_missed"].as_u64().unwrap_or(0) > 100),
+        "missed samples counted: {gaps:?}"
+    );
     let err = live.stderr_text();
-    assert!(err.contains("gap:") && err.contains("resumed after"), "{err}");
+    assert!(
+        err.contains("gap:") && err.contains("resumed after"),
+        "{err}"
+    );
     assert!(err.contains("stopped (SIGTERM)"), "{err}");
     let rec = recording(&dir.join("live.mcap"));
-    let diags: Vec<Diagnostics> = rec.decode_topic(topics::TWIN_DIAGNOSTICS).expect("diagnostics");
-    assert!(diags.iter().any(|d| d.status.starts_with("gap:")), "a gap status in the diagnostics");
+    let diags: Vec<Diagnostics> = rec
+        .decode_topic(topics::TWIN_DIAGNOSTICS)
+        .expect("diagnostics");
+    assert!(
+        diags.iter().any(|d| d.status.starts_with("gap:")),
+        "a gap status in the diagnostics"
+    );
     let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
-    let after = samples.iter().filter(|s| s.header.stamp.to_nanos() > up_ns).count();
-    assert!(after > 200, "samples resumed after the link came back: {after}");
+    let after = samples
+        .iter()
+        .filter(|s| s.header.stamp.to_nanos() > up_ns)
+        .count();
+    assert!(
+        after > 200,
+        "samples resumed after the link came back: {after}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -713,11 +1111,30 @@ fn vcan_commands_only_with_allow_commands() {
     let dir = work_dir("cmd");
     let can = Vcan::new(5);
     let dump_path = dir.join("candump.log");
-    let mut dump = Proc::spawn("candump", "candump", &s(&["-L", "-r", "4194304", &format!("{},080:7FF", can.name)]), &dir, Some(&dump_path));
+    let mut dump = Proc::spawn(
+        "candump",
+        "candump",
+        &s(&["-L", "-r", "4194304", &format!("{},080:7FF", can.name)]),
+        &dir,
+        Some(&dump_path),
+    );
     let mut emu = Proc::evdp("emulate", &emulate_args(&can.bus(), 30.0, 250.0, &[]), &dir);
     emu.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(500));
-    let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, false, &["--allow-commands", "--send-command", "start:flow-pressure:2"]), &dir);
+    let mut live = Proc::evdp(
+        "live",
+        &live_args(
+            &can.bus(),
+            &dir,
+            false,
+            &[
+                "--allow-commands",
+                "--send-command",
+                "start:flow-pressure:2",
+            ],
+        ),
+        &dir,
+    );
     live.wait_for("sent command Start", Duration::from_secs(30));
     emu.wait_for("command Start", Duration::from_secs(20));
     let st = emu.wait(Duration::from_secs(40));
@@ -725,13 +1142,20 @@ fn vcan_commands_only_with_allow_commands() {
     let es = stderr_summary(&emu);
     assert_eq!(es["protocol"], "flow-pressure", "{es}");
     assert_eq!(es["end"], "protocol complete", "{es}");
-    assert!(es["emulated_s"].as_f64().unwrap_or(99.0) < 2.1, "the 2 s of the command, not 30 s: {es}");
+    assert!(
+        es["emulated_s"].as_f64().unwrap_or(99.0) < 2.1,
+        "the 2 s of the command, not 30 s: {es}"
+    );
     live.stop_ok("INT", Duration::from_secs(30));
     dump.stop_ok("INT", Duration::from_secs(10));
     let sm = summary(&dir);
     assert_eq!(n(&sm, "commands_sent"), 1);
     let dumped = std::fs::read_to_string(&dump_path).unwrap_or_default();
-    assert_eq!(dumped.lines().filter(|l| l.contains(" 080#")).count(), 1, "exactly one command frame on the bus:\n{dumped}");
+    assert_eq!(
+        dumped.lines().filter(|l| l.contains(" 080#")).count(),
+        1,
+        "exactly one command frame on the bus:\n{dumped}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -746,12 +1170,22 @@ fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
 
 fn rss_kb(pid: u32) -> (u64, u64) {
     let text = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    let field = |k: &str| text.lines().find_map(|l| l.strip_prefix(k)).and_then(|r| r.split_whitespace().next()).and_then(|x| x.parse().ok()).unwrap_or(0);
+    let field = |k: &str| {
+        text.lines()
+            .find_map(|l| l.strip_prefix(k))
+            .and_then(|r| r.split_whitespace().next())
+            .and_then(|x| x.parse().ok())
+            .unwrap_or(0)
+    };
     (field("VmRSS:"), field("VmHWM:"))
 }
 
 fn env_secs(name: &str, default: f64) -> f64 {
-    std::env::var(name).ok().and_then(|v| v.parse().ok()).filter(|v: &f64| v.is_finite() && *v > 0.0).unwrap_or(default)
+    std::env::var(name)
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .filter(|v: &f64| v.is_finite() && *v > 0.0)
+        .unwrap_or(default)
 }
 
 /// The bench: (a) CAN frame in -> prediction frame out, measured on the bus by a monitor socket
@@ -772,14 +1206,20 @@ fn vcan_bench_latency_and_burst() {
         let can = Vcan::new(6);
         let mon = socketcan::CanSocket::open(&can.name).expect("monitor socket");
         mon.set_recv_timestamp(true).expect("timestamps");
-        mon.set_read_timeout(Duration::from_millis(200)).expect("timeout");
+        mon.set_read_timeout(Duration::from_millis(200))
+            .expect("timeout");
         // the frame path alone (no recording: the burst below records)
         let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, false, &[]), &dir);
         live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
-        let mut emu = Proc::evdp("emulate", &emulate_args(&can.bus(), secs, 1000.0, &["--duty", "evdp37kw-reference"]), &dir);
+        let mut emu = Proc::evdp(
+            "emulate",
+            &emulate_args(&can.bus(), secs, 1000.0, &["--duty", "evdp37kw-reference"]),
+            &dir,
+        );
         // per counter value, the RigDrive times not yet answered (FIFO: the twin answers in
         // order, so a prediction belongs to the oldest unanswered sample with its counter)
-        let mut pending: Vec<std::collections::VecDeque<u64>> = vec![std::collections::VecDeque::new(); 16];
+        let mut pending: Vec<std::collections::VecDeque<u64>> =
+            vec![std::collections::VecDeque::new(); 16];
         let mut lat = Vec::new();
         let (mut drives, mut preds) = (0u64, 0u64);
         let t0 = Instant::now();
@@ -832,7 +1272,10 @@ fn vcan_bench_latency_and_burst() {
             "emulator": {"late_reanchors": es["late_reanchors"], "tx_errors": es["tx_errors"]},
         });
         println!("BENCH {figures}");
-        assert!(drives > 0 && preds as f64 >= 0.8 * n(&sm, "samples") as f64, "{figures}");
+        assert!(
+            drives > 0 && preds as f64 >= 0.8 * n(&sm, "samples") as f64,
+            "{figures}"
+        );
         assert!(lat.len() as f64 >= 0.5 * preds as f64, "{figures}");
     }
     // (b) burst: 20,000 frames/s = 6,667 sample groups/s
@@ -843,7 +1286,20 @@ fn vcan_bench_latency_and_burst() {
         live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
         let pid = live.pid();
         let tx = rig_io::can::SyncBus::open_sender(&can.name).expect("sender");
-        let sample = RigSample { swash_angle_cmd: 0.1, swash_angle: 0.1, shaft_speed: 733.0, shaft_torque: 1.0, pressure_a: 3.5e6, pressure_b: 0.5e6, flow_a: 8e-5, flow_b: -8e-5, servo_current: 0.5, servo_speed: 0.0, case_temperature: 313.15, ..Default::default() };
+        let sample = RigSample {
+            swash_angle_cmd: 0.1,
+            swash_angle: 0.1,
+            shaft_speed: 733.0,
+            shaft_torque: 1.0,
+            pressure_a: 3.5e6,
+            pressure_b: 0.5e6,
+            flow_a: 8e-5,
+            flow_b: -8e-5,
+            servo_current: 0.5,
+            servo_speed: 0.0,
+            case_temperature: 313.15,
+            ..Default::default()
+        };
         let mut frames = Vec::new();
         let (mut sent_frames, mut sent_groups, mut send_errors) = (0u64, 0u64, 0u64);
         let (mut rss_max, mut hwm) = (0u64, 0u64);
@@ -898,12 +1354,18 @@ fn vcan_bench_latency_and_burst() {
             "rss_kb": {"start": rss0, "max": rss_max, "hwm": hwm}, "overruns": sm["overruns"],
         });
         println!("BENCH {figures}");
-        assert!(hwm < 400 * 1024, "memory bounded: VmHWM {hwm} kB ({figures})");
+        assert!(
+            hwm < 400 * 1024,
+            "memory bounded: VmHWM {hwm} kB ({figures})"
+        );
         // drops are counted exactly (RigDrive's 16-bit SampleSequence), but for the groups
         // still in flight or lost at the very end (nothing after them tells)
         let true_missing = sent_groups.saturating_sub(n(&sm, "samples"));
         let counted_missing = n(&sm, "samples_missing");
-        assert!(counted_missing <= true_missing && counted_missing + 100 >= true_missing, "{figures}");
+        assert!(
+            counted_missing <= true_missing && counted_missing + 100 >= true_missing,
+            "{figures}"
+        );
         let _ = counted;
         assert!(recorded <= n(&sm, "samples"));
     }
@@ -921,9 +1383,16 @@ fn can_path_compute_native() {
     use rig_io::can::{FrameClass, SampleAssembler};
     use rig_io::emulator::{protocol_duties, Emulator, SensorModels, Truth};
     use rig_io::runner::{Runner, RunnerOptions};
-    let p = twin::params::estimate(&twin::params::Config::preset("prototype").expect("preset")).expect("params");
+    let p = twin::params::estimate(&twin::params::Config::preset("prototype").expect("preset"))
+        .expect("params");
     let truth = Truth::default().apply(&p, "t").expect("truth");
-    let mut em = Emulator::new(&truth, protocol_duties("flow-angle").expect("duty"), SensorModels::default(), 1_700_000_000_000_000_000).expect("emulator");
+    let mut em = Emulator::new(
+        &truth,
+        protocol_duties("flow-angle").expect("duty"),
+        SensorModels::default(),
+        1_700_000_000_000_000_000,
+    )
+    .expect("emulator");
     let codec = RigCodec::builtin().expect("codec");
     let mut asm = SampleAssembler::new(&codec);
     let mut runner = Runner::new(&p, RunnerOptions::default()).expect("runner");
@@ -942,7 +1411,9 @@ fn can_path_compute_native() {
         let t_ns = e.sample.header.stamp.to_nanos();
         let t0 = Instant::now();
         for f in &frames {
-            let FrameClass::Known { message, .. } = codec.classify(f) else { panic!("known frame") };
+            let FrameClass::Known { message, .. } = codec.classify(f) else {
+                panic!("known frame")
+            };
             if let Some(a) = asm.feed(&codec, message, f, t_ns) {
                 let (pred, res) = runner.on_sample(&a.sample).expect("runner");
                 out.clear();
@@ -955,7 +1426,10 @@ fn can_path_compute_native() {
     assert_eq!(asm.stats().samples, 10_000);
     assert_eq!(asm.stats().missing, 0);
     let (p50, p99, max) = quantiles(times.iter().skip(10).copied().collect());
-    println!("BENCH native {}", serde_json::json!({"samples": k, "per_sample_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6}}));
+    println!(
+        "BENCH native {}",
+        serde_json::json!({"samples": k, "per_sample_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6}})
+    );
     assert!(p50 < 1e-3, "the compute path takes {p50} s per 1 ms sample");
 }
 
@@ -964,9 +1438,21 @@ fn can_path_compute_native() {
 fn live_can_bad_usage_is_exit_2() {
     let run = |args: &[&str]| Command::new(EVDP).args(args).output().expect("evdp");
     let o = run(&["live", "--bus", "can:vcan0", "--send-command", "stop"]);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(String::from_utf8_lossy(&o.stderr).contains("--allow-commands"));
-    let o = run(&["live", "--bus", "can:vcan0", "--allow-commands", "--send-command", "start:warp-speed"]);
+    let o = run(&[
+        "live",
+        "--bus",
+        "can:vcan0",
+        "--allow-commands",
+        "--send-command",
+        "start:warp-speed",
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("warp-speed"));
     let o = run(&["live", "--bus", "can:", "--preset", "prototype"]);
@@ -974,9 +1460,19 @@ fn live_can_bad_usage_is_exit_2() {
     let dir = work_dir("usage");
     let bad = dir.join("alarms.toml");
     std::fs::write(&bad, "[flow]\nraise = 1.0\nclear = 2.0\n").expect("write");
-    let o = run(&["live", "--bus", "can:vcan0", "--alarms", bad.to_str().expect("path")]);
+    let o = run(&[
+        "live",
+        "--bus",
+        "can:vcan0",
+        "--alarms",
+        bad.to_str().expect("path"),
+    ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("alarms.toml"), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("alarms.toml"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -986,11 +1482,23 @@ fn live_can_bad_usage_is_exit_2() {
 fn live_can_missing_interface_is_a_named_error() {
     for args in [
         vec!["live", "--bus", "can:evdpnone0", "--preset", "prototype"],
-        vec!["rig", "emulate", "--bus", "can:evdpnone0", "--preset", "prototype", "--duration", "1"],
+        vec![
+            "rig",
+            "emulate",
+            "--bus",
+            "can:evdpnone0",
+            "--preset",
+            "prototype",
+            "--duration",
+            "1",
+        ],
     ] {
         let o = Command::new(EVDP).args(&args).output().expect("evdp");
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
-        assert!(err.contains("can:evdpnone0") && !err.contains("panicked"), "{err}");
+        assert!(
+            err.contains("can:evdpnone0") && !err.contains("panicked"),
+            "{err}"
+        );
     }
 }

@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
 fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp")).args(args).output().expect("run evdp")
+    Command::new(env!("CARGO_BIN_EXE_evdp"))
+        .args(args)
+        .output()
+        .expect("run evdp")
 }
 
 fn dir(name: &str) -> PathBuf {
@@ -23,7 +26,12 @@ fn s(p: &Path) -> &str {
 }
 
 fn ok(o: &Output) {
-    assert!(o.status.success(), "exit {:?}: {}", o.status.code(), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "exit {:?}: {}",
+        o.status.code(),
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// Run the Python checker (mcap + mcap_ros2 + rosbags) on a file; None when skipped.
@@ -34,12 +42,22 @@ fn python_check(file: &Path) -> Option<serde_json::Value> {
     let out = Command::new(&py).arg(&script).arg(file).output();
     match out {
         Ok(o) if o.status.code() == Some(3) || o.status.code().is_none() => {
-            assert!(!required, "python modules missing for {py}: {}", String::from_utf8_lossy(&o.stderr));
+            assert!(
+                !required,
+                "python modules missing for {py}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
             eprintln!("skipped: python modules missing ({py})");
             None
         }
         Ok(o) => {
-            assert!(o.status.success(), "check_mcap.py failed on {}: {}\n{}", file.display(), String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+            assert!(
+                o.status.success(),
+                "check_mcap.py failed on {}: {}\n{}",
+                file.display(),
+                String::from_utf8_lossy(&o.stdout),
+                String::from_utf8_lossy(&o.stderr)
+            );
             Some(serde_json::from_slice(&o.stdout).expect("checker json"))
         }
         Err(e) => {
@@ -54,21 +72,57 @@ fn python_check(file: &Path) -> Option<serde_json::Value> {
 fn simulate_emulate_replay_outputs_open_in_external_readers() {
     let d = dir("ext");
     let (sim, emu, rep) = (d.join("sim.mcap"), d.join("emu.mcap"), d.join("rep.mcap"));
-    ok(&evdp(&["simulate", "--preset", "evdp37kw", "--duty", "sweep-8-20hz", "--out", s(&sim), "--quiet", "--summary", s(&d.join("s.json"))]));
-    ok(&evdp(&["rig", "emulate", "--preset", "prototype", "--protocol", "flow-angle", "--duration", "3", "--record", s(&emu), "--quiet"]));
+    ok(&evdp(&[
+        "simulate",
+        "--preset",
+        "evdp37kw",
+        "--duty",
+        "sweep-8-20hz",
+        "--out",
+        s(&sim),
+        "--quiet",
+        "--summary",
+        s(&d.join("s.json")),
+    ]));
+    ok(&evdp(&[
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-angle",
+        "--duration",
+        "3",
+        "--record",
+        s(&emu),
+        "--quiet",
+    ]));
     ok(&evdp(&["replay", s(&emu), "--record", s(&rep), "--quiet"]));
     // our own reader: counts, metadata, attachments
     let r = read_all(&emu, ReadOptions::default()).expect("read emu");
     assert_eq!(r.status, ReadStatus::Complete);
     let evdp_meta = r.metadata_named("evdp").expect("evdp metadata");
     assert_eq!(evdp_meta.get("synthetic").map(String::as_str), Some("true"));
-    assert!(evdp_meta.contains_key("parameter_hash") && evdp_meta.contains_key("integrator") && evdp_meta.contains_key("step_size_s"));
+    assert!(
+        evdp_meta.contains_key("parameter_hash")
+            && evdp_meta.contains_key("integrator")
+            && evdp_meta.contains_key("step_size_s")
+    );
     assert!(r.metadata_named("rosbag2").is_some());
     let params = r.attachment("params.toml").expect("params.toml");
-    let cfg = twin::params::Config::from_toml_str(std::str::from_utf8(&params.data).expect("utf8"), "att").expect("params.toml parses");
+    let cfg = twin::params::Config::from_toml_str(
+        std::str::from_utf8(&params.data).expect("utf8"),
+        "att",
+    )
+    .expect("params.toml parses");
     let mp = twin::params::estimate(&cfg).expect("estimate");
-    let base = twin::params::estimate(&twin::params::Config::preset("prototype").expect("p")).expect("e");
-    assert_eq!(mp.get("motor.kt").expect("kt"), base.get("motor.kt").expect("kt"), "params.toml holds the generated (not the true) parameters");
+    let base =
+        twin::params::estimate(&twin::params::Config::preset("prototype").expect("p")).expect("e");
+    assert_eq!(
+        mp.get("motor.kt").expect("kt"),
+        base.get("motor.kt").expect("kt"),
+        "params.toml holds the generated (not the true) parameters"
+    );
     assert!(r.attachment("truth.toml").is_some());
     let samples: Vec<RigSample> = r.decode_topic(topics::RIG_SAMPLE).expect("decode");
     assert_eq!(samples.len(), 3000);
@@ -79,17 +133,34 @@ fn simulate_emulate_replay_outputs_open_in_external_readers() {
     assert_eq!(res.len(), 3000);
     assert_eq!(rr.counts().get(topics::RIG_SAMPLE), Some(&3000));
     let sm = read_all(&sim, ReadOptions::default()).expect("read sim");
-    assert!(sm.counts().get(topics::TWIN_PREDICTION).copied().unwrap_or(0) > 700);
+    assert!(
+        sm.counts()
+            .get(topics::TWIN_PREDICTION)
+            .copied()
+            .unwrap_or(0)
+            > 700
+    );
     // external readers decode every message
-    for (f, topic, n) in [(&sim, topics::TWIN_PREDICTION, 0u64), (&emu, topics::RIG_SAMPLE, 3000), (&rep, topics::TWIN_RESIDUAL, 3000)] {
+    for (f, topic, n) in [
+        (&sim, topics::TWIN_PREDICTION, 0u64),
+        (&emu, topics::RIG_SAMPLE, 3000),
+        (&rep, topics::TWIN_RESIDUAL, 3000),
+    ] {
         if let Some(v) = python_check(f) {
             let c_mcap = v["mcap"]["counts"][topic].as_u64().expect("mcap count");
-            let c_rosbags = v["rosbags"]["counts"][topic].as_u64().expect("rosbags count");
+            let c_rosbags = v["rosbags"]["counts"][topic]
+                .as_u64()
+                .expect("rosbags count");
             assert_eq!(c_mcap, c_rosbags, "{}", f.display());
             if n > 0 {
                 assert_eq!(c_mcap, n, "{}", f.display());
             }
-            assert!(v["problems"].as_array().is_some_and(|p| p.is_empty()), "{}: {}", f.display(), v["problems"]);
+            assert!(
+                v["problems"].as_array().is_some_and(|p| p.is_empty()),
+                "{}: {}",
+                f.display(),
+                v["problems"]
+            );
         }
     }
 }
@@ -98,24 +169,69 @@ fn simulate_emulate_replay_outputs_open_in_external_readers() {
 fn replay_is_byte_identical_twice_and_nominal_truth_gives_noise_level_residuals() {
     let d = dir("det");
     let emu = d.join("nominal.mcap");
-    ok(&evdp(&["rig", "emulate", "--preset", "prototype", "--protocol", "flow-angle", "--truth", "nominal", "--record", s(&emu), "--quiet"]));
+    ok(&evdp(&[
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-angle",
+        "--truth",
+        "nominal",
+        "--record",
+        s(&emu),
+        "--quiet",
+    ]));
     let (a, b) = (dir("det-a").join("out.mcap"), dir("det-b").join("out.mcap"));
     let sum = d.join("sum.json");
-    ok(&evdp(&["replay", s(&emu), "--record", s(&a), "--quiet", "--summary", s(&sum)]));
+    ok(&evdp(&[
+        "replay",
+        s(&emu),
+        "--record",
+        s(&a),
+        "--quiet",
+        "--summary",
+        s(&sum),
+    ]));
     ok(&evdp(&["replay", s(&emu), "--record", s(&b), "--quiet"]));
-    assert_eq!(std::fs::read(&a).expect("a"), std::fs::read(&b).expect("b"), "replay output differs between runs");
+    assert_eq!(
+        std::fs::read(&a).expect("a"),
+        std::fs::read(&b).expect("b"),
+        "replay output differs between runs"
+    );
     // residual RMS: the default sensors add 0.005 deg of angle noise and 0.05 L/min of flow
     // noise; transients add the rig's 1 ms command sampling. No alarm with the nominal plant.
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum).expect("sum")).expect("json");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sum).expect("sum")).expect("json");
     let flow_rms_lpm = v["rms"]["flow_a_m3_s"].as_f64().expect("flow") * 60_000.0;
-    assert!(flow_rms_lpm < 0.5, "flow residual rms {flow_rms_lpm} L/min with the nominal truth");
+    assert!(
+        flow_rms_lpm < 0.5,
+        "flow residual rms {flow_rms_lpm} L/min with the nominal truth"
+    );
     assert_eq!(v["alarms_raised"].as_u64(), Some(0));
     // the default (perturbed) truth gives a clearly larger flow residual
     let pert = d.join("pert.mcap");
-    ok(&evdp(&["rig", "emulate", "--preset", "prototype", "--protocol", "flow-pressure", "--record", s(&pert), "--quiet"]));
+    ok(&evdp(&[
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-pressure",
+        "--record",
+        s(&pert),
+        "--quiet",
+    ]));
     let sum2 = d.join("sum2.json");
-    ok(&evdp(&["replay", s(&pert), "--quiet", "--summary", s(&sum2)]));
-    let v2: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&sum2).expect("sum")).expect("json");
+    ok(&evdp(&[
+        "replay",
+        s(&pert),
+        "--quiet",
+        "--summary",
+        s(&sum2),
+    ]));
+    let v2: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&sum2).expect("sum")).expect("json");
     assert!(v2["max_abs"]["flow_a_m3_s"].as_f64().expect("f") * 60_000.0 > 0.5);
 }
 
@@ -124,11 +240,31 @@ fn sigkill_mid_recording_loses_at_most_the_last_second() {
     let d = dir("kill");
     let f = d.join("killed.mcap");
     let full = d.join("full.mcap");
-    ok(&evdp(&["rig", "emulate", "--preset", "prototype", "--protocol", "all", "--duration", "40", "--record", s(&full), "--quiet"]));
+    ok(&evdp(&[
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "all",
+        "--duration",
+        "40",
+        "--record",
+        s(&full),
+        "--quiet",
+    ]));
     // real-time pacing is not available offline, so throttle with replay --speed 4 (40 s of rig
     // time in 10 s) and kill it after 3 s of wall time: about 12 s of log time were written
     let mut child = Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(["replay", s(&full), "--speed", "4", "--record", s(&f), "--quiet"])
+        .args([
+            "replay",
+            s(&full),
+            "--speed",
+            "4",
+            "--record",
+            s(&f),
+            "--quiet",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -137,16 +273,37 @@ fn sigkill_mid_recording_loses_at_most_the_last_second() {
     child.kill().expect("SIGKILL");
     let _ = child.wait();
     let r = read_all(&f, ReadOptions::default()).expect("recover");
-    assert!(matches!(r.status, ReadStatus::Damaged(_)), "a killed recording has no footer: {:?}", r.status);
+    assert!(
+        matches!(r.status, ReadStatus::Damaged(_)),
+        "a killed recording has no footer: {:?}",
+        r.status
+    );
     let got: Vec<TwinPrediction> = r.decode_topic(topics::TWIN_PREDICTION).expect("decode");
     // at 4x real time, 3 s of wall time is ~12 s of log time; chunks close every 1 s of log
     // time, so at least ~9 s (allowing for start-up) must have been recovered
-    assert!(got.len() >= 9000, "recovered only {} predictions", got.len());
+    assert!(
+        got.len() >= 9000,
+        "recovered only {} predictions",
+        got.len()
+    );
     // the recovered prefix equals the same messages of an uninterrupted replay
     let whole = d.join("whole.mcap");
-    ok(&evdp(&["replay", s(&full), "--record", s(&whole), "--quiet"]));
-    let all: Vec<TwinPrediction> = read_all(&whole, ReadOptions::default()).expect("read").decode_topic(topics::TWIN_PREDICTION).expect("decode");
-    assert_eq!(&all[..got.len()], &got[..], "recovered messages differ from the uninterrupted run");
+    ok(&evdp(&[
+        "replay",
+        s(&full),
+        "--record",
+        s(&whole),
+        "--quiet",
+    ]));
+    let all: Vec<TwinPrediction> = read_all(&whole, ReadOptions::default())
+        .expect("read")
+        .decode_topic(topics::TWIN_PREDICTION)
+        .expect("decode");
+    assert_eq!(
+        &all[..got.len()],
+        &got[..],
+        "recovered messages differ from the uninterrupted run"
+    );
 }
 
 fn expect_exit2(args: &[&str], needles: &[&str]) {
@@ -160,7 +317,10 @@ fn expect_exit2(args: &[&str], needles: &[&str]) {
 }
 
 fn write_file(path: &Path, f: impl FnOnce(&mut Recorder<std::io::BufWriter<std::fs::File>>)) {
-    let meta = EvdpMetadata { program_version: "test".into(), ..Default::default() };
+    let meta = EvdpMetadata {
+        program_version: "test".into(),
+        ..Default::default()
+    };
     let mut r = Recorder::create(path, &meta, RecorderOptions::default()).expect("create");
     f(&mut r);
     r.finish().expect("finish");
@@ -171,11 +331,30 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
     let d = dir("bad");
     let junk = d.join("junk.mcap");
     std::fs::write(&junk, b"this is not an mcap file at all").expect("write");
-    expect_exit2(&["replay", s(&junk), "--preset", "prototype"], &["junk.mcap", "not an MCAP"]);
+    expect_exit2(
+        &["replay", s(&junk), "--preset", "prototype"],
+        &["junk.mcap", "not an MCAP"],
+    );
     // an MCAP without a RigSample channel (a simulate output)
     let sim = d.join("sim.mcap");
-    ok(&evdp(&["simulate", "--preset", "prototype", "--duty", "flow-angle", "--duration", "1", "--out", s(&sim), "--quiet", "--summary", s(&d.join("x.json"))]));
-    expect_exit2(&["replay", s(&sim)], &["sim.mcap", "no RigSample", "/evdp/twin/prediction"]);
+    ok(&evdp(&[
+        "simulate",
+        "--preset",
+        "prototype",
+        "--duty",
+        "flow-angle",
+        "--duration",
+        "1",
+        "--out",
+        s(&sim),
+        "--quiet",
+        "--summary",
+        s(&d.join("x.json")),
+    ]));
+    expect_exit2(
+        &["replay", s(&sim)],
+        &["sim.mcap", "no RigSample", "/evdp/twin/prediction"],
+    );
     // a RigSample with a NaN pressure
     let nan = d.join("nan.mcap");
     write_file(&nan, |r| {
@@ -194,16 +373,49 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
             r.write(topics::RIG_SAMPLE, t, t, &smp).expect("write");
         }
     });
-    expect_exit2(&["replay", s(&nan), "--preset", "prototype"], &["nan.mcap", "/evdp/rig/sample", "message 3", "pressure_a", "NaN"]);
+    expect_exit2(
+        &["replay", s(&nan), "--preset", "prototype"],
+        &[
+            "nan.mcap",
+            "/evdp/rig/sample",
+            "message 3",
+            "pressure_a",
+            "NaN",
+        ],
+    );
     // a channel with the RigSample topic but another schema
     let wrong = d.join("wrong.mcap");
     write_file(&wrong, |r| {
         let res = Residual::default();
         r.write(topics::RIG_SAMPLE, 5, 5, &res).expect("write");
     });
-    expect_exit2(&["replay", s(&wrong), "--preset", "prototype"], &["wrong.mcap", "/evdp/rig/sample", "evdp_msgs/msg/Residual", "RigSample"]);
+    expect_exit2(
+        &["replay", s(&wrong), "--preset", "prototype"],
+        &[
+            "wrong.mcap",
+            "/evdp/rig/sample",
+            "evdp_msgs/msg/Residual",
+            "RigSample",
+        ],
+    );
     // a recording without params.toml and no --preset
-    expect_exit2(&["replay", s(&nan)], &["nan.mcap", "params.toml", "--preset"]);
-    expect_exit2(&["replay", s(&nan), "--preset", "prototype", "--speed", "fast"], &["--speed", "fast"]);
-    expect_exit2(&["rig", "emulate", "--protocol", "nope"], &["nope", "flow-angle"]);
+    expect_exit2(
+        &["replay", s(&nan)],
+        &["nan.mcap", "params.toml", "--preset"],
+    );
+    expect_exit2(
+        &[
+            "replay",
+            s(&nan),
+            "--preset",
+            "prototype",
+            "--speed",
+            "fast",
+        ],
+        &["--speed", "fast"],
+    );
+    expect_exit2(
+        &["rig", "emulate", "--protocol", "nope"],
+        &["nope", "flow-angle"],
+    );
 }

@@ -34,7 +34,11 @@ fn tmp_dir(test: &str) -> PathBuf {
 fn ip(args: &[&str]) -> Result<(), String> {
     match Command::new("ip").args(args).output() {
         Ok(o) if o.status.success() => Ok(()),
-        Ok(o) => Err(format!("`ip {}` failed: {}", args.join(" "), String::from_utf8_lossy(&o.stderr).trim())),
+        Ok(o) => Err(format!(
+            "`ip {}` failed: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&o.stderr).trim()
+        )),
         Err(e) => Err(format!("cannot run `ip` (package iproute2): {e}")),
     }
 }
@@ -63,7 +67,8 @@ impl Netns {
         }
         let ns = Netns { name };
         ip(&["-n", &ns.name, "link", "set", "lo", "up"]).expect("loopback up in the namespace");
-        ip(&["-n", &ns.name, "route", "add", "224.0.0.0/4", "dev", "lo"]).expect("multicast route in the namespace");
+        ip(&["-n", &ns.name, "route", "add", "224.0.0.0/4", "dev", "lo"])
+            .expect("multicast route in the namespace");
         Some(ns)
     }
 
@@ -77,7 +82,10 @@ impl Netns {
 impl Drop for Netns {
     fn drop(&mut self) {
         // anything still running in the namespace was started by this test
-        if let Ok(o) = Command::new("ip").args(["netns", "pids", &self.name]).output() {
+        if let Ok(o) = Command::new("ip")
+            .args(["netns", "pids", &self.name])
+            .output()
+        {
             for pid in String::from_utf8_lossy(&o.stdout).split_whitespace() {
                 let _ = Command::new("kill").args(["-KILL", pid]).status();
             }
@@ -97,7 +105,9 @@ struct Proc {
 
 impl Proc {
     fn spawn(mut cmd: Command, what: &str) -> Proc {
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
         let mut child = cmd.spawn().unwrap_or_else(|e| panic!("spawn {what}: {e}"));
         let stderr = Arc::new(Mutex::new(String::new()));
         let err = child.stderr.take().expect("stderr");
@@ -109,7 +119,11 @@ impl Proc {
                 b.push('\n');
             }
         });
-        Proc { child: Some(child), stderr, what: what.to_string() }
+        Proc {
+            child: Some(child),
+            stderr,
+            what: what.to_string(),
+        }
     }
 
     fn stderr(&self) -> String {
@@ -124,16 +138,26 @@ impl Proc {
                 return;
             }
             if let Some(Ok(Some(st))) = self.child.as_mut().map(|c| c.try_wait()) {
-                panic!("{} exited ({st}) before printing `{needle}`:\n{}", self.what, self.stderr());
+                panic!(
+                    "{} exited ({st}) before printing `{needle}`:\n{}",
+                    self.what,
+                    self.stderr()
+                );
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        panic!("{} did not print `{needle}` within {timeout:?}:\n{}", self.what, self.stderr());
+        panic!(
+            "{} did not print `{needle}` within {timeout:?}:\n{}",
+            self.what,
+            self.stderr()
+        );
     }
 
     fn signal(&self, sig: &str) {
         if let Some(c) = &self.child {
-            let _ = Command::new("kill").args([sig, &c.id().to_string()]).status();
+            let _ = Command::new("kill")
+                .args([sig, &c.id().to_string()])
+                .status();
         }
     }
 
@@ -153,7 +177,11 @@ impl Proc {
         }
         let out = child.wait_with_output().expect("wait");
         std::thread::sleep(Duration::from_millis(50)); // let the stderr thread finish
-        (out.status.code(), String::from_utf8_lossy(&out.stdout).to_string(), self.stderr())
+        (
+            out.status.code(),
+            String::from_utf8_lossy(&out.stdout).to_string(),
+            self.stderr(),
+        )
     }
 }
 
@@ -178,10 +206,16 @@ fn peer_script() -> PathBuf {
 
 /// Whether the Cyclone DDS peer can run; skip (or fail under EVDP_REQUIRE_PYTHON=1) otherwise.
 fn cyclone_available() -> bool {
-    let ok = Command::new(python()).args(["-c", "import cyclonedds.domain, cyclonedds.idl"]).output();
+    let ok = Command::new(python())
+        .args(["-c", "import cyclonedds.domain, cyclonedds.idl"])
+        .output();
     let why = match ok {
         Ok(o) if o.status.success() => return true,
-        Ok(o) => format!("`{} -c 'import cyclonedds'` failed: {}", python(), String::from_utf8_lossy(&o.stderr).trim()),
+        Ok(o) => format!(
+            "`{} -c 'import cyclonedds'` failed: {}",
+            python(),
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
         Err(e) => format!("cannot run {}: {e}", python()),
     };
     if std::env::var("EVDP_REQUIRE_PYTHON").is_ok_and(|v| v == "1") {
@@ -197,14 +231,23 @@ fn run_peer(ns: &Netns, args: &[&str]) -> serde_json::Value {
     let mut p = Proc::spawn(cmd, "the Cyclone DDS peer");
     let (code, out, err) = p.wait(Duration::from_secs(40));
     assert_eq!(code, Some(0), "peer {args:?} failed:\n{err}");
-    serde_json::from_str(out.trim()).unwrap_or_else(|e| panic!("peer output is not JSON ({e}): {out}\n{err}"))
+    serde_json::from_str(out.trim())
+        .unwrap_or_else(|e| panic!("peer output is not JSON ({e}): {out}\n{err}"))
 }
 
 // ------------------------------------------------------------------------------ helpers
 
 fn live(ns: &Netns, bus: &str, record: &Path, env: &[(&str, &str)]) -> Proc {
     let mut cmd = ns.command(EVDP);
-    cmd.args(["live", "--bus", bus, "--preset", "prototype", "--record", record.to_str().expect("path")]);
+    cmd.args([
+        "live",
+        "--bus",
+        bus,
+        "--preset",
+        "prototype",
+        "--record",
+        record.to_str().expect("path"),
+    ]);
     cmd.env_remove("ROS_DOMAIN_ID");
     for (k, v) in env {
         cmd.env(k, v);
@@ -221,18 +264,33 @@ fn stop(p: &mut Proc) -> String {
 fn stop_with(p: &mut Proc, sig: &str) -> String {
     p.signal(sig);
     let (code, _, err) = p.wait(Duration::from_secs(20));
-    assert_eq!(code, Some(0), "{} did not exit 0 after kill {sig}:\n{err}", p.what);
+    assert_eq!(
+        code,
+        Some(0),
+        "{} did not exit 0 after kill {sig}:\n{err}",
+        p.what
+    );
     err
 }
 
 fn recording(path: &Path) -> Recording {
-    let r = read_all(path, ReadOptions::default()).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    assert_eq!(r.status, ReadStatus::Complete, "{} is not a complete file", path.display());
+    let r = read_all(path, ReadOptions::default())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert_eq!(
+        r.status,
+        ReadStatus::Complete,
+        "{} is not a complete file",
+        path.display()
+    );
     r
 }
 
 fn stamps<M: RosMessage>(r: &Recording, topic: &str, stamp: impl Fn(&M) -> u64) -> Vec<u64> {
-    r.messages.iter().filter(|m| &*m.topic == topic).map(|m| stamp(&m.decode::<M>().expect("decode"))).collect()
+    r.messages
+        .iter()
+        .filter(|m| &*m.topic == topic)
+        .map(|m| stamp(&m.decode::<M>().expect("decode")))
+        .collect()
 }
 
 /// Every recorded sample is answered by a prediction and a residual with its stamp, and the
@@ -241,18 +299,44 @@ fn check_live_recording(r: &Recording) -> Vec<u64> {
     let samples = stamps::<RigSample>(r, "/evdp/rig/sample", |m| m.header.stamp.to_nanos());
     let preds = stamps::<TwinPrediction>(r, "/evdp/twin/prediction", |m| m.header.stamp.to_nanos());
     let res = stamps::<Residual>(r, "/evdp/twin/residual", |m| m.header.stamp.to_nanos());
-    let diags: Vec<Diagnostics> = r.messages.iter().filter(|m| &*m.topic == "/evdp/twin/diagnostics").map(|m| m.decode().expect("diag")).collect();
+    let diags: Vec<Diagnostics> = r
+        .messages
+        .iter()
+        .filter(|m| &*m.topic == "/evdp/twin/diagnostics")
+        .map(|m| m.decode().expect("diag"))
+        .collect();
     assert!(!samples.is_empty(), "no rig samples recorded");
-    assert_eq!(samples, preds, "a prediction for every received sample, in order");
-    assert_eq!(samples, res, "a residual for every received sample, in order");
+    assert_eq!(
+        samples, preds,
+        "a prediction for every received sample, in order"
+    );
+    assert_eq!(
+        samples, res,
+        "a residual for every received sample, in order"
+    );
     let last = diags.last().expect("diagnostics recorded");
     assert!(last.status.starts_with("stopped"), "{}", last.status);
     assert_eq!(last.samples_received as usize, samples.len());
-    assert!(last.steps >= samples.len() as u64 && last.step_time_mean_s > 0.0 && last.step_time_p99_s >= last.step_time_mean_s * 0.5);
-    let params = r.attachments.iter().find(|a| a.name == "params.toml").expect("params.toml attached");
+    assert!(
+        last.steps >= samples.len() as u64
+            && last.step_time_mean_s > 0.0
+            && last.step_time_p99_s >= last.step_time_mean_s * 0.5
+    );
+    let params = r
+        .attachments
+        .iter()
+        .find(|a| a.name == "params.toml")
+        .expect("params.toml attached");
     assert!(!params.data.is_empty(), "params.toml is empty");
-    for m in r.messages.iter().filter(|m| &*m.topic == "/evdp/twin/prediction") {
-        assert!(m.log_time >= m.publish_time, "prediction published before its sample was measured");
+    for m in r
+        .messages
+        .iter()
+        .filter(|m| &*m.topic == "/evdp/twin/prediction")
+    {
+        assert!(
+            m.log_time >= m.publish_time,
+            "prediction published before its sample was measured"
+        );
     }
     samples
 }
@@ -270,20 +354,41 @@ fn bad_bus_values_exit_2() {
         }
         c.output().expect("run evdp")
     };
-    for bus in ["ros2:", "ros2:233", "ros2:-1", "ros2:abc", "ros2:1.5", "ros2:70000"] {
-        for cmd in [&["live", "--bus", bus][..], &["rig", "emulate", "--preset", "prototype", "--bus", bus][..]] {
+    for bus in [
+        "ros2:",
+        "ros2:233",
+        "ros2:-1",
+        "ros2:abc",
+        "ros2:1.5",
+        "ros2:70000",
+    ] {
+        for cmd in [
+            &["live", "--bus", bus][..],
+            &["rig", "emulate", "--preset", "prototype", "--bus", bus][..],
+        ] {
             let o = run(cmd, None);
             let err = String::from_utf8_lossy(&o.stderr);
             assert_eq!(o.status.code(), Some(2), "{cmd:?}: {err}");
-            assert!(err.contains(bus) && err.contains("232"), "{cmd:?}: the message names the value and the range: {err}");
+            assert!(
+                err.contains(bus) && err.contains("232"),
+                "{cmd:?}: the message names the value and the range: {err}"
+            );
         }
     }
     let o = run(&["live", "--bus", "ros2"], Some("banana"));
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("ROS_DOMAIN_ID") && err.contains("banana"), "{err}");
+    assert!(
+        err.contains("ROS_DOMAIN_ID") && err.contains("banana"),
+        "{err}"
+    );
     let o = run(&["live", "--bus", "bogus"], None);
-    assert_eq!(o.status.code(), Some(2), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -291,36 +396,91 @@ fn cyclone_peer_publishes_samples_and_receives_predictions() {
     if !cyclone_available() {
         return;
     }
-    let Some(ns) = Netns::create("peer") else { return };
+    let Some(ns) = Netns::create("peer") else {
+        return;
+    };
     let dir = tmp_dir("peer");
     let rec = dir.join("live.mcap");
     let mut twin = live(&ns, "ros2:17", &rec, &[]);
-    let peer = run_peer(&ns, &["publish", "--domain", "17", "--count", "1000", "--rate", "1000"]);
+    let peer = run_peer(
+        &ns,
+        &[
+            "publish", "--domain", "17", "--count", "1000", "--rate", "1000",
+        ],
+    );
     let err = stop(&mut twin);
-    assert_eq!(peer["matched_readers"], 1, "the peer matched the twin's sample reader: {peer}\n{err}");
+    assert_eq!(
+        peer["matched_readers"], 1,
+        "the peer matched the twin's sample reader: {peer}\n{err}"
+    );
     assert_eq!(peer["sent"], 1000);
-    assert_eq!(peer["answered"], 1000, "every sample answered by a prediction: {peer}\n{err}");
-    assert!(peer["residuals"].as_u64().expect("residuals") >= 1000, "{peer}");
-    assert!(!peer["diagnostics"].as_array().expect("diag").is_empty() || err.contains("stopped"), "{peer}");
+    assert_eq!(
+        peer["answered"], 1000,
+        "every sample answered by a prediction: {peer}\n{err}"
+    );
+    assert!(
+        peer["residuals"].as_u64().expect("residuals") >= 1000,
+        "{peer}"
+    );
+    assert!(
+        !peer["diagnostics"].as_array().expect("diag").is_empty() || err.contains("stopped"),
+        "{peer}"
+    );
     let r = recording(&rec);
     let samples = check_live_recording(&r);
-    let sent: BTreeSet<u64> = peer["stamps"].as_array().expect("stamps").iter().map(|v| v.as_u64().expect("u64")).collect();
-    assert_eq!(samples.iter().copied().collect::<BTreeSet<u64>>(), sent, "the recording holds exactly the peer's samples");
-    let first: RigSample = r.messages.iter().find(|m| &*m.topic == "/evdp/rig/sample").expect("s").decode().expect("d");
+    let sent: BTreeSet<u64> = peer["stamps"]
+        .as_array()
+        .expect("stamps")
+        .iter()
+        .map(|v| v.as_u64().expect("u64"))
+        .collect();
+    assert_eq!(
+        samples.iter().copied().collect::<BTreeSet<u64>>(),
+        sent,
+        "the recording holds exactly the peer's samples"
+    );
+    let first: RigSample = r
+        .messages
+        .iter()
+        .find(|m| &*m.topic == "/evdp/rig/sample")
+        .expect("s")
+        .decode()
+        .expect("d");
     assert_eq!(first.header.frame_id, "cyclone_peer");
-    assert!(first.shaft_torque.is_nan() && (first.pressure_a - 10e6).abs() < 1e-6, "fields arrive in .msg order: {first:?}");
-    println!("peer round trip p50 {:?} s, p99 {:?} s (includes the peer's polling); twin: {}", peer["rtt_p50_s"], peer["rtt_p99_s"], err.lines().last().unwrap_or(""));
+    assert!(
+        first.shaft_torque.is_nan() && (first.pressure_a - 10e6).abs() < 1e-6,
+        "fields arrive in .msg order: {first:?}"
+    );
+    println!(
+        "peer round trip p50 {:?} s, p99 {:?} s (includes the peer's polling); twin: {}",
+        peer["rtt_p50_s"],
+        peer["rtt_p99_s"],
+        err.lines().last().unwrap_or("")
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn emulator_and_live_in_one_namespace() {
-    let Some(ns) = Netns::create("emu") else { return };
+    let Some(ns) = Netns::create("emu") else {
+        return;
+    };
     let dir = tmp_dir("emu");
     let (live_rec, emu_rec) = (dir.join("live.mcap"), dir.join("emu.mcap"));
     let mut twin = live(&ns, "ros2", &live_rec, &[]);
     let mut cmd = ns.command(EVDP);
-    cmd.args(["rig", "emulate", "--bus", "ros2:0", "--preset", "prototype", "--protocol", "flow-angle", "--record", emu_rec.to_str().expect("p")]);
+    cmd.args([
+        "rig",
+        "emulate",
+        "--bus",
+        "ros2:0",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-angle",
+        "--record",
+        emu_rec.to_str().expect("p"),
+    ]);
     cmd.env_remove("ROS_DOMAIN_ID");
     let mut emu = Proc::spawn(cmd, "evdp rig emulate");
     emu.wait_for("emulate: rig on ROS 2 domain 0", Duration::from_secs(30));
@@ -328,16 +488,41 @@ fn emulator_and_live_in_one_namespace() {
     let emu_err = stop(&mut emu);
     let live_err = stop(&mut twin);
     let e = recording(&emu_rec);
-    let emitted: BTreeSet<u64> = stamps::<RigSample>(&e, "/evdp/rig/sample", |m| m.header.stamp.to_nanos()).into_iter().collect();
-    assert!(emitted.len() > 2000, "about 1000 samples/s for 3 s: {}\n{emu_err}", emitted.len());
-    assert!(e.attachments.iter().any(|a| a.name == "params.toml") && e.attachments.iter().any(|a| a.name == "truth.toml"));
+    let emitted: BTreeSet<u64> =
+        stamps::<RigSample>(&e, "/evdp/rig/sample", |m| m.header.stamp.to_nanos())
+            .into_iter()
+            .collect();
+    assert!(
+        emitted.len() > 2000,
+        "about 1000 samples/s for 3 s: {}\n{emu_err}",
+        emitted.len()
+    );
+    assert!(
+        e.attachments.iter().any(|a| a.name == "params.toml")
+            && e.attachments.iter().any(|a| a.name == "truth.toml")
+    );
     let r = recording(&live_rec);
     let got = check_live_recording(&r);
-    assert!(got.len() as f64 > 0.8 * emitted.len() as f64, "the twin received most samples: {} of {}\n{live_err}", got.len(), emitted.len());
-    assert!(got.iter().all(|s| emitted.contains(s)), "only the emulator's samples");
+    assert!(
+        got.len() as f64 > 0.8 * emitted.len() as f64,
+        "the twin received most samples: {} of {}\n{live_err}",
+        got.len(),
+        emitted.len()
+    );
+    assert!(
+        got.iter().all(|s| emitted.contains(s)),
+        "only the emulator's samples"
+    );
     let meta = r.metadata_named("evdp").expect("evdp metadata");
     assert_eq!(meta.get("bus").map(String::as_str), Some("ros2:0"));
-    println!("{}", live_err.lines().filter(|l| l.contains("latency") || l.contains("received")).collect::<Vec<_>>().join("\n"));
+    println!(
+        "{}",
+        live_err
+            .lines()
+            .filter(|l| l.contains("latency") || l.contains("received"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -346,18 +531,39 @@ fn domain_ids_are_isolated_and_ros_domain_id_is_read() {
     if !cyclone_available() {
         return;
     }
-    let Some(ns) = Netns::create("dom") else { return };
+    let Some(ns) = Netns::create("dom") else {
+        return;
+    };
     let dir = tmp_dir("dom");
     let rec = dir.join("live.mcap");
     // the twin takes its domain from ROS_DOMAIN_ID
     let mut twin = live(&ns, "ros2", &rec, &[("ROS_DOMAIN_ID", "42")]);
     assert!(twin.stderr().contains("domain 42"), "{}", twin.stderr());
-    let other = run_peer(&ns, &["publish", "--domain", "43", "--count", "300", "--wait-match", "1.5", "--linger", "0.5"]);
-    assert_eq!(other["matched_readers"], 0, "a peer on domain 43 sees no twin: {other}");
+    let other = run_peer(
+        &ns,
+        &[
+            "publish",
+            "--domain",
+            "43",
+            "--count",
+            "300",
+            "--wait-match",
+            "1.5",
+            "--linger",
+            "0.5",
+        ],
+    );
+    assert_eq!(
+        other["matched_readers"], 0,
+        "a peer on domain 43 sees no twin: {other}"
+    );
     assert_eq!(other["predictions"], 0, "{other}");
     let same = run_peer(&ns, &["publish", "--domain", "42", "--count", "300"]);
     let err = stop_with(&mut twin, "-TERM");
-    assert_eq!(same["answered"], 300, "a peer on domain 42 is answered: {same}\n{err}");
+    assert_eq!(
+        same["answered"], 300,
+        "a peer on domain 42 is answered: {same}\n{err}"
+    );
     let r = recording(&rec);
     let got = check_live_recording(&r);
     assert_eq!(got.len(), 300, "only domain 42's samples reached the twin");
@@ -369,18 +575,47 @@ fn emulator_accepts_protocol_commands() {
     if !cyclone_available() {
         return;
     }
-    let Some(ns) = Netns::create("cmd") else { return };
+    let Some(ns) = Netns::create("cmd") else {
+        return;
+    };
     let mut cmd = ns.command(EVDP);
-    cmd.args(["rig", "emulate", "--bus", "ros2:21", "--preset", "prototype", "--protocol", "flow-angle"]);
+    cmd.args([
+        "rig",
+        "emulate",
+        "--bus",
+        "ros2:21",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-angle",
+    ]);
     let mut emu = Proc::spawn(cmd, "evdp rig emulate");
     emu.wait_for("emulate: rig on ROS 2 domain 21", Duration::from_secs(30));
-    let peer = run_peer(&ns, &["command", "--domain", "21", "--pause", "0.7", "start flow-pressure", "dance", "stop"]);
+    let peer = run_peer(
+        &ns,
+        &[
+            "command",
+            "--domain",
+            "21",
+            "--pause",
+            "0.7",
+            "start flow-pressure",
+            "dance",
+            "stop",
+        ],
+    );
     let (code, _, err) = emu.wait(Duration::from_secs(20));
     assert_eq!(code, Some(0), "`stop` ends the run with exit 0:\n{err}");
     assert_eq!(peer["matched_readers"], 1, "{peer}");
     assert!(err.contains("`start flow-pressure` received"), "{err}");
     assert!(err.contains("`dance` ignored"), "{err}");
     assert!(err.contains("`stop` received"), "{err}");
-    assert!(err.contains("2 run(s)") && err.contains("last `flow-pressure`"), "{err}");
-    assert!(peer["samples_heard_after"][0].as_u64().expect("n") > 300, "the rig kept publishing: {peer}");
+    assert!(
+        err.contains("2 run(s)") && err.contains("last `flow-pressure`"),
+        "{err}"
+    );
+    assert!(
+        peer["samples_heard_after"][0].as_u64().expect("n") > 300,
+        "the rig kept publishing: {peer}"
+    );
 }

@@ -15,32 +15,53 @@ use twin::params::{estimate, Config};
 
 fn main() {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../recordings/samples");
-    let data: Vec<RigData> = ["flow-angle", "flow-pressure", "frequency-sweep"].iter().map(|n| RigData::load(&dir.join(format!("{n}.mcap")), None).expect("sample")).collect();
-    let cfg = Config::from_toml_str(data[0].params_toml.as_deref().expect("params.toml"), "sample").expect("cfg");
+    let data: Vec<RigData> = ["flow-angle", "flow-pressure", "frequency-sweep"]
+        .iter()
+        .map(|n| RigData::load(&dir.join(format!("{n}.mcap")), None).expect("sample"))
+        .collect();
+    let cfg = Config::from_toml_str(
+        data[0].params_toml.as_deref().expect("params.toml"),
+        "sample",
+    )
+    .expect("cfg");
     let mp = estimate(&cfg).expect("params");
     let rep = replay_all(data, &mp, 1000.0).expect("replay");
     let cal = calibrate(&rep, &mp, &CalibrateOptions::default()).expect("calibrate");
     let fitted = apply_overrides(&mp, &cal.overrides).expect("fitted");
-    let sweep = rep.iter().find(|r| r.data.name == "frequency-sweep").expect("sweep");
+    let sweep = rep
+        .iter()
+        .find(|r| r.data.name == "frequency-sweep")
+        .expect("sweep");
     let pred = replay_resampled(&fitted, &sweep.data.samples, 1000.0, "sweep").expect("replay");
     let lever = mp.get("swash.lever_arm_m").expect("lever");
     let x: Vec<f64> = pred.swash_angle.iter().map(|a| lever * a.tan()).collect();
-    let (ca, c0a, lead) = (mp.get("screw.ca_n").expect("ca"), mp.get("screw.c0a_n").expect("c0a"), mp.get("screw.lead_m").expect("lead"));
+    let (ca, c0a, lead) = (
+        mp.get("screw.ca_n").expect("ca"),
+        mp.get("screw.c0a_n").expect("c0a"),
+        mp.get("screw.lead_m").expect("lead"),
+    );
     let bs = BallScrewLife::from_ratings(ca, c0a, lead);
     let (k, nref, sigma) = (3.6f64, 2.0e6f64, 0.12f64);
     let mut seed = 20221105u64;
     let mut uni = || {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((seed >> 11) as f64 + 0.5) / (1u64 << 53) as f64
     };
     let mut gauss = || (-2.0 * uni().ln()).sqrt() * (2.0 * std::f64::consts::PI * uni()).cos();
     println!("# Ball-screw fatigue campaign for `evdp demo` (SYNTHETIC: generated from a stated truth, not");
-    println!("# test data). Regenerate: cargo run --release -p calibration --example fatigue_fixture");
+    println!(
+        "# test data). Regenerate: cargo run --release -p calibration --example fatigue_fixture"
+    );
     println!("# Truth: S-N slope k = {k}, N_ref = {nref:e} revolutions at F_eq = Ca = {ca} N, Goodman limit");
     println!("# C0a = {c0a} N, log-normal scatter sigma(log10 life) = {sigma}.");
     println!("description = \"synthetic fatigue campaign: k = {k}, N_ref = {nref:e} rev, sigma(log10) = {sigma}\"\n");
     let stroke = 0.003;
-    for (i, amp) in [1500.0f64, 2000.0, 2500.0, 3000.0, 3500.0, 4200.0].iter().enumerate() {
+    for (i, amp) in [1500.0f64, 2000.0, 2500.0, 3000.0, 3500.0, 4200.0]
+        .iter()
+        .enumerate()
+    {
         for mean in [0.0f64, 800.0] {
             let feq = amp / (1.0 - mean / c0a);
             let nrev = nref * (feq / ca).powf(-k) * 10f64.powf(sigma * gauss());

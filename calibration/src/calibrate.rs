@@ -27,7 +27,13 @@ pub enum FitKind {
 }
 
 impl FitKind {
-    pub const ALL: [FitKind; 5] = [FitKind::Leakage, FitKind::Friction, FitKind::Motor, FitKind::Sn, FitKind::Wear];
+    pub const ALL: [FitKind; 5] = [
+        FitKind::Leakage,
+        FitKind::Friction,
+        FitKind::Motor,
+        FitKind::Sn,
+        FitKind::Wear,
+    ];
     pub fn name(self) -> &'static str {
         match self {
             FitKind::Leakage => "leakage",
@@ -46,10 +52,21 @@ impl FitKind {
                 .split(',')
                 .map(|x| {
                     let x = x.trim();
-                    Self::ALL.iter().copied().find(|k| k.name() == x).ok_or_else(|| CalibError::BadInput {
-                        what: "--fit".into(),
-                        message: format!("unknown fit `{x}` (valid: auto, all, or a comma list of {})", Self::ALL.iter().map(|k| k.name()).collect::<Vec<_>>().join(", ")),
-                    })
+                    Self::ALL
+                        .iter()
+                        .copied()
+                        .find(|k| k.name() == x)
+                        .ok_or_else(|| CalibError::BadInput {
+                            what: "--fit".into(),
+                            message: format!(
+                                "unknown fit `{x}` (valid: auto, all, or a comma list of {})",
+                                Self::ALL
+                                    .iter()
+                                    .map(|k| k.name())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            ),
+                        })
                 })
                 .collect::<Result<Vec<_>, _>>()
                 .map(Some),
@@ -73,7 +90,14 @@ pub struct CalibrateOptions {
 
 impl Default for CalibrateOptions {
     fn default() -> Self {
-        CalibrateOptions { fits: None, steady: SteadyOptions::default(), motor: MotorFitOptions::default(), replay_rate_hz: 1000.0, fatigue: None, wear: None }
+        CalibrateOptions {
+            fits: None,
+            steady: SteadyOptions::default(),
+            motor: MotorFitOptions::default(),
+            replay_rate_hz: 1000.0,
+            fatigue: None,
+            wear: None,
+        }
     }
 }
 
@@ -85,7 +109,11 @@ pub struct Replayed {
 }
 
 /// Replay recordings through the twin built from `mp` (in parallel).
-pub fn replay_all(data: Vec<RigData>, mp: &ModelParams, rate_hz: f64) -> Result<Vec<Replayed>, CalibError> {
+pub fn replay_all(
+    data: Vec<RigData>,
+    mp: &ModelParams,
+    rate_hz: f64,
+) -> Result<Vec<Replayed>, CalibError> {
     data.into_par_iter()
         .map(|d| {
             let pred = replay_resampled(mp, &d.samples, rate_hz, &d.name)?;
@@ -151,16 +179,24 @@ fn explicit(opts: &CalibrateOptions, k: FitKind) -> bool {
 }
 
 /// Run the calibration on replayed inputs (`mp` = the parameter set the replays used).
-pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions) -> Result<Calibration, CalibError> {
+pub fn calibrate(
+    inputs: &[Replayed],
+    mp: &ModelParams,
+    opts: &CalibrateOptions,
+) -> Result<Calibration, CalibError> {
     let mut timing = BTreeMap::new();
     let mut not_fitted = Vec::new();
-    let mut record = |kind: FitKind, e: CalibError, opts: &CalibrateOptions| -> Result<(), CalibError> {
-        if explicit(opts, kind) {
-            return Err(e);
-        }
-        not_fitted.push(NotFitted { fit: kind.name().into(), reason: e.to_string() });
-        Ok(())
-    };
+    let mut record =
+        |kind: FitKind, e: CalibError, opts: &CalibrateOptions| -> Result<(), CalibError> {
+            if explicit(opts, kind) {
+                return Err(e);
+            }
+            not_fitted.push(NotFitted {
+                fit: kind.name().into(),
+                reason: e.to_string(),
+            });
+            Ok(())
+        };
     // steady points from every input
     let t0 = Instant::now();
     let mut steady: Vec<SteadyPoint> = Vec::new();
@@ -206,7 +242,11 @@ pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions)
     let mut motor = None;
     if wanted(opts, FitKind::Motor) {
         let t2 = Instant::now();
-        let best = infos.iter().enumerate().max_by_key(|(_, i)| i.sine_dwells).map(|(k, _)| k);
+        let best = infos
+            .iter()
+            .enumerate()
+            .max_by_key(|(_, i)| i.sine_dwells)
+            .map(|(k, _)| k);
         let res = match best {
             Some(k) if infos[k].sine_dwells > 0 => fit_motor(&inputs[k].data, mp, &opts.motor),
             _ => Err(CalibError::MissingData {
@@ -219,8 +259,15 @@ pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions)
             Ok(m) => {
                 overrides.insert("motor.kt".into(), m.kt.value);
                 overrides.insert("motor.inertia_kgm2".into(), m.inertia.value);
-                for n in ["gear.viscous_nms_rad", "screw.viscous_ns_m", "swash.viscous_nms_rad"] {
-                    let v = mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() })?;
+                for n in [
+                    "gear.viscous_nms_rad",
+                    "screw.viscous_ns_m",
+                    "swash.viscous_nms_rad",
+                ] {
+                    let v = mp.get(n).map_err(|e| CalibError::BadInput {
+                        what: "parameters".into(),
+                        message: e.to_string(),
+                    })?;
                     overrides.insert(n.into(), v * m.damping_factor);
                 }
                 motor = Some(m);
@@ -251,7 +298,10 @@ pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions)
         match res {
             Ok(f) => {
                 overrides.insert("life.screw_sn_exponent".into(), f.slope);
-                overrides.insert("life.screw_sn_reference_revolutions".into(), f.reference_revolutions);
+                overrides.insert(
+                    "life.screw_sn_reference_revolutions".into(),
+                    f.reference_revolutions,
+                );
                 sn = Some(f);
             }
             Err(e) => record(FitKind::Sn, e, opts)?,
@@ -277,8 +327,18 @@ pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions)
         timing.insert("wear_fit".into(), t4.elapsed().as_secs_f64());
     }
     if overrides.is_empty() {
-        let reasons: Vec<String> = not_fitted.iter().map(|n| format!("  {}: {}", n.fit, n.reason)).collect();
-        return Err(CalibError::MissingData { fit: "anything".into(), missing: format!("the inputs support none of the fits:\n{}", reasons.join("\n")), fix: "see each fit's message for the data it needs".into() });
+        let reasons: Vec<String> = not_fitted
+            .iter()
+            .map(|n| format!("  {}: {}", n.fit, n.reason))
+            .collect();
+        return Err(CalibError::MissingData {
+            fit: "anything".into(),
+            missing: format!(
+                "the inputs support none of the fits:\n{}",
+                reasons.join("\n")
+            ),
+            fix: "see each fit's message for the data it needs".into(),
+        });
     }
     Ok(Calibration {
         pump,
@@ -294,25 +354,62 @@ pub fn calibrate(inputs: &[Replayed], mp: &ModelParams, opts: &CalibrateOptions)
     })
 }
 
-fn wear_fit(s: &WearSeries, dir: &Path, mp: &ModelParams, opts: &CalibrateOptions) -> Result<WearFit, CalibError> {
-    let data: Vec<RigData> = s.point.iter().map(|p| RigData::load(&dir.join(&p.recording), None)).collect::<Result<_, _>>()?;
+fn wear_fit(
+    s: &WearSeries,
+    dir: &Path,
+    mp: &ModelParams,
+    opts: &CalibrateOptions,
+) -> Result<WearFit, CalibError> {
+    let data: Vec<RigData> = s
+        .point
+        .iter()
+        .map(|p| RigData::load(&dir.join(&p.recording), None))
+        .collect::<Result<_, _>>()?;
     let replayed = replay_all(data, mp, opts.replay_rate_hz)?;
     let leak: Vec<(f64, f64)> = replayed
         .iter()
         .map(|r| {
             let pts = detect(&r.data, Some(&r.pred), &opts.steady);
-            fit_leakage(&pts, mp).map(|f| (f.value, f.std_error)).map_err(|e| CalibError::MissingData { fit: format!("pump wear constants ({})", r.data.name), missing: e.to_string(), fix: "each wear-series recording needs a flow-pressure sweep".into() })
+            fit_leakage(&pts, mp)
+                .map(|f| (f.value, f.std_error))
+                .map_err(|e| CalibError::MissingData {
+                    fit: format!("pump wear constants ({})", r.data.name),
+                    missing: e.to_string(),
+                    fix: "each wear-series recording needs a flow-pressure sweep".into(),
+                })
         })
         .collect::<Result<_, _>>()?;
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
-    fit_wear(s, &leak, g("pump.pressure_nominal_pa")?, g("pump.speed_nominal_rad_s")?, (g("life.pump_alpha")?, g("life.pump_beta")?, g("life.pump_reference_life_h")?))
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
+    fit_wear(
+        s,
+        &leak,
+        g("pump.pressure_nominal_pa")?,
+        g("pump.speed_nominal_rad_s")?,
+        (
+            g("life.pump_alpha")?,
+            g("life.pump_beta")?,
+            g("life.pump_reference_life_h")?,
+        ),
+    )
 }
 
 /// `mp` with `overrides` set (no re-generation).
-pub fn apply_overrides(mp: &ModelParams, overrides: &BTreeMap<String, f64>) -> Result<ModelParams, CalibError> {
+pub fn apply_overrides(
+    mp: &ModelParams,
+    overrides: &BTreeMap<String, f64>,
+) -> Result<ModelParams, CalibError> {
     let mut p = mp.clone();
     for (k, v) in overrides {
-        p.set(k, *v, "calibrate: fitted").map_err(|e| CalibError::BadInput { what: "overrides".into(), message: e.to_string() })?;
+        p.set(k, *v, "calibrate: fitted")
+            .map_err(|e| CalibError::BadInput {
+                what: "overrides".into(),
+                message: e.to_string(),
+            })?;
     }
     Ok(p)
 }
@@ -322,13 +419,21 @@ pub fn apply_overrides(mp: &ModelParams, overrides: &BTreeMap<String, f64>) -> R
 /// controller gains and winding resistance from Kt) pinned at its recorded value, because the
 /// rig's controller and winding did not change when we refitted Kt. Returns the TOML text and
 /// the parameter set it generates (checked equal to the target set).
-pub fn fitted_config(cfg: &Config, mp: &ModelParams, overrides: &BTreeMap<String, f64>, header: &str) -> Result<(String, ModelParams), CalibError> {
+pub fn fitted_config(
+    cfg: &Config,
+    mp: &ModelParams,
+    overrides: &BTreeMap<String, f64>,
+    header: &str,
+) -> Result<(String, ModelParams), CalibError> {
     let target = apply_overrides(mp, overrides)?;
     let mut ov = overrides.clone();
     let mut cfg2 = cfg.clone();
     for _ in 0..4 {
         cfg2 = cfg.clone().with_overrides(&ov);
-        let gen = estimate(&cfg2).map_err(|e| CalibError::BadInput { what: "fitted configuration".into(), message: e.to_string() })?;
+        let gen = estimate(&cfg2).map_err(|e| CalibError::BadInput {
+            what: "fitted configuration".into(),
+            message: e.to_string(),
+        })?;
         let mut changed = false;
         for p in &target.params {
             let v = gen.get(&p.name).unwrap_or(f64::NAN);
@@ -341,15 +446,29 @@ pub fn fitted_config(cfg: &Config, mp: &ModelParams, overrides: &BTreeMap<String
             break;
         }
     }
-    let gen = estimate(&cfg2).map_err(|e| CalibError::BadInput { what: "fitted configuration".into(), message: e.to_string() })?;
+    let gen = estimate(&cfg2).map_err(|e| CalibError::BadInput {
+        what: "fitted configuration".into(),
+        message: e.to_string(),
+    })?;
     let text = format!("{header}{}", config_toml(&cfg2, &gen));
     // the file must reproduce the target set exactly
-    let back = Config::from_toml_str(&text, "fitted configuration").and_then(|c| estimate(&c)).map_err(|e| CalibError::BadInput { what: "fitted configuration".into(), message: e.to_string() })?;
+    let back = Config::from_toml_str(&text, "fitted configuration")
+        .and_then(|c| estimate(&c))
+        .map_err(|e| CalibError::BadInput {
+            what: "fitted configuration".into(),
+            message: e.to_string(),
+        })?;
     for p in &target.params {
         let v = back.get(&p.name).unwrap_or(f64::NAN);
         let tol = 1e-12 * p.value.abs().max(1e-300);
         if !((v - p.value).abs() <= tol) {
-            return Err(CalibError::Io { what: "fitted configuration".into(), message: format!("internal: the overlay does not reproduce `{}` ({v} instead of {})", p.name, p.value) });
+            return Err(CalibError::Io {
+                what: "fitted configuration".into(),
+                message: format!(
+                    "internal: the overlay does not reproduce `{}` ({v} instead of {})",
+                    p.name, p.value
+                ),
+            });
         }
     }
     Ok((text, back))
@@ -367,9 +486,17 @@ mod tests {
     #[test]
     fn fit_lists_parse() {
         assert_eq!(FitKind::parse_list("auto").expect("auto"), None);
-        assert_eq!(FitKind::parse_list("all").expect("all").map(|v| v.len()), Some(5));
-        assert_eq!(FitKind::parse_list("leakage, motor").expect("list"), Some(vec![FitKind::Leakage, FitKind::Motor]));
-        let e = FitKind::parse_list("leakage,kt").expect_err("bad").to_string();
+        assert_eq!(
+            FitKind::parse_list("all").expect("all").map(|v| v.len()),
+            Some(5)
+        );
+        assert_eq!(
+            FitKind::parse_list("leakage, motor").expect("list"),
+            Some(vec![FitKind::Leakage, FitKind::Motor])
+        );
+        let e = FitKind::parse_list("leakage,kt")
+            .expect_err("bad")
+            .to_string();
         assert!(e.contains("kt") && e.contains("friction"), "{e}");
     }
 
@@ -377,14 +504,29 @@ mod tests {
     fn the_overlay_pins_what_the_generator_would_re_derive() {
         let cfg = Config::preset("prototype").expect("cfg");
         let mp = estimate(&cfg).expect("mp");
-        let ov: BTreeMap<String, f64> = [("motor.kt".to_string(), 0.02), ("motor.inertia_kgm2".to_string(), 7e-6)].into_iter().collect();
+        let ov: BTreeMap<String, f64> = [
+            ("motor.kt".to_string(), 0.02),
+            ("motor.inertia_kgm2".to_string(), 7e-6),
+        ]
+        .into_iter()
+        .collect();
         let (text, back) = fitted_config(&cfg, &mp, &ov, "# h\n").expect("overlay");
         assert!(text.starts_with("# h\n"));
         assert_eq!(back.get("motor.kt").expect("kt"), 0.02);
         // Kt feeds R, L, the controller gains and the back-EMF feed-forward in the generator;
         // all stay at their recorded values
-        for n in ["motor.resistance_ohm", "motor.inertia_kgm2", "controller.kp_speed_a_s_rad", "controller.backemf_constant_v_s_rad", "controller.current_limit_a"] {
-            let want = if n == "motor.inertia_kgm2" { 7e-6 } else { mp.get(n).expect(n) };
+        for n in [
+            "motor.resistance_ohm",
+            "motor.inertia_kgm2",
+            "controller.kp_speed_a_s_rad",
+            "controller.backemf_constant_v_s_rad",
+            "controller.current_limit_a",
+        ] {
+            let want = if n == "motor.inertia_kgm2" {
+                7e-6
+            } else {
+                mp.get(n).expect(n)
+            };
             assert_eq!(back.get(n).expect(n), want, "{n}");
         }
     }

@@ -82,17 +82,35 @@ impl Signal {
 impl RigData {
     /// Samples already in memory (tests, the emulator).
     pub fn from_samples(name: &str, samples: Vec<RigSample>, params_toml: Option<String>) -> Self {
-        let t0 = samples.first().map(|s| s.header.stamp.to_nanos()).unwrap_or(0);
-        let t_s = samples.iter().map(|s| (s.header.stamp.to_nanos().saturating_sub(t0)) as f64 * 1e-9).collect();
-        RigData { name: name.to_string(), origin: "in memory".into(), samples, t_s, params_toml, truth_toml: None, metadata: Default::default() }
+        let t0 = samples
+            .first()
+            .map(|s| s.header.stamp.to_nanos())
+            .unwrap_or(0);
+        let t_s = samples
+            .iter()
+            .map(|s| (s.header.stamp.to_nanos().saturating_sub(t0)) as f64 * 1e-9)
+            .collect();
+        RigData {
+            name: name.to_string(),
+            origin: "in memory".into(),
+            samples,
+            t_s,
+            params_toml,
+            truth_toml: None,
+            metadata: Default::default(),
+        }
     }
 
     /// Read the RigSamples of `topic` (default `/evdp/rig/sample`) from an MCAP file.
     pub fn load(path: &Path, topic: Option<&str>) -> Result<Self, CalibError> {
         let topic = topic.unwrap_or(topics::RIG_SAMPLE);
         let file = path.display().to_string();
-        let rd = |e: recordings::Error| CalibError::Read { file: file.clone(), message: e.to_string() };
-        let mut reader = Reader::open(path, ReadOptions::default().topics([topic.to_string()])).map_err(rd)?;
+        let rd = |e: recordings::Error| CalibError::Read {
+            file: file.clone(),
+            message: e.to_string(),
+        };
+        let mut reader =
+            Reader::open(path, ReadOptions::default().topics([topic.to_string()])).map_err(rd)?;
         let mut samples = Vec::new();
         while let Some(item) = reader.next_message() {
             let m = item.map_err(rd)?;
@@ -100,14 +118,29 @@ impl RigData {
             samples.push(s);
         }
         if samples.is_empty() {
-            let chans: Vec<String> = reader.channels().into_iter().map(|c| format!("{} ({})", c.topic, c.schema_name)).collect();
-            return Err(CalibError::NoSamples { file, topic: topic.to_string(), channels: chans.join(", ") });
+            let chans: Vec<String> = reader
+                .channels()
+                .into_iter()
+                .map(|c| format!("{} ({})", c.topic, c.schema_name))
+                .collect();
+            return Err(CalibError::NoSamples {
+                file,
+                topic: topic.to_string(),
+                channels: chans.join(", "),
+            });
         }
         samples.sort_by_key(|s| s.header.stamp.to_nanos());
-        let name = path.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| file.clone());
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_else(|| file.clone());
         let mut d = RigData::from_samples(&name, samples, None);
         d.origin = file;
-        let text = |n: &str| reader.attachment(n).and_then(|a| String::from_utf8(a.data.clone()).ok());
+        let text = |n: &str| {
+            reader
+                .attachment(n)
+                .and_then(|a| String::from_utf8(a.data.clone()).ok())
+        };
         d.params_toml = text("params.toml");
         d.truth_toml = text("truth.toml");
         if let Some(m) = reader.metadata_named("evdp") {
@@ -154,7 +187,11 @@ impl RigData {
     pub fn slice(&self, i0: usize, i1: usize) -> RigData {
         let i1 = i1.min(self.samples.len());
         let i0 = i0.min(i1);
-        let mut d = RigData::from_samples(&self.name, self.samples[i0..i1].to_vec(), self.params_toml.clone());
+        let mut d = RigData::from_samples(
+            &self.name,
+            self.samples[i0..i1].to_vec(),
+            self.params_toml.clone(),
+        );
         d.origin = self.origin.clone();
         d.metadata = self.metadata.clone();
         d
@@ -209,11 +246,22 @@ impl Prediction {
 }
 
 /// Replay rig samples through the twin built from `params` (the `evdp replay` code path).
-pub fn replay(params: &ModelParams, samples: &[RigSample], what: &str) -> Result<Prediction, CalibError> {
-    let mut runner = Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin { what: what.to_string(), message: e.to_string() })?;
+pub fn replay(
+    params: &ModelParams,
+    samples: &[RigSample],
+    what: &str,
+) -> Result<Prediction, CalibError> {
+    let mut runner =
+        Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin {
+            what: what.to_string(),
+            message: e.to_string(),
+        })?;
     let mut out = Prediction::default();
     for (i, s) in samples.iter().enumerate() {
-        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
+        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin {
+            what: format!("{what}, sample {i}"),
+            message: e.to_string(),
+        })?;
         out.push(&p);
     }
     Ok(out)
@@ -238,18 +286,31 @@ pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<us
         if k > 0 {
             let (a, b) = (&samples[k - 1], &samples[k]);
             let (ta, tb) = (a.header.stamp.to_nanos(), b.header.stamp.to_nanos());
-            let (p0, p1, p2, p3) = (cmd(k as isize - 2), cmd(k as isize - 1), cmd(k as isize), cmd(k as isize + 1));
+            let (p0, p1, p2, p3) = (
+                cmd(k as isize - 2),
+                cmd(k as isize - 1),
+                cmd(k as isize),
+                cmd(k as isize + 1),
+            );
             for j in 1..factor {
                 let u = j as f64 / factor as f64;
                 let lin = |x: f64, y: f64| x + (y - x) * u;
                 // Catmull-Rom through p1 (u = 0) and p2 (u = 1)
                 let u2 = u * u;
                 let u3 = u2 * u;
-                let c = 0.5 * (2.0 * p1 + (-p0 + p2) * u + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u2 + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * u3);
+                let c = 0.5
+                    * (2.0 * p1
+                        + (-p0 + p2) * u
+                        + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u2
+                        + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * u3);
                 let stamp = ta + ((tb - ta) as f64 * u).round() as u64;
                 out.push(RigSample {
                     header: recordings::msgs::Header::new(stamp, b.header.frame_id.clone()),
-                    swash_angle_cmd: if c.is_finite() { c } else { lin(a.swash_angle_cmd, b.swash_angle_cmd) },
+                    swash_angle_cmd: if c.is_finite() {
+                        c
+                    } else {
+                        lin(a.swash_angle_cmd, b.swash_angle_cmd)
+                    },
                     swash_angle: lin(a.swash_angle, b.swash_angle),
                     shaft_speed: lin(a.shaft_speed, b.shaft_speed),
                     shaft_torque: lin(a.shaft_torque, b.shaft_torque),
@@ -271,7 +332,12 @@ pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<us
 
 /// [`replay`] of samples resampled to at least `min_rate_hz` ([`upsample`]); predictions at
 /// the recorded sample times.
-pub fn replay_resampled(params: &ModelParams, samples: &[RigSample], min_rate_hz: f64, what: &str) -> Result<Prediction, CalibError> {
+pub fn replay_resampled(
+    params: &ModelParams,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+) -> Result<Prediction, CalibError> {
     let mut out = Prediction::default();
     replay_resampled_with(params, samples, min_rate_hz, what, &mut |_, p, _| {
         out.push(p);
@@ -287,21 +353,37 @@ pub fn replay_resampled_with(
     samples: &[RigSample],
     min_rate_hz: f64,
     what: &str,
-    sink: &mut dyn FnMut(usize, &TwinPrediction, &recordings::msgs::Residual) -> Result<(), CalibError>,
+    sink: &mut dyn FnMut(
+        usize,
+        &TwinPrediction,
+        &recordings::msgs::Residual,
+    ) -> Result<(), CalibError>,
 ) -> Result<(), CalibError> {
     let n = samples.len();
     let factor = if n >= 2 && min_rate_hz > 0.0 {
-        let span = (samples[n - 1].header.stamp.to_nanos().saturating_sub(samples[0].header.stamp.to_nanos())) as f64 * 1e-9;
+        let span = (samples[n - 1]
+            .header
+            .stamp
+            .to_nanos()
+            .saturating_sub(samples[0].header.stamp.to_nanos())) as f64
+            * 1e-9;
         let rate = (n - 1) as f64 / span.max(1e-12);
         (min_rate_hz / rate * (1.0 - 1e-9)).ceil().max(1.0) as usize
     } else {
         1
     };
     let (up, idx) = upsample(samples, factor);
-    let mut runner = Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin { what: what.to_string(), message: e.to_string() })?;
+    let mut runner =
+        Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin {
+            what: what.to_string(),
+            message: e.to_string(),
+        })?;
     let mut next = 0usize;
     for (i, s) in up.iter().enumerate() {
-        let (p, r) = runner.on_sample(s).map_err(|e| CalibError::Twin { what: format!("{what}, sample {i}"), message: e.to_string() })?;
+        let (p, r) = runner.on_sample(s).map_err(|e| CalibError::Twin {
+            what: format!("{what}, sample {i}"),
+            message: e.to_string(),
+        })?;
         if idx.get(next) == Some(&i) {
             sink(next, &p, &r)?;
             next += 1;
@@ -320,7 +402,12 @@ mod tests {
         let samples: Vec<RigSample> = (0..100)
             .map(|i| {
                 let t = i as f64 * 0.004;
-                RigSample { header: Header::new(1_000_000_000 + i * 4_000_000, "rig"), swash_angle_cmd: (2.0 * std::f64::consts::PI * 12.5 * t).sin(), pressure_a: 3e6 + i as f64, ..Default::default() }
+                RigSample {
+                    header: Header::new(1_000_000_000 + i * 4_000_000, "rig"),
+                    swash_angle_cmd: (2.0 * std::f64::consts::PI * 12.5 * t).sin(),
+                    pressure_a: 3e6 + i as f64,
+                    ..Default::default()
+                }
             })
             .collect();
         let (up, idx) = upsample(&samples, 4);
@@ -332,10 +419,14 @@ mod tests {
         let mut worst: f64 = 0.0;
         for s in &up[8..up.len() - 8] {
             let t = (s.header.stamp.to_nanos() - 1_000_000_000) as f64 * 1e-9;
-            worst = worst.max((s.swash_angle_cmd - (2.0 * std::f64::consts::PI * 12.5 * t).sin()).abs());
+            worst = worst
+                .max((s.swash_angle_cmd - (2.0 * std::f64::consts::PI * 12.5 * t).sin()).abs());
         }
         assert!(worst < 0.01, "{worst}");
-        assert!((up[2].pressure_a - (3e6 + 0.5)).abs() < 1e-6, "linear for the rest");
+        assert!(
+            (up[2].pressure_a - (3e6 + 0.5)).abs() < 1e-6,
+            "linear for the rest"
+        );
         assert_eq!(upsample(&samples, 1).0.len(), 100);
     }
 }

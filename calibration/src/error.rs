@@ -9,16 +9,28 @@ pub enum CalibError {
     Read { file: String, message: String },
     /// A recording has no rig samples.
     #[error("{file}: no RigSample messages on {topic}{}", if channels.is_empty() { String::new() } else { format!(" (channels: {channels})") })]
-    NoSamples { file: String, topic: String, channels: String },
+    NoSamples {
+        file: String,
+        topic: String,
+        channels: String,
+    },
     /// The twin failed on the data.
     #[error("twin ({what}): {message}")]
     Twin { what: String, message: String },
     /// The inputs lack the data a fit needs.
     #[error("cannot fit {fit}: {missing}; {fix}")]
-    MissingData { fit: String, missing: String, fix: String },
+    MissingData {
+        fit: String,
+        missing: String,
+        fix: String,
+    },
     /// A least-squares fit did not converge or is not determined by the data.
     #[error("fit of {fit} failed: {reason}; {fix}")]
-    NotConverged { fit: String, reason: String, fix: String },
+    NotConverged {
+        fit: String,
+        reason: String,
+        fix: String,
+    },
     /// Bad input file or option.
     #[error("{what}: {message}")]
     BadInput { what: String, message: String },

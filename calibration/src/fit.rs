@@ -31,7 +31,12 @@ pub struct LsqOptions {
 
 impl Default for LsqOptions {
     fn default() -> Self {
-        LsqOptions { fd_step: 1e-6, patience: 100, tol: 1e-10, stepbound: 100.0 }
+        LsqOptions {
+            fd_step: 1e-6,
+            patience: 100,
+            tol: 1e-10,
+            stepbound: 100.0,
+        }
     }
 }
 
@@ -63,14 +68,24 @@ struct Problem<'a> {
 impl Problem<'_> {
     fn numeric_jacobian(&self) -> Option<DMatrix<f64>> {
         let r0 = self.r.as_ref()?;
-        let jm = numeric_jacobian(self.f, &self.theta.iter().copied().collect::<Vec<_>>(), r0, self.fd_step)?;
+        let jm = numeric_jacobian(
+            self.f,
+            &self.theta.iter().copied().collect::<Vec<_>>(),
+            r0,
+            self.fd_step,
+        )?;
         self.evals.set(self.evals.get() + self.theta.len());
         Some(jm)
     }
 }
 
 /// Forward-difference Jacobian of `f` at `theta` (residuals `r0` there), columns in parallel.
-pub fn numeric_jacobian(f: &ResidualFn<'_>, theta: &[f64], r0: &[f64], step: f64) -> Option<DMatrix<f64>> {
+pub fn numeric_jacobian(
+    f: &ResidualFn<'_>,
+    theta: &[f64],
+    r0: &[f64],
+    step: f64,
+) -> Option<DMatrix<f64>> {
     let n = theta.len();
     let m = r0.len();
     let cols: Vec<Option<Vec<f64>>> = (0..n)
@@ -79,7 +94,8 @@ pub fn numeric_jacobian(f: &ResidualFn<'_>, theta: &[f64], r0: &[f64], step: f64
             let mut th = theta.to_vec();
             th[j] += step;
             let r1 = f(&th)?;
-            (r1.len() == m && r1.iter().all(|v| v.is_finite())).then(|| r1.iter().zip(r0).map(|(a, b)| (a - b) / step).collect())
+            (r1.len() == m && r1.iter().all(|v| v.is_finite()))
+                .then(|| r1.iter().zip(r0).map(|(a, b)| (a - b) / step).collect())
         })
         .collect();
     let mut jm = DMatrix::zeros(m, n);
@@ -122,34 +138,61 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Problem<'_> {
 
 /// Minimise `sum r_i(theta)^2` from `theta0`. Errors (as text) when the model cannot be
 /// evaluated at the start, LM does not report convergence, or `J^T J` is singular.
-pub fn least_squares(f: &ResidualFn<'_>, jac: Option<&JacobianFn<'_>>, theta0: &[f64], opts: &LsqOptions) -> Result<LsqOutcome, String> {
+pub fn least_squares(
+    f: &ResidualFn<'_>,
+    jac: Option<&JacobianFn<'_>>,
+    theta0: &[f64],
+    opts: &LsqOptions,
+) -> Result<LsqOutcome, String> {
     let n = theta0.len();
     let r0 = f(theta0).ok_or("the model cannot be evaluated at the starting values")?;
     if r0.len() <= n {
-        return Err(format!("{} residuals for {} parameters: more data points than parameters are needed", r0.len(), n));
+        return Err(format!(
+            "{} residuals for {} parameters: more data points than parameters are needed",
+            r0.len(),
+            n
+        ));
     }
-    let mut p = Problem { f, jac, theta: DVector::from_column_slice(theta0), r: None, fd_step: opts.fd_step, evals: std::cell::Cell::new(0) };
+    let mut p = Problem {
+        f,
+        jac,
+        theta: DVector::from_column_slice(theta0),
+        r: None,
+        fd_step: opts.fd_step,
+        evals: std::cell::Cell::new(0),
+    };
     p.set_params(&DVector::from_column_slice(theta0));
-    let lm = LevenbergMarquardt::new().with_tol(opts.tol).with_patience(opts.patience).with_stepbound(opts.stepbound);
+    let lm = LevenbergMarquardt::new()
+        .with_tol(opts.tol)
+        .with_patience(opts.patience)
+        .with_stepbound(opts.stepbound);
     let (p, report) = lm.minimize(p);
     let ok = report.termination.was_successful();
     let termination = format!("{:?}", report.termination);
     if !ok {
-        return Err(format!("Levenberg-Marquardt stopped without convergence ({termination}) after {} evaluations", p.evals.get()));
+        return Err(format!(
+            "Levenberg-Marquardt stopped without convergence ({termination}) after {} evaluations",
+            p.evals.get()
+        ));
     }
     let theta: Vec<f64> = p.theta.iter().copied().collect();
     let r = f(&theta).ok_or("the model cannot be evaluated at the solution")?;
     let jm = match jac {
         Some(j) => j(&theta).ok_or("the Jacobian cannot be evaluated at the solution")?,
-        None => {
-            numeric_jacobian(f, &theta, &r, opts.fd_step).ok_or("the Jacobian cannot be evaluated at the solution")?
-        }
+        None => numeric_jacobian(f, &theta, &r, opts.fd_step)
+            .ok_or("the Jacobian cannot be evaluated at the solution")?,
     };
     outcome_from_jacobian(theta, r, &jm, p.evals.get(), termination)
 }
 
 /// Standard errors and correlation from the residuals and Jacobian at a solution.
-pub fn outcome_from_jacobian(theta: Vec<f64>, r: Vec<f64>, jm: &DMatrix<f64>, evaluations: usize, termination: String) -> Result<LsqOutcome, String> {
+pub fn outcome_from_jacobian(
+    theta: Vec<f64>,
+    r: Vec<f64>,
+    jm: &DMatrix<f64>,
+    evaluations: usize,
+    termination: String,
+) -> Result<LsqOutcome, String> {
     let n = theta.len();
     let m = r.len();
     if m <= n {
@@ -170,9 +213,13 @@ pub fn outcome_from_jacobian(theta: Vec<f64>, r: Vec<f64>, jm: &DMatrix<f64>, ev
         }
     }
     let ev = scaled.clone().symmetric_eigen().eigenvalues;
-    let (emin, emax) = ev.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+    let (emin, emax) = ev
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
     let rcond = if emax > 0.0 { emin / emax } else { 0.0 };
-    let inv = scaled.try_inverse().ok_or("J^T J is singular: the parameters are not separately determined by these data")?;
+    let inv = scaled
+        .try_inverse()
+        .ok_or("J^T J is singular: the parameters are not separately determined by these data")?;
     let s2 = if dof > 0 { rss / dof as f64 } else { f64::NAN };
     let se_theta: Vec<f64> = (0..n).map(|i| (s2 * inv[(i, i)]).sqrt() / d[i]).collect();
     let mut correlation = vec![0.0; n * n];
@@ -181,7 +228,17 @@ pub fn outcome_from_jacobian(theta: Vec<f64>, r: Vec<f64>, jm: &DMatrix<f64>, ev
             correlation[i * n + j] = inv[(i, j)] / (inv[(i, i)] * inv[(j, j)]).sqrt();
         }
     }
-    Ok(LsqOutcome { theta, se_theta, correlation, residuals: r, rss, dof, evaluations, termination, rcond })
+    Ok(LsqOutcome {
+        theta,
+        se_theta,
+        correlation,
+        residuals: r,
+        rss,
+        dof,
+        evaluations,
+        termination,
+        rcond,
+    })
 }
 
 /// RMS of a slice.
@@ -196,7 +253,13 @@ pub fn rms(v: &[f64]) -> f64 {
 /// `step` (halved whenever no poll point improves, until below `min_step`); the 2n poll points
 /// of each iteration are evaluated in parallel. Used after Levenberg-Marquardt where the cost
 /// has kinks (a drive-limited response switching branch) that finite differences step over.
-pub fn pattern_search(cost: &(dyn Fn(&[f64]) -> f64 + Sync), x0: &[f64], step: f64, min_step: f64, max_evals: usize) -> (Vec<f64>, f64, usize) {
+pub fn pattern_search(
+    cost: &(dyn Fn(&[f64]) -> f64 + Sync),
+    x0: &[f64],
+    step: f64,
+    min_step: f64,
+    max_evals: usize,
+) -> (Vec<f64>, f64, usize) {
     let n = x0.len();
     let mut x = x0.to_vec();
     let mut fx = cost(&x);
@@ -212,7 +275,11 @@ pub fn pattern_search(cost: &(dyn Fn(&[f64]) -> f64 + Sync), x0: &[f64], step: f
             .collect();
         let vals: Vec<f64> = polls.par_iter().map(|y| cost(y)).collect();
         evals += polls.len();
-        let (kbest, fbest) = vals.iter().enumerate().fold((usize::MAX, fx), |(kb, fb), (k, &v)| if v < fb { (k, v) } else { (kb, fb) });
+        let (kbest, fbest) =
+            vals.iter().enumerate().fold(
+                (usize::MAX, fx),
+                |(kb, fb), (k, &v)| if v < fb { (k, v) } else { (kb, fb) },
+            );
         if kbest == usize::MAX {
             h *= 0.5;
         } else {
@@ -231,22 +298,55 @@ mod tests {
     fn exponential_decay_is_fitted_with_standard_errors() {
         // y = A exp(-t / tau), A = 2, tau = 0.3, with a small deterministic "noise"
         let t: Vec<f64> = (0..60).map(|i| i as f64 * 0.02).collect();
-        let y: Vec<f64> = t.iter().enumerate().map(|(i, &t)| 2.0 * (-t / 0.3).exp() + 1e-3 * ((i * 7919) % 13) as f64 / 13.0 - 5e-4).collect();
-        let f = |th: &[f64]| -> Option<Vec<f64>> { Some(t.iter().zip(&y).map(|(&t, &y)| y - th[0].exp() * (-t / th[1].exp()).exp()).collect()) };
+        let y: Vec<f64> = t
+            .iter()
+            .enumerate()
+            .map(|(i, &t)| 2.0 * (-t / 0.3).exp() + 1e-3 * ((i * 7919) % 13) as f64 / 13.0 - 5e-4)
+            .collect();
+        let f = |th: &[f64]| -> Option<Vec<f64>> {
+            Some(
+                t.iter()
+                    .zip(&y)
+                    .map(|(&t, &y)| y - th[0].exp() * (-t / th[1].exp()).exp())
+                    .collect(),
+            )
+        };
         let out = least_squares(&f, None, &[0.0, 0.0], &LsqOptions::default()).expect("fit");
-        assert!((out.theta[0].exp() - 2.0).abs() < 5e-3 && (out.theta[1].exp() - 0.3).abs() < 2e-3, "{:?}", out.theta);
-        assert!(out.se_theta.iter().all(|s| *s > 0.0 && *s < 0.01), "{:?}", out.se_theta);
+        assert!(
+            (out.theta[0].exp() - 2.0).abs() < 5e-3 && (out.theta[1].exp() - 0.3).abs() < 2e-3,
+            "{:?}",
+            out.theta
+        );
+        assert!(
+            out.se_theta.iter().all(|s| *s > 0.0 && *s < 0.01),
+            "{:?}",
+            out.se_theta
+        );
         assert!(out.rcond > 0.0 && out.rcond <= 1.0);
         // a parameter without effect is reported, not returned
-        let g = |th: &[f64]| -> Option<Vec<f64>> { Some(t.iter().zip(&y).map(|(&t, &y)| y - th[0].exp() * (-t / 0.3).exp() + 0.0 * th[1]).collect()) };
-        let e = least_squares(&g, None, &[0.0, 0.0], &LsqOptions::default()).expect_err("undetermined");
-        assert!(e.contains("not determined") || e.contains("singular"), "{e}");
+        let g = |th: &[f64]| -> Option<Vec<f64>> {
+            Some(
+                t.iter()
+                    .zip(&y)
+                    .map(|(&t, &y)| y - th[0].exp() * (-t / 0.3).exp() + 0.0 * th[1])
+                    .collect(),
+            )
+        };
+        let e =
+            least_squares(&g, None, &[0.0, 0.0], &LsqOptions::default()).expect_err("undetermined");
+        assert!(
+            e.contains("not determined") || e.contains("singular"),
+            "{e}"
+        );
     }
 
     #[test]
     fn pattern_search_finds_a_kinked_minimum() {
         let c = |x: &[f64]| (x[0] - 0.3).abs() + 2.0 * (x[1] + 0.1).abs();
         let (x, fx, _) = pattern_search(&c, &[0.0, 0.0], 0.1, 1e-4, 500);
-        assert!(fx < 1e-3 && (x[0] - 0.3).abs() < 1e-3 && (x[1] + 0.1).abs() < 1e-3, "{x:?}");
+        assert!(
+            fx < 1e-3 && (x[0] - 0.3).abs() < 1e-3 && (x[1] + 0.1).abs() < 1e-3,
+            "{x:?}"
+        );
     }
 }

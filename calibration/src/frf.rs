@@ -141,7 +141,11 @@ pub fn fit_sine(t: &[f64], x: &[f64], freq_hz: f64, harmonics: usize) -> Option<
         mean: coef[0],
         trend_per_s: coef[1],
         resid_rms,
-        fundamental_fraction: if ac_power > 0.0 { (fund / ac_power).min(1.0) } else { 0.0 },
+        fundamental_fraction: if ac_power > 0.0 {
+            (fund / ac_power).min(1.0)
+        } else {
+            0.0
+        },
         n,
     })
 }
@@ -236,7 +240,11 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
     if finite.len() < n {
         return Vec::new();
     }
-    let (mn, mx) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (mn, mx) = finite
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     let range = mx - mn;
     if !(range > 0.0) {
         return Vec::new();
@@ -276,7 +284,11 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
             continue;
         }
         let (a, b) = (cmd[i - 1], cmd[i]);
-        let f = if b > a { ((level - a) / (b - a)).clamp(0.0, 1.0) } else { 1.0 };
+        let f = if b > a {
+            ((level - a) / (b - a)).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
         cross.push((t[i - 1] + f * (t[i] - t[i - 1]), level));
     }
     let dt = (t[n - 1] - t[0]) / (n - 1) as f64;
@@ -290,7 +302,11 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
         let first = cross[k + 1].0 - cross[k].0;
         let p0 = if k + 2 < cross.len() {
             let second = cross[k + 2].0 - cross[k + 1].0;
-            if (first - second).abs() <= 0.005 * second + 1.01 * dt { second } else { first }
+            if (first - second).abs() <= 0.005 * second + 1.01 * dt {
+                second
+            } else {
+                first
+            }
         } else {
             first
         };
@@ -317,7 +333,12 @@ pub fn detect_dwells(t: &[f64], cmd: &[f64]) -> Vec<Dwell> {
         if i1 > i0 + 8 && isolated {
             if let Some(fit) = fit_sine(&t[i0..i1], &cmd[i0..i1], f, 1) {
                 if fit.fundamental_fraction > 0.95 {
-                    dwells.push(Dwell { freq_hz: f, crossings_s: crossings, mean: fit.mean, amplitude: fit.c.norm() });
+                    dwells.push(Dwell {
+                        freq_hz: f,
+                        crossings_s: crossings,
+                        mean: fit.mean,
+                        amplitude: fit.c.norm(),
+                    });
                 }
             }
         }
@@ -360,7 +381,10 @@ pub struct SteppedSineOptions {
 
 impl Default for SteppedSineOptions {
     fn default() -> Self {
-        SteppedSineOptions { settle_tolerance: 0.002, min_settle_s: 0.15 }
+        SteppedSineOptions {
+            settle_tolerance: 0.002,
+            min_settle_s: 0.15,
+        }
     }
 }
 
@@ -380,17 +404,29 @@ fn ratio(t: &[f64], x: &[f64], y: &[f64], f: f64, t0: f64, t1: f64) -> Option<(C
 
 /// Number of settling periods of a dwell: the first period from which every later period's
 /// response stays within the tolerance of their mean, and at least `min_settle_s`.
-pub fn settle_periods(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, opts: &SteppedSineOptions) -> usize {
+pub fn settle_periods(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    d: &Dwell,
+    opts: &SteppedSineOptions,
+) -> usize {
     let np = d.periods();
     if np <= 1 {
         return 0;
     }
-    let per: Vec<Option<Complex64>> = (0..np).map(|k| ratio(t, x, y, d.freq_hz, d.crossings_s[k], d.crossings_s[k + 1]).map(|r| r.0)).collect();
+    let per: Vec<Option<Complex64>> = (0..np)
+        .map(|k| ratio(t, x, y, d.freq_hz, d.crossings_s[k], d.crossings_s[k + 1]).map(|r| r.0))
+        .collect();
     let min_k = ((opts.min_settle_s * d.freq_hz).ceil() as usize).min(np - 1);
     // noise: scatter of the last half
     let tail: Vec<Complex64> = per[np / 2..].iter().flatten().copied().collect();
     let m_tail = tail.iter().sum::<Complex64>() / tail.len().max(1) as f64;
-    let sd = if tail.len() > 1 { (tail.iter().map(|c| (c - m_tail).norm_sqr()).sum::<f64>() / (tail.len() - 1) as f64).sqrt() } else { 0.0 };
+    let sd = if tail.len() > 1 {
+        (tail.iter().map(|c| (c - m_tail).norm_sqr()).sum::<f64>() / (tail.len() - 1) as f64).sqrt()
+    } else {
+        0.0
+    };
     for k in min_k..np {
         let later: Vec<Complex64> = per[k..].iter().flatten().copied().collect();
         if later.is_empty() {
@@ -398,7 +434,10 @@ pub fn settle_periods(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, opts: &Stepped
         }
         let m = later.iter().sum::<Complex64>() / later.len() as f64;
         let tol = opts.settle_tolerance * m.norm() + 3.0 * sd;
-        if per[k..].iter().all(|c| c.is_some_and(|c| (c - m).norm() <= tol)) {
+        if per[k..]
+            .iter()
+            .all(|c| c.is_some_and(|c| (c - m).norm() <= tol))
+        {
             return k;
         }
     }
@@ -406,7 +445,13 @@ pub fn settle_periods(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, opts: &Stepped
 }
 
 /// Stepped-sine frequency response of `y` to `x` over the dwells (see the module docs).
-pub fn stepped_sine_frf(t: &[f64], x: &[f64], y: &[f64], dwells: &[Dwell], opts: &SteppedSineOptions) -> Vec<FrfPoint> {
+pub fn stepped_sine_frf(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    dwells: &[Dwell],
+    opts: &SteppedSineOptions,
+) -> Vec<FrfPoint> {
     let mut out = Vec::new();
     for d in dwells {
         let np = d.periods();
@@ -415,9 +460,15 @@ pub fn stepped_sine_frf(t: &[f64], x: &[f64], y: &[f64], dwells: &[Dwell], opts:
         }
         let ns = settle_periods(t, x, y, d, opts);
         let (t0, t1) = (d.crossings_s[ns], d.crossings_s[np]);
-        let Some((h, coh)) = ratio(t, x, y, d.freq_hz, t0, t1) else { continue };
+        let Some((h, coh)) = ratio(t, x, y, d.freq_hz, t0, t1) else {
+            continue;
+        };
         // period-to-period scatter for standard errors
-        let per: Vec<Complex64> = (ns..np).filter_map(|k| ratio(t, x, y, d.freq_hz, d.crossings_s[k], d.crossings_s[k + 1]).map(|r| r.0)).collect();
+        let per: Vec<Complex64> = (ns..np)
+            .filter_map(|k| {
+                ratio(t, x, y, d.freq_hz, d.crossings_s[k], d.crossings_s[k + 1]).map(|r| r.0)
+            })
+            .collect();
         let (gse, pse) = if per.len() >= 2 {
             let nk = per.len() as f64;
             let g: Vec<f64> = per.iter().map(|c| 20.0 * c.norm().log10()).collect();
@@ -487,7 +538,9 @@ pub struct Spectra {
 /// Periodic Hann window of length n (scipy `get_window('hann', n)`, the default of
 /// `welch`/`csd`, which is the periodic form).
 pub fn hann(n: usize) -> Vec<f64> {
-    (0..n).map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / n as f64).cos()).collect()
+    (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * PI * i as f64 / n as f64).cos())
+        .collect()
 }
 
 /// Welch estimate with a periodic Hann window, constant detrend per segment, `noverlap`
@@ -543,7 +596,17 @@ pub fn welch(x: &[f64], y: &[f64], fs: f64, nperseg: usize, noverlap: usize) -> 
         pxy[k] *= s;
     }
     let freq_hz = (0..nf).map(|k| k as f64 * fs / nperseg as f64).collect();
-    Some(Spectra { freq_hz, pxx, pyy, pxy, nperseg, noverlap, segments: segs, window: "hann (periodic)", detrend: "constant" })
+    Some(Spectra {
+        freq_hz,
+        pxx,
+        pyy,
+        pxy,
+        nperseg,
+        noverlap,
+        segments: segs,
+        window: "hann (periodic)",
+        detrend: "constant",
+    })
 }
 
 /// H1 estimate and coherence from Welch spectra: `(H1 = Pxy/Pxx, gamma^2)` per bin.
@@ -568,7 +631,9 @@ pub fn welch_frf(s: &Spectra, f_lo: f64, f_hi: f64, min_coherence: f64) -> Vec<F
     let mut out: Vec<FrfPoint> = h1(s)
         .into_iter()
         .zip(&s.freq_hz)
-        .filter(|((h, c), &f)| f >= f_lo && f <= f_hi && *c >= min_coherence && h.norm().is_finite() && h.norm() > 0.0)
+        .filter(|((h, c), &f)| {
+            f >= f_lo && f <= f_hi && *c >= min_coherence && h.norm().is_finite() && h.norm() > 0.0
+        })
         .map(|((h, c), &f)| FrfPoint {
             freq_hz: f,
             gain_db: 20.0 * h.norm().log10(),
@@ -587,7 +652,13 @@ pub fn welch_frf(s: &Spectra, f_lo: f64, f_hi: f64, min_coherence: f64) -> Vec<F
 /// -3 dB or -90 deg bandwidth, whichever comes first (CONTRACT.md), by linear interpolation;
 /// None when neither is crossed.
 pub fn bandwidth_hz(points: &[FrfPoint]) -> Option<f64> {
-    let interp = |x0: f64, x1: f64, y0: f64, y1: f64, y: f64| if (y1 - y0).abs() < 1e-12 { x1 } else { x0 + (x1 - x0) * (y - y0) / (y1 - y0) };
+    let interp = |x0: f64, x1: f64, y0: f64, y1: f64, y: f64| {
+        if (y1 - y0).abs() < 1e-12 {
+            x1
+        } else {
+            x0 + (x1 - x0) * (y - y0) / (y1 - y0)
+        }
+    };
     if let Some(p) = points.first() {
         if p.gain_db <= -3.0 || p.phase_deg <= -90.0 {
             return Some(p.freq_hz);
@@ -595,8 +666,10 @@ pub fn bandwidth_hz(points: &[FrfPoint]) -> Option<f64> {
     }
     for w in points.windows(2) {
         let (a, b) = (w[0], w[1]);
-        let g = (b.gain_db <= -3.0).then(|| interp(a.freq_hz, b.freq_hz, a.gain_db, b.gain_db, -3.0));
-        let p = (b.phase_deg <= -90.0).then(|| interp(a.freq_hz, b.freq_hz, a.phase_deg, b.phase_deg, -90.0));
+        let g =
+            (b.gain_db <= -3.0).then(|| interp(a.freq_hz, b.freq_hz, a.gain_db, b.gain_db, -3.0));
+        let p = (b.phase_deg <= -90.0)
+            .then(|| interp(a.freq_hz, b.freq_hz, a.phase_deg, b.phase_deg, -90.0));
         match (g, p) {
             (Some(g), Some(p)) => return Some(g.min(p)),
             (Some(g), None) => return Some(g),
@@ -614,14 +687,31 @@ mod tests {
     #[test]
     fn sine_fit_is_exact_on_a_window_that_is_not_whole_samples() {
         let t: Vec<f64> = (0..137).map(|i| i as f64 * 0.004 + 0.0013).collect();
-        let x: Vec<f64> = t.iter().map(|&t| 9.0 + 0.3 * t + 2.5 * (2.0 * PI * 3.3 * t + 0.7).cos()).collect();
+        let x: Vec<f64> = t
+            .iter()
+            .map(|&t| 9.0 + 0.3 * t + 2.5 * (2.0 * PI * 3.3 * t + 0.7).cos())
+            .collect();
         let f = fit_sine(&t, &x, 3.3, 1).expect("fit");
-        assert!((f.c.norm() - 2.5).abs() < 1e-9 && (f.c.arg() - 0.7).abs() < 1e-9, "{}", f.c);
-        assert!((f.trend_per_s - 0.3).abs() < 1e-9 && f.resid_rms < 1e-9 && (f.fundamental_fraction - 1.0).abs() < 1e-9);
+        assert!(
+            (f.c.norm() - 2.5).abs() < 1e-9 && (f.c.arg() - 0.7).abs() < 1e-9,
+            "{}",
+            f.c
+        );
+        assert!(
+            (f.trend_per_s - 0.3).abs() < 1e-9
+                && f.resid_rms < 1e-9
+                && (f.fundamental_fraction - 1.0).abs() < 1e-9
+        );
         // third harmonic in the regression
-        let y: Vec<f64> = t.iter().map(|&t| (2.0 * PI * 3.3 * t).sin() + 0.2 * (3.0 * 2.0 * PI * 3.3 * t).sin()).collect();
+        let y: Vec<f64> = t
+            .iter()
+            .map(|&t| (2.0 * PI * 3.3 * t).sin() + 0.2 * (3.0 * 2.0 * PI * 3.3 * t).sin())
+            .collect();
         let f3 = fit_sine(&t, &y, 3.3, 3).expect("fit");
-        assert!((f3.harmonics[2].norm() - 0.2).abs() < 1e-9 && (f3.harmonics[0].norm() - 1.0).abs() < 1e-9);
+        assert!(
+            (f3.harmonics[2].norm() - 0.2).abs() < 1e-9
+                && (f3.harmonics[0].norm() - 1.0).abs() < 1e-9
+        );
     }
 
     #[test]
@@ -651,8 +741,16 @@ mod tests {
         }
         let d = detect_dwells(&t, &x);
         assert_eq!(d.len(), 2, "{d:?}");
-        assert!((d[0].freq_hz - 2.0).abs() < 1e-3 && d[0].periods() == 5, "{:?}", d[0]);
-        assert!((d[1].freq_hz - 7.0).abs() < 1e-2 && d[1].periods() >= 11, "{:?}", d[1]);
+        assert!(
+            (d[0].freq_hz - 2.0).abs() < 1e-3 && d[0].periods() == 5,
+            "{:?}",
+            d[0]
+        );
+        assert!(
+            (d[1].freq_hz - 7.0).abs() < 1e-2 && d[1].periods() >= 11,
+            "{:?}",
+            d[1]
+        );
         assert!((d[0].mean - 0.2).abs() < 1e-6 && (d[0].amplitude - 0.05).abs() < 1e-4);
         // a constant or a ramp has none
         assert!(detect_dwells(&t[..400], &x[..400]).is_empty());
@@ -660,10 +758,29 @@ mod tests {
 
     #[test]
     fn bandwidth_is_the_first_of_minus_3_db_and_minus_90_deg() {
-        let p = |f: f64, g: f64, ph: f64| FrfPoint { freq_hz: f, gain_db: g, phase_deg: ph, coherence: 1.0, settle_periods: 0, estimate_periods: 1, gain_se_db: 0.0, phase_se_deg: 0.0 };
-        assert_eq!(bandwidth_hz(&[p(1.0, 0.0, -10.0), p(2.0, -1.0, -60.0), p(4.0, -5.0, -120.0)]), Some(3.0));
+        let p = |f: f64, g: f64, ph: f64| FrfPoint {
+            freq_hz: f,
+            gain_db: g,
+            phase_deg: ph,
+            coherence: 1.0,
+            settle_periods: 0,
+            estimate_periods: 1,
+            gain_se_db: 0.0,
+            phase_se_deg: 0.0,
+        };
+        assert_eq!(
+            bandwidth_hz(&[
+                p(1.0, 0.0, -10.0),
+                p(2.0, -1.0, -60.0),
+                p(4.0, -5.0, -120.0)
+            ]),
+            Some(3.0)
+        );
         let b = bandwidth_hz(&[p(1.0, 0.0, -10.0), p(3.0, -2.0, -110.0)]).expect("bw");
         assert!((b - 2.6).abs() < 1e-9, "{b}");
-        assert_eq!(bandwidth_hz(&[p(1.0, 0.0, -10.0), p(3.0, -1.0, -30.0)]), None);
+        assert_eq!(
+            bandwidth_hz(&[p(1.0, 0.0, -10.0), p(3.0, -1.0, -30.0)]),
+            None
+        );
     }
 }

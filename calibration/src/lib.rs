@@ -7,7 +7,11 @@
 //! * [`calibrate`]: every fit the inputs support and the fitted overlay for `--config`.
 //! * [`report`]: the validation report (self-contained HTML with SVG plots, summary JSON).
 // `!(x > 0.0)` is used on purpose: it is also true for NaN.
-#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::manual_is_multiple_of, clippy::needless_range_loop)]
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    clippy::manual_is_multiple_of,
+    clippy::needless_range_loop
+)]
 
 pub mod calibrate;
 pub mod data;

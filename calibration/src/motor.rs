@@ -29,7 +29,9 @@
 use crate::data::{replay_resampled, RigData, Signal};
 use crate::error::CalibError;
 use crate::fit::{least_squares, rms, LsqOptions};
-use crate::frf::{detect_dwells, fit_sine, index_at, settle_periods, Dwell, FrfPoint, SteppedSineOptions};
+use crate::frf::{
+    detect_dwells, fit_sine, index_at, settle_periods, Dwell, FrfPoint, SteppedSineOptions,
+};
 use rayon::prelude::*;
 use rustfft::num_complex::Complex64;
 use serde::Serialize;
@@ -51,7 +53,12 @@ pub struct MotorFitOptions {
 
 impl Default for MotorFitOptions {
     fn default() -> Self {
-        MotorFitOptions { min_freq_fraction: 0.2, lead_s: 0.6, replay_rate_hz: 1000.0, min_dwells: 3 }
+        MotorFitOptions {
+            min_freq_fraction: 0.2,
+            lead_s: 0.6,
+            replay_rate_hz: 1000.0,
+            min_dwells: 3,
+        }
     }
 }
 
@@ -103,26 +110,47 @@ pub struct MotorFit {
     pub wall_time_s: f64,
 }
 
-const VISCOUS: [&str; 3] = ["gear.viscous_nms_rad", "screw.viscous_ns_m", "swash.viscous_nms_rad"];
+const VISCOUS: [&str; 3] = [
+    "gear.viscous_nms_rad",
+    "screw.viscous_ns_m",
+    "swash.viscous_nms_rad",
+];
 
 /// Motor-side equivalent viscous damping of a parameter set at swash angle `alpha`, N m s/rad.
 pub fn equivalent_damping(mp: &ModelParams, alpha: f64) -> Result<f64, CalibError> {
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
     let k_lin = g("screw.lead_m")? / (2.0 * PI * g("gear.ratio")?);
     let t = alpha.tan();
     let k_a = k_lin / (g("swash.lever_arm_m")? * (1.0 + t * t));
-    Ok(g("gear.viscous_nms_rad")? + g("screw.viscous_ns_m")? * k_lin * k_lin + g("swash.viscous_nms_rad")? * k_a * k_a)
+    Ok(g("gear.viscous_nms_rad")?
+        + g("screw.viscous_ns_m")? * k_lin * k_lin
+        + g("swash.viscous_nms_rad")? * k_a * k_a)
 }
 
 /// Parameter set with Kt, J and the viscous factor applied.
-pub fn with_servo(mp: &ModelParams, kt: f64, j: f64, b_factor: f64) -> Result<ModelParams, CalibError> {
+pub fn with_servo(
+    mp: &ModelParams,
+    kt: f64,
+    j: f64,
+    b_factor: f64,
+) -> Result<ModelParams, CalibError> {
     let mut p = mp.clone();
-    let bad = |e: twin::params::ParamError| CalibError::BadInput { what: "parameters".into(), message: e.to_string() };
+    let bad = |e: twin::params::ParamError| CalibError::BadInput {
+        what: "parameters".into(),
+        message: e.to_string(),
+    };
     p.set("motor.kt", kt, "calibrate: fitted").map_err(bad)?;
-    p.set("motor.inertia_kgm2", j, "calibrate: fitted").map_err(bad)?;
+    p.set("motor.inertia_kgm2", j, "calibrate: fitted")
+        .map_err(bad)?;
     for n in VISCOUS {
         let v = mp.get(n).map_err(bad)?;
-        p.set(n, v * b_factor, "calibrate: fitted (common viscous factor)").map_err(bad)?;
+        p.set(n, v * b_factor, "calibrate: fitted (common viscous factor)")
+            .map_err(bad)?;
     }
     Ok(p)
 }
@@ -143,7 +171,13 @@ fn response(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, ns: usize) -> Option<Com
 
 /// First-harmonic response y1/x1 and third harmonic y3 referred to the phase of x1
 /// (y3 conj(x1/|x1|)^3 / |x1|).
-fn response3(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, ns: usize) -> Option<(Complex64, Complex64)> {
+fn response3(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    d: &Dwell,
+    ns: usize,
+) -> Option<(Complex64, Complex64)> {
     let (t0, t1) = (d.crossings_s[ns], d.crossings_s[d.periods()]);
     let (i0, i1) = (index_at(t, t0), index_at(t, t1));
     if i1 <= i0 + 16 {
@@ -152,11 +186,18 @@ fn response3(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, ns: usize) -> Option<(C
     let fx = fit_sine(&t[i0..i1], &x[i0..i1], d.freq_hz, 1)?;
     let fy = fit_sine(&t[i0..i1], &y[i0..i1], d.freq_hz, 3)?;
     let ux = fx.c / fx.c.norm();
-    Some((fy.harmonics[0] / fx.c, fy.harmonics[2] * ux.conj().powu(3) / fx.c.norm()))
+    Some((
+        fy.harmonics[0] / fx.c,
+        fy.harmonics[2] * ux.conj().powu(3) / fx.c.norm(),
+    ))
 }
 
 /// Fit Kt, J and the viscous damping to a frequency-sweep recording.
-pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Result<MotorFit, CalibError> {
+pub fn fit_motor(
+    d: &RigData,
+    mp: &ModelParams,
+    opts: &MotorFitOptions,
+) -> Result<MotorFit, CalibError> {
     const WHAT: &str = "motor.kt, motor.inertia_kgm2 and drivetrain damping";
     let wall = std::time::Instant::now();
     let fix_sweep = "record a frequency sweep (seed Step 4.2.5: stepped or swept sine at 2.5 deg up to about 20 Hz, e.g. `evdp rig emulate --protocol frequency-sweep`)";
@@ -171,7 +212,10 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     let spd = d.column(Signal::MotorSpeed);
     let all = detect_dwells(t, &cmd);
     let fmax = all.iter().map(|w| w.freq_hz).fold(0.0, f64::max);
-    let used: Vec<Dwell> = all.into_iter().filter(|w| w.freq_hz >= opts.min_freq_fraction * fmax && w.periods() >= 3).collect();
+    let used: Vec<Dwell> = all
+        .into_iter()
+        .filter(|w| w.freq_hz >= opts.min_freq_fraction * fmax && w.periods() >= 3)
+        .collect();
     if used.len() < opts.min_dwells {
         return Err(CalibError::MissingData {
             fit: WHAT.into(),
@@ -182,27 +226,60 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     let so = SteppedSineOptions::default();
     let cur = d.column(Signal::Current);
     let has_current = d.has(Signal::Current);
-    let i_lim = mp.get("controller.current_limit_a").unwrap_or(f64::INFINITY);
+    let i_lim = mp
+        .get("controller.current_limit_a")
+        .unwrap_or(f64::INFINITY);
     let meas_frf = crate::frf::stepped_sine_frf(t, &cmd, &ang, &used, &so);
     let mut dwells: Vec<(Dwell, usize)> = Vec::new();
     let mut feats: Vec<Feature> = Vec::new();
     for w in &used {
         let ns = settle_periods(t, &cmd, &ang, w, &so);
-        let (Some(ra), Some(rs)) = (response3(t, &cmd, &ang, w, ns), response3(t, &cmd, &spd, w, ns)) else { continue };
+        let (Some(ra), Some(rs)) = (
+            response3(t, &cmd, &ang, w, ns),
+            response3(t, &cmd, &spd, w, ns),
+        ) else {
+            continue;
+        };
         let k = dwells.len();
         // the sampled current carries the drive-limit information only where the drive is in
         // its current limit; in the linear range it is dominated by the controller's sampling
         // ripple, which a replay cannot reproduce sample for sample
         let (j0, j1) = (index_at(t, w.crossings_s[ns]), index_at(t, w.t_end_s()));
-        let saturated = has_current && j1 > j0 && cur[j0..j1].iter().fold(0.0f64, |m, v| m.max(v.abs())) >= 0.9 * i_lim;
+        let saturated = has_current
+            && j1 > j0
+            && cur[j0..j1].iter().fold(0.0f64, |m, v| m.max(v.abs())) >= 0.9 * i_lim;
         for (sig, r) in [(0usize, ra), (1, rs)] {
-            feats.push(Feature { dwell: k, signal: sig, harmonic: 1, measured: r.0, scale: r.0.norm() });
-            feats.push(Feature { dwell: k, signal: sig, harmonic: 3, measured: r.1, scale: r.0.norm() });
+            feats.push(Feature {
+                dwell: k,
+                signal: sig,
+                harmonic: 1,
+                measured: r.0,
+                scale: r.0.norm(),
+            });
+            feats.push(Feature {
+                dwell: k,
+                signal: sig,
+                harmonic: 3,
+                measured: r.1,
+                scale: r.0.norm(),
+            });
         }
         if saturated {
             if let Some(rc) = response3(t, &cmd, &cur, w, ns) {
-                feats.push(Feature { dwell: k, signal: 2, harmonic: 1, measured: rc.0, scale: rc.0.norm() });
-                feats.push(Feature { dwell: k, signal: 2, harmonic: 3, measured: rc.1, scale: rc.0.norm() });
+                feats.push(Feature {
+                    dwell: k,
+                    signal: 2,
+                    harmonic: 1,
+                    measured: rc.0,
+                    scale: rc.0.norm(),
+                });
+                feats.push(Feature {
+                    dwell: k,
+                    signal: 2,
+                    harmonic: 3,
+                    measured: rc.1,
+                    scale: rc.0.norm(),
+                });
             }
         }
         dwells.push((w.clone(), ns));
@@ -211,7 +288,14 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     // Kt and J are told apart only by the drive's limits: without a dwell that reaches the
     // current limit the data determine Kt/J alone, and a fit would return one arbitrary pair
     if !feats.iter().any(|f| f.signal == 2) {
-        let peak = if has_current { cur.iter().fold(0.0f64, |m, v| if v.is_finite() { m.max(v.abs()) } else { m }) } else { f64::NAN };
+        let peak = if has_current {
+            cur.iter().fold(
+                0.0f64,
+                |m, v| if v.is_finite() { m.max(v.abs()) } else { m },
+            )
+        } else {
+            f64::NAN
+        };
         return Err(CalibError::MissingData {
             fit: WHAT.into(),
             missing: if has_current {
@@ -229,7 +313,12 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     let seg = &d.samples[i0..i1];
     let t_seg: Vec<f64> = t[i0..i1].to_vec();
     let cmd_seg = &cmd[i0..i1];
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
     let (kt0, j0) = (g("motor.kt")?, g("motor.inertia_kgm2")?);
     // simulated features, plus the angle's first-harmonic response per dwell
     let simulate = |th: &[f64]| -> Option<(Vec<Complex64>, Vec<Complex64>)> {
@@ -250,7 +339,10 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
             };
             out.push(if f.harmonic == 1 { r.0 } else { r.1 });
         }
-        let angle: Vec<Complex64> = dwells.iter().map(|(w, ns)| response(&t_seg, cmd_seg, &pred.swash_angle, w, *ns)).collect::<Option<_>>()?;
+        let angle: Vec<Complex64> = dwells
+            .iter()
+            .map(|(w, ns)| response(&t_seg, cmd_seg, &pred.swash_angle, w, *ns))
+            .collect::<Option<_>>()?;
         Some((out, angle))
     };
     let resid = |th: &[f64]| -> Option<Vec<f64>> {
@@ -270,17 +362,32 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     // valley: for s from 0.7 to 1.4 in 5 % steps, the best r on a local grid (+-6 %, 1.5 %
     // steps) around the previous one; (3) the best point starts Levenberg-Marquardt, and a
     // pattern search along the valley's own axes polishes it (kinks stop finite differences).
-    let cost = |th: &[f64; 3]| resid(th).map_or(f64::INFINITY, |r| r.iter().map(|v| v * v).sum::<f64>());
+    let cost =
+        |th: &[f64; 3]| resid(th).map_or(f64::INFINITY, |r| r.iter().map(|v| v * v).sum::<f64>());
     let best = |cands: Vec<[f64; 3]>| -> ([f64; 3], f64, usize) {
         let n = cands.len();
         let c: Vec<(f64, [f64; 3])> = cands.into_par_iter().map(|th| (cost(&th), th)).collect();
-        let b = c.iter().filter(|x| x.0.is_finite()).min_by(|a, b| a.0.total_cmp(&b.0)).map(|x| (x.1, x.0)).unwrap_or(([0.0; 3], f64::INFINITY));
+        let b = c
+            .iter()
+            .filter(|x| x.0.is_finite())
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|x| (x.1, x.0))
+            .unwrap_or(([0.0; 3], f64::INFINITY));
         (b.0, b.1, n)
     };
     // theta = (ln s, ln s - ln r, 0) for Kt factor s and ratio factor r
     let at = |ln_r: f64, ln_s: f64| [ln_s, ln_s - ln_r, 0.0];
     let nr = 48;
-    let (b1, _, n1) = best((0..nr).map(|k| at((0.5f64).ln() + (4.0f64).ln() * k as f64 / (nr - 1) as f64, 0.0)).collect());
+    let (b1, _, n1) = best(
+        (0..nr)
+            .map(|k| {
+                at(
+                    (0.5f64).ln() + (4.0f64).ln() * k as f64 / (nr - 1) as f64,
+                    0.0,
+                )
+            })
+            .collect(),
+    );
     let mut ln_r = b1[0] - b1[1];
     let mut valley: Vec<(f64, f64, f64)> = Vec::new(); // (ln s, ln r, cost)
     let mut n2 = 0;
@@ -288,7 +395,10 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     // walk up and down from s = 1 so each step starts near the previous valley point
     let k1 = s_grid.iter().position(|&v| v >= -1e-9).unwrap_or(0);
     let ln_r_at_1 = ln_r;
-    for order in [(k1..s_grid.len()).collect::<Vec<_>>(), (0..k1).rev().collect::<Vec<_>>()] {
+    for order in [
+        (k1..s_grid.len()).collect::<Vec<_>>(),
+        (0..k1).rev().collect::<Vec<_>>(),
+    ] {
         ln_r = ln_r_at_1;
         for k in order {
             let ls = s_grid[k];
@@ -298,19 +408,42 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
             valley.push((ls, ln_r, c));
         }
     }
-    let (start, _) = valley.iter().filter(|v| v.2.is_finite()).min_by(|a, b| a.2.total_cmp(&b.2)).map(|v| (at(v.1, v.0), v.2)).unwrap_or((b1, f64::INFINITY));
+    let (start, _) = valley
+        .iter()
+        .filter(|v| v.2.is_finite())
+        .min_by(|a, b| a.2.total_cmp(&b.2))
+        .map(|v| (at(v.1, v.0), v.2))
+        .unwrap_or((b1, f64::INFINITY));
     // valley slope d ln r / d ln s near the best point (for the polish's axes)
-    let near: Vec<&(f64, f64, f64)> = valley.iter().filter(|v| (v.0 - start[0]).abs() <= 0.101 && v.2.is_finite()).collect();
+    let near: Vec<&(f64, f64, f64)> = valley
+        .iter()
+        .filter(|v| (v.0 - start[0]).abs() <= 0.101 && v.2.is_finite())
+        .collect();
     let slope = if near.len() >= 2 {
         let m = near.len() as f64;
-        let (mx, my) = (near.iter().map(|v| v.0).sum::<f64>() / m, near.iter().map(|v| v.1).sum::<f64>() / m);
+        let (mx, my) = (
+            near.iter().map(|v| v.0).sum::<f64>() / m,
+            near.iter().map(|v| v.1).sum::<f64>() / m,
+        );
         let sxx: f64 = near.iter().map(|v| (v.0 - mx).powi(2)).sum();
-        if sxx > 0.0 { near.iter().map(|v| (v.0 - mx) * (v.1 - my)).sum::<f64>() / sxx } else { 0.0 }
+        if sxx > 0.0 {
+            near.iter().map(|v| (v.0 - mx) * (v.1 - my)).sum::<f64>() / sxx
+        } else {
+            0.0
+        }
     } else {
         0.0
     };
-    let before = resid(&[0.0, 0.0, 0.0]).ok_or_else(|| CalibError::Twin { what: "motor fit".into(), message: "the twin with the generated parameters cannot be run on the sweep segment".into() })?;
-    let lsq = LsqOptions { fd_step: 0.01, patience: 40, tol: 1e-8, stepbound: 1.0 };
+    let before = resid(&[0.0, 0.0, 0.0]).ok_or_else(|| CalibError::Twin {
+        what: "motor fit".into(),
+        message: "the twin with the generated parameters cannot be run on the sweep segment".into(),
+    })?;
+    let lsq = LsqOptions {
+        fd_step: 0.01,
+        patience: 40,
+        tol: 1e-8,
+        stepbound: 1.0,
+    };
     let out = least_squares(&resid, None, &start, &lsq).map_err(|reason| CalibError::NotConverged {
         fit: WHAT.into(),
         reason,
@@ -321,13 +454,37 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
         let ln_r = phi[0] + slope * phi[1];
         [phi[1], phi[1] - ln_r, phi[2]]
     };
-    let phi0 = [(out.theta[0] - out.theta[1]) - slope * out.theta[0], out.theta[0], out.theta[2]];
-    let (phi, _, n3) = crate::fit::pattern_search(&|phi: &[f64]| cost(&to_theta(phi)), &phi0, 0.02, 0.001, 150);
+    let phi0 = [
+        (out.theta[0] - out.theta[1]) - slope * out.theta[0],
+        out.theta[0],
+        out.theta[2],
+    ];
+    let (phi, _, n3) =
+        crate::fit::pattern_search(&|phi: &[f64]| cost(&to_theta(phi)), &phi0, 0.02, 0.001, 150);
     let theta_p = to_theta(&phi);
     let out = {
-        let r = resid(&theta_p).ok_or_else(|| CalibError::Twin { what: "motor fit".into(), message: "the twin cannot be run at the polished parameters".into() })?;
-        let jm = crate::fit::numeric_jacobian(&resid, &theta_p, &r, 0.01).ok_or_else(|| CalibError::Twin { what: "motor fit".into(), message: "the Jacobian cannot be evaluated at the solution".into() })?;
-        crate::fit::outcome_from_jacobian(theta_p.to_vec(), r, &jm, out.evaluations + n3 + 3, out.termination.clone()).map_err(|reason| CalibError::NotConverged { fit: WHAT.into(), reason, fix: fix_sweep.into() })?
+        let r = resid(&theta_p).ok_or_else(|| CalibError::Twin {
+            what: "motor fit".into(),
+            message: "the twin cannot be run at the polished parameters".into(),
+        })?;
+        let jm = crate::fit::numeric_jacobian(&resid, &theta_p, &r, 0.01).ok_or_else(|| {
+            CalibError::Twin {
+                what: "motor fit".into(),
+                message: "the Jacobian cannot be evaluated at the solution".into(),
+            }
+        })?;
+        crate::fit::outcome_from_jacobian(
+            theta_p.to_vec(),
+            r,
+            &jm,
+            out.evaluations + n3 + 3,
+            out.termination.clone(),
+        )
+        .map_err(|reason| CalibError::NotConverged {
+            fit: WHAT.into(),
+            reason,
+            fix: fix_sweep.into(),
+        })?
     };
     let rel_se = |i: usize| out.se_theta[i];
     if !(rel_se(0) < 0.05 && rel_se(1) < 0.05) {
@@ -340,7 +497,11 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     let th = &out.theta;
     let (kt, j, bf) = (kt0 * th[0].exp(), j0 * th[1].exp(), th[2].exp());
     // a result far outside the generated values means the data did not determine it
-    for (name, x) in [("motor.kt", kt / kt0), ("motor.inertia_kgm2", j / j0), ("drivetrain damping", bf)] {
+    for (name, x) in [
+        ("motor.kt", kt / kt0),
+        ("motor.inertia_kgm2", j / j0),
+        ("drivetrain damping", bf),
+    ] {
         if !(0.5..=2.0).contains(&x) {
             return Err(CalibError::NotConverged {
                 fit: WHAT.into(),
@@ -353,7 +514,15 @@ pub fn fit_motor(d: &RigData, mp: &ModelParams, opts: &MotorFitOptions) -> Resul
     let b0 = equivalent_damping(mp, alpha_mean)?;
     let fitted = with_servo(mp, kt, j, bf)?;
     let b1 = equivalent_damping(&fitted, alpha_mean)?;
-    let sp = |name: &str, unit: &str, before: f64, after: f64, se: f64| ServoParam { parameter: name.into(), unit: unit.into(), value: after, std_error: se, before, after, relative_change: after / before - 1.0 };
+    let sp = |name: &str, unit: &str, before: f64, after: f64, se: f64| ServoParam {
+        parameter: name.into(),
+        unit: unit.into(),
+        value: after,
+        std_error: se,
+        before,
+        after,
+        relative_change: after / before - 1.0,
+    };
     // before/after frequency responses of the angle at the dwells
     let h_before = simulate(&[0.0, 0.0, 0.0]).map(|x| x.1).unwrap_or_default();
     let h_after = simulate(th).map(|x| x.1).unwrap_or_default();

@@ -77,10 +77,20 @@ fn fit_linear(
     method: &str,
 ) -> Result<CoefficientFit, CalibError> {
     // r_i(theta) = y_i - (base_i - s E0 e^theta a_i) with s folded into a_i
-    let model = |th: &[f64]| -> Option<Vec<f64>> { Some(pts.iter().map(|(_, y, base, a)| y - (base - e0 * th[0].exp() * a)).collect()) };
+    let model = |th: &[f64]| -> Option<Vec<f64>> {
+        Some(
+            pts.iter()
+                .map(|(_, y, base, a)| y - (base - e0 * th[0].exp() * a))
+                .collect(),
+        )
+    };
     let jac = |th: &[f64]| -> Option<DMatrix<f64>> {
         let e = e0 * th[0].exp();
-        Some(DMatrix::from_iterator(pts.len(), 1, pts.iter().map(|(_, _, _, a)| e * a)))
+        Some(DMatrix::from_iterator(
+            pts.len(),
+            1,
+            pts.iter().map(|(_, _, _, a)| e * a),
+        ))
     };
     let out = least_squares(&model, Some(&jac), &[0.0], &LsqOptions::default()).map_err(|reason| CalibError::NotConverged {
         fit: what.to_string(),
@@ -118,7 +128,14 @@ fn fit_linear(
         residuals: pts
             .iter()
             .zip(before_r.iter().zip(&after_r))
-            .map(|((p, y, _, _), (b, a))| PointResidual { recording: p.recording.clone(), angle_rad: p.angle_rad.mean, pressure_pa: p.p_high_pa(), measured: *y, before: *b, after: *a })
+            .map(|((p, y, _, _), (b, a))| PointResidual {
+                recording: p.recording.clone(),
+                angle_rad: p.angle_rad.mean,
+                pressure_pa: p.p_high_pa(),
+                measured: *y,
+                before: *b,
+                after: *a,
+            })
             .collect(),
     })
 }
@@ -130,7 +147,11 @@ pub fn usable(points: &[SteadyPoint]) -> Vec<&SteadyPoint> {
         .iter()
         .filter(|p| {
             let a = p.angle_rad.mean;
-            p.predicted.is_some() && a.abs() >= 1f64.to_radians() && ((a > 0.0) == (p.port == 'A')) && p.flow_m3_s.mean.is_finite() && p.flow_m3_s.mean > 0.0
+            p.predicted.is_some()
+                && a.abs() >= 1f64.to_radians()
+                && ((a > 0.0) == (p.port == 'A'))
+                && p.flow_m3_s.mean.is_finite()
+                && p.flow_m3_s.mean > 0.0
         })
         .collect()
 }
@@ -138,7 +159,12 @@ pub fn usable(points: &[SteadyPoint]) -> Vec<&SteadyPoint> {
 /// Fit the leakage coefficient E_pv (Eq. 4) from settled flow points.
 pub fn fit_leakage(points: &[SteadyPoint], mp: &ModelParams) -> Result<CoefficientFit, CalibError> {
     const WHAT: &str = "pump.leakage_coefficient_m3 (E_pv, Eq. 4)";
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
     let e0 = g("pump.leakage_coefficient_m3")?;
     let k_v = g("pump.leakage_displacement_slope")?;
     let tan_max = g("pump.swash_angle_max_rad")?.tan();
@@ -148,11 +174,16 @@ pub fn fit_leakage(points: &[SteadyPoint], mp: &ModelParams) -> Result<Coefficie
     if pts.len() < 4 {
         return Err(CalibError::MissingData {
             fit: WHAT.into(),
-            missing: format!("{} settled points with delivered flow were found (at least 4 are needed)", pts.len()),
+            missing: format!(
+                "{} settled points with delivered flow were found (at least 4 are needed)",
+                pts.len()
+            ),
             fix: fix.into(),
         });
     }
-    let (pmin, pmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| (a.min(p.p_high_pa()), b.max(p.p_high_pa())));
+    let (pmin, pmax) = pts.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+        (a.min(p.p_high_pa()), b.max(p.p_high_pa()))
+    });
     if pmax - pmin < 5.0e6 {
         return Err(CalibError::MissingData {
             fit: WHAT.into(),
@@ -163,7 +194,9 @@ pub fn fit_leakage(points: &[SteadyPoint], mp: &ModelParams) -> Result<Coefficie
     let rows: Vec<(&SteadyPoint, f64, f64, f64)> = pts
         .iter()
         .map(|p| {
-            let pr = p.predicted.unwrap_or_else(crate::steady::PredictedPoint::nan);
+            let pr = p
+                .predicted
+                .unwrap_or_else(crate::steady::PredictedPoint::nan);
             let p_hi = p.p_high_pa();
             let p_dr = pr.pressure_drain_pa;
             let x = p.angle_rad.mean.tan().abs() / tan_max;
@@ -193,15 +226,28 @@ pub fn fit_leakage(points: &[SteadyPoint], mp: &ModelParams) -> Result<Coefficie
 }
 
 /// Fit the friction coefficient E_pm (Eq. 5) from settled points with measured shaft torque.
-pub fn fit_friction(points: &[SteadyPoint], mp: &ModelParams) -> Result<CoefficientFit, CalibError> {
+pub fn fit_friction(
+    points: &[SteadyPoint],
+    mp: &ModelParams,
+) -> Result<CoefficientFit, CalibError> {
     const WHAT: &str = "pump.friction_coefficient_m3 (E_pm, Eq. 5)";
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
     let e0 = g("pump.friction_coefficient_m3")?;
     let k_m = g("pump.friction_displacement_slope")?;
     let mp_dmax = g("pump.displacement_max_m3_per_rev")?;
     let tan_max = g("pump.swash_angle_max_rad")?.tan();
     let fluid = mp.fluid_model();
-    let pts: Vec<&SteadyPoint> = usable(points).into_iter().filter(|p| p.torque_nm.mean.is_finite() && p.predicted.is_some_and(|x| x.torque_nm.is_finite())).collect();
+    let pts: Vec<&SteadyPoint> = usable(points)
+        .into_iter()
+        .filter(|p| {
+            p.torque_nm.mean.is_finite() && p.predicted.is_some_and(|x| x.torque_nm.is_finite())
+        })
+        .collect();
     if pts.len() < 3 {
         let any_torque = points.iter().any(|p| p.torque_nm.mean.is_finite());
         return Err(CalibError::MissingData {
@@ -217,22 +263,39 @@ pub fn fit_friction(points: &[SteadyPoint], mp: &ModelParams) -> Result<Coeffici
     let rows: Vec<(&SteadyPoint, f64, f64, f64)> = pts
         .iter()
         .map(|p| {
-            let pr = p.predicted.unwrap_or_else(crate::steady::PredictedPoint::nan);
-            let (pa, pb, p_dr) = (p.pressure_a_pa.mean, p.pressure_b_pa.mean, pr.pressure_drain_pa);
-            let mu_pm = |pa: f64, pb: f64, t: f64| fluid.viscosity(0.5 * (pa + p_dr), t).min(fluid.viscosity(0.5 * (pb + p_dr), t));
+            let pr = p
+                .predicted
+                .unwrap_or_else(crate::steady::PredictedPoint::nan);
+            let (pa, pb, p_dr) = (
+                p.pressure_a_pa.mean,
+                p.pressure_b_pa.mean,
+                pr.pressure_drain_pa,
+            );
+            let mu_pm = |pa: f64, pb: f64, t: f64| {
+                fluid
+                    .viscosity(0.5 * (pa + p_dr), t)
+                    .min(fluid.viscosity(0.5 * (pb + p_dr), t))
+            };
             let w = p.shaft_speed_rad_s.mean.abs();
             let x = p.angle_rad.mean.tan().abs() / tan_max;
             let hm = 1.0 + k_m * (x - 1.0);
             let sgn = p.shaft_speed_rad_s.mean.signum();
             let a_rig = sgn * mu_pm(pa, pb, p.case_temperature_k.mean) * w * hm;
-            let b_twin = sgn * mu_pm(pr.pressure_a_pa, pr.pressure_b_pa, pr.temperature_drain_k) * w * hm;
+            let b_twin =
+                sgn * mu_pm(pr.pressure_a_pa, pr.pressure_b_pa, pr.temperature_drain_k) * w * hm;
             // ideal torque D dp / 2 pi at the rig's measured port pressures instead of the
             // twin's (a replay sets the twin's load valve to the measured pressure, so the
             // twin's delivery pressure sits above it by its own load-valve override)
             let d_p = mp_dmax * p.angle_rad.mean.tan() / tan_max;
-            let ideal_fix = d_p * ((pa - pb) - (pr.pressure_a_pa - pr.pressure_b_pa)) / (2.0 * std::f64::consts::PI);
+            let ideal_fix = d_p * ((pa - pb) - (pr.pressure_a_pa - pr.pressure_b_pa))
+                / (2.0 * std::f64::consts::PI);
             // T = T_pred + fix - E0 b + E a  ->  base = T_pred + fix - E0 b, "a" enters negated
-            (*p, p.torque_nm.mean, pr.torque_nm + ideal_fix - e0 * b_twin, -a_rig)
+            (
+                *p,
+                p.torque_nm.mean,
+                pr.torque_nm + ideal_fix - e0 * b_twin,
+                -a_rig,
+            )
         })
         .collect();
     fit_linear(

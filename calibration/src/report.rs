@@ -13,7 +13,10 @@
 use crate::calibrate::Calibration;
 use crate::data::{Prediction, RigData, Signal};
 use crate::error::CalibError;
-use crate::frf::{bandwidth_hz, detect_dwells, fit_sine, index_at, stepped_sine_frf, welch, welch_frf, Dwell, FrfPoint, SteppedSineOptions};
+use crate::frf::{
+    bandwidth_hz, detect_dwells, fit_sine, index_at, stepped_sine_frf, welch, welch_frf, Dwell,
+    FrfPoint, SteppedSineOptions,
+};
 use crate::steady::{detect, SteadyOptions, SteadyPoint};
 use serde::Serialize;
 use std::fmt::Write as _;
@@ -36,7 +39,13 @@ pub struct Tolerances {
 
 impl Default for Tolerances {
     fn default() -> Self {
-        Tolerances { flow_fraction_of_full_flow: 0.01, frf_gain_db: 1.0, frf_phase_deg: 5.0, frf_band_hz: [10.0, 20.5], min_coherence: 0.8 }
+        Tolerances {
+            flow_fraction_of_full_flow: 0.01,
+            frf_gain_db: 1.0,
+            frf_phase_deg: 5.0,
+            frf_band_hz: [10.0, 20.5],
+            min_coherence: 0.8,
+        }
     }
 }
 
@@ -148,12 +157,21 @@ pub struct ReportInput<'a> {
     pub refitted_label: String,
 }
 
-fn frf_with(t: &[f64], x: &[f64], y: &[f64], dwells: &[Dwell], settle: &[usize]) -> Vec<Option<(f64, f64)>> {
+fn frf_with(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    dwells: &[Dwell],
+    settle: &[usize],
+) -> Vec<Option<(f64, f64)>> {
     dwells
         .iter()
         .zip(settle)
         .map(|(d, &ns)| {
-            let (i0, i1) = (index_at(t, d.crossings_s[ns.min(d.periods())]), index_at(t, d.t_end_s()));
+            let (i0, i1) = (
+                index_at(t, d.crossings_s[ns.min(d.periods())]),
+                index_at(t, d.t_end_s()),
+            );
             let fx = fit_sine(&t[i0..i1], &x[i0..i1], d.freq_hz, 1)?;
             let fy = fit_sine(&t[i0..i1], &y[i0..i1], d.freq_hz, 1)?;
             let h = fy.c / fx.c;
@@ -176,7 +194,13 @@ fn unwrap_near(x: f64, r: f64) -> f64 {
 /// Build the summary.
 pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
     let tol = inp.tolerances;
-    let full_flow = inp.mp.get("hyd.flow_ideal_max_m3_s").map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() })?;
+    let full_flow = inp
+        .mp
+        .get("hyd.flow_ideal_max_m3_s")
+        .map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })?;
     let validated = |k: usize| -> &Prediction { inp.refitted.map_or(&inp.generated[k], |r| &r[k]) };
     // ---- flow
     let mut points = Vec::new();
@@ -192,7 +216,9 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
     let flow = if points.is_empty() {
         None
     } else {
-        let m = |f: &dyn Fn(&FlowPoint) -> f64| points.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()));
+        let m = |f: &dyn Fn(&FlowPoint) -> f64| {
+            points.iter().map(f).fold(0.0f64, |a, b| a.max(b.abs()))
+        };
         let (e, eg) = (m(&|p| p.error_m3_s), m(&|p| p.error_generated_m3_s));
         Some(FlowSummary {
             max_abs_error_m3_s: e,
@@ -206,32 +232,61 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
     };
     // ---- frf: the recording with the most sine dwells, else a continuous sweep (Welch)
     let mut frf = None;
-    let best = inp.recordings.iter().enumerate().map(|(k, d)| (k, detect_dwells(&d.t_s, &d.column(Signal::AngleCmd)))).max_by_key(|(_, w)| w.len());
+    let best = inp
+        .recordings
+        .iter()
+        .enumerate()
+        .map(|(k, d)| (k, detect_dwells(&d.t_s, &d.column(Signal::AngleCmd))))
+        .max_by_key(|(_, w)| w.len());
     if let Some((k, dwells)) = best {
         let d = &inp.recordings[k];
         let (t, cmd, ang) = (&d.t_s, d.column(Signal::AngleCmd), d.column(Signal::Angle));
         if dwells.len() >= 3 {
             let meas = stepped_sine_frf(t, &cmd, &ang, &dwells, &SteppedSineOptions::default());
             let settle: Vec<usize> = meas.iter().map(|p| p.settle_periods).collect();
-            let used: Vec<Dwell> = dwells.iter().filter(|w| meas.iter().any(|p| p.freq_hz == w.freq_hz)).cloned().collect();
+            let used: Vec<Dwell> = dwells
+                .iter()
+                .filter(|w| meas.iter().any(|p| p.freq_hz == w.freq_hz))
+                .cloned()
+                .collect();
             let gen = frf_with(t, &cmd, &inp.generated[k].swash_angle, &used, &settle);
             let val = frf_with(t, &cmd, &validated(k).swash_angle, &used, &settle);
             frf = Some(frf_summary(&d.name, "stepped sine: least-squares correlation over the settled whole periods of each dwell", &meas, &gen, &val, tol));
-        } else if let Some((meas, gen, val)) = continuous_sweep(d, &inp.generated[k], validated(k)) {
+        } else if let Some((meas, gen, val)) = continuous_sweep(d, &inp.generated[k], validated(k))
+        {
             frf = Some(frf_summary(&d.name, "Welch H1 (Hann, 50 % overlap, constant detrend) with coherence, bins with coherence >= 0.8", &meas, &gen, &val, tol));
         }
     }
     let judge_flow = |f: Option<&FlowSummary>, gen: bool| match f {
         None => "no data".to_string(),
         Some(f) => {
-            let e = if gen { f.generated_max_error_fraction_of_full_flow } else { f.max_error_fraction_of_full_flow };
-            if e < tol.flow_fraction_of_full_flow { "pass" } else { "fail" }.to_string()
+            let e = if gen {
+                f.generated_max_error_fraction_of_full_flow
+            } else {
+                f.max_error_fraction_of_full_flow
+            };
+            if e < tol.flow_fraction_of_full_flow {
+                "pass"
+            } else {
+                "fail"
+            }
+            .to_string()
         }
     };
     let judge_frf = |f: Option<&FrfSummary>, gen: bool| match f {
         None => "no data".to_string(),
         Some(f) => {
-            let (g, p) = if gen { (f.generated_worst_gain_error_db_in_band, f.generated_worst_phase_error_deg_in_band) } else { (f.worst_gain_error_db_in_band, f.worst_phase_error_deg_in_band) };
+            let (g, p) = if gen {
+                (
+                    f.generated_worst_gain_error_db_in_band,
+                    f.generated_worst_phase_error_deg_in_band,
+                )
+            } else {
+                (
+                    f.worst_gain_error_db_in_band,
+                    f.worst_phase_error_deg_in_band,
+                )
+            };
             if !g.is_finite() {
                 "no data".to_string()
             } else if g < tol.frf_gain_db && p < tol.frf_phase_deg {
@@ -252,7 +307,11 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
         flow,
         frf,
         verdict,
-        predicted_twin: if inp.refitted.is_some() { format!("refitted ({})", inp.refitted_label) } else { "generated parameters".into() },
+        predicted_twin: if inp.refitted.is_some() {
+            format!("refitted ({})", inp.refitted_label)
+        } else {
+            "generated parameters".into()
+        },
         inputs: inp.recordings.iter().map(|d| d.origin.clone()).collect(),
         calibration: inp.calibration.map(calibration_brief),
     })
@@ -294,10 +353,19 @@ fn flow_point(g: &SteadyPoint, v: &SteadyPoint) -> FlowPoint {
     }
 }
 
-fn frf_summary(name: &str, method: &str, meas: &[FrfPoint], gen: &[Option<(f64, f64)>], val: &[Option<(f64, f64)>], tol: Tolerances) -> FrfSummary {
+fn frf_summary(
+    name: &str,
+    method: &str,
+    meas: &[FrfPoint],
+    gen: &[Option<(f64, f64)>],
+    val: &[Option<(f64, f64)>],
+    tol: Tolerances,
+) -> FrfSummary {
     let mut pts = Vec::new();
     for (k, m) in meas.iter().enumerate() {
-        let (Some(Some(g)), Some(Some(v))) = (gen.get(k), val.get(k)) else { continue };
+        let (Some(Some(g)), Some(Some(v))) = (gen.get(k), val.get(k)) else {
+            continue;
+        };
         let (gp, vp) = (unwrap_near(g.1, m.phase_deg), unwrap_near(v.1, m.phase_deg));
         pts.push(FrfReportPoint {
             freq_hz: m.freq_hz,
@@ -316,7 +384,11 @@ fn frf_summary(name: &str, method: &str, meas: &[FrfPoint], gen: &[Option<(f64, 
             estimate_periods: m.estimate_periods,
         });
     }
-    let band = |p: &&FrfReportPoint| p.freq_hz >= tol.frf_band_hz[0] && p.freq_hz <= tol.frf_band_hz[1] && p.coherence >= tol.min_coherence;
+    let band = |p: &&FrfReportPoint| {
+        p.freq_hz >= tol.frf_band_hz[0]
+            && p.freq_hz <= tol.frf_band_hz[1]
+            && p.coherence >= tol.min_coherence
+    };
     let worst = |f: &dyn Fn(&FrfReportPoint) -> f64| -> f64 {
         let v: Vec<f64> = pts.iter().filter(band).map(|p| f(p).abs()).collect();
         if v.is_empty() {
@@ -329,7 +401,16 @@ fn frf_summary(name: &str, method: &str, meas: &[FrfPoint], gen: &[Option<(f64, 
         pts.iter()
             .map(|p| {
                 let (gain_db, phase_deg) = g(p);
-                FrfPoint { freq_hz: p.freq_hz, gain_db, phase_deg, coherence: p.coherence, settle_periods: 0, estimate_periods: 0, gain_se_db: f64::NAN, phase_se_deg: f64::NAN }
+                FrfPoint {
+                    freq_hz: p.freq_hz,
+                    gain_db,
+                    phase_deg,
+                    coherence: p.coherence,
+                    settle_periods: 0,
+                    estimate_periods: 0,
+                    gain_se_db: f64::NAN,
+                    phase_se_deg: f64::NAN,
+                }
             })
             .collect()
     };
@@ -352,19 +433,29 @@ fn frf_summary(name: &str, method: &str, meas: &[FrfPoint], gen: &[Option<(f64, 
 /// FRF of a continuous sweep by Welch H1: segment length from the slowest oscillation of the
 /// command (4 periods, power of two), 50 % overlap.
 /// (measured points, generated-twin and refitted-twin (gain dB, phase deg) at those points)
-type SweepFrf = (Vec<FrfPoint>, Vec<Option<(f64, f64)>>, Vec<Option<(f64, f64)>>);
+type SweepFrf = (
+    Vec<FrfPoint>,
+    Vec<Option<(f64, f64)>>,
+    Vec<Option<(f64, f64)>>,
+);
 
 fn continuous_sweep(d: &RigData, gen: &Prediction, val: &Prediction) -> Option<SweepFrf> {
     let cmd = d.column(Signal::AngleCmd);
     let ang = d.column(Signal::Angle);
     let fs = 1.0 / d.sample_interval_s();
     // oscillating part: from the first to the last turning point of the command
-    let (mn, mx) = cmd.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let (mn, mx) = cmd
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     if !(mx - mn > 0.0) {
         return None;
     }
     let mid = 0.5 * (mn + mx);
-    let crossings: Vec<usize> = (1..cmd.len()).filter(|&i| (cmd[i - 1] - mid) * (cmd[i] - mid) < 0.0).collect();
+    let crossings: Vec<usize> = (1..cmd.len())
+        .filter(|&i| (cmd[i - 1] - mid) * (cmd[i] - mid) < 0.0)
+        .collect();
     if crossings.len() < 20 {
         return None;
     }
@@ -382,7 +473,10 @@ fn continuous_sweep(d: &RigData, gen: &Prediction, val: &Prediction) -> Option<S
         meas.iter()
             .map(|m| {
                 let sp = sp.as_ref()?;
-                let k = sp.freq_hz.iter().position(|f| (f - m.freq_hz).abs() < 1e-9)?;
+                let k = sp
+                    .freq_hz
+                    .iter()
+                    .position(|f| (f - m.freq_hz).abs() < 1e-9)?;
                 let h = crate::frf::h1(sp)[k].0;
                 Some((20.0 * h.norm().log10(), h.arg().to_degrees()))
             })
@@ -423,14 +517,36 @@ enum Legend {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn chart(title: &str, x_desc: &str, y_desc: &str, series: &[Series], log_x: bool, size: (u32, u32), y_range: Option<(f64, f64)>, legend: Legend) -> PlotResult {
+fn chart(
+    title: &str,
+    x_desc: &str,
+    y_desc: &str,
+    series: &[Series],
+    log_x: bool,
+    size: (u32, u32),
+    y_range: Option<(f64, f64)>,
+    legend: Legend,
+) -> PlotResult {
     use plotters::prelude::*;
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.points.iter().copied()).filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    let all: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().copied())
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect();
     if all.is_empty() {
         return Ok(String::new());
     }
-    let (mut x0, mut x1) = all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.0), b.max(p.0)));
-    let (mut y0, mut y1) = y_range.unwrap_or_else(|| all.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p.1), b.max(p.1))));
+    let (mut x0, mut x1) = all
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.0), b.max(p.0))
+        });
+    let (mut y0, mut y1) = y_range.unwrap_or_else(|| {
+        all.iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+                (a.min(p.1), b.max(p.1))
+            })
+    });
     if y_range.is_none() {
         let dy = (y1 - y0).max(1e-9 * y1.abs().max(1.0));
         y0 -= 0.08 * dy;
@@ -449,38 +565,75 @@ fn chart(title: &str, x_desc: &str, y_desc: &str, series: &[Series], log_x: bool
         let root = SVGBackend::with_string(&mut s, size).into_drawing_area();
         root.fill(&WHITE)?;
         let mut b = ChartBuilder::on(&root);
-        b.caption(title, ("sans-serif", 16)).margin(10).x_label_area_size(40).y_label_area_size(62);
+        b.caption(title, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(62);
         macro_rules! body {
             ($chart:expr) => {{
                 let mut chart = $chart;
-                chart.configure_mesh().x_desc(x_desc).y_desc(y_desc).label_style(("sans-serif", 12)).light_line_style(RGBColor(235, 235, 235)).draw()?;
+                chart
+                    .configure_mesh()
+                    .x_desc(x_desc)
+                    .y_desc(y_desc)
+                    .label_style(("sans-serif", 12))
+                    .light_line_style(RGBColor(235, 235, 235))
+                    .draw()?;
                 for se in series {
                     let col = RGBColor(se.color.0, se.color.1, se.color.2);
-                    let pts: Vec<(f64, f64)> = se.points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+                    let pts: Vec<(f64, f64)> = se
+                        .points
+                        .iter()
+                        .copied()
+                        .filter(|p| p.0.is_finite() && p.1.is_finite())
+                        .collect();
                     match se.kind {
                         Kind::Measured => {
-                            let a = chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, col.filled())))?;
+                            let a = chart.draw_series(
+                                pts.iter().map(|&p| Circle::new(p, 4, col.filled())),
+                            )?;
                             if !se.label.is_empty() {
-                                a.label(se.label.clone()).legend(move |(x, y)| Circle::new((x + 10, y), 4, col.filled()));
+                                a.label(se.label.clone()).legend(move |(x, y)| {
+                                    Circle::new((x + 10, y), 4, col.filled())
+                                });
                             }
                         }
                         Kind::Generated => {
-                            let a = chart.draw_series(DashedLineSeries::new(pts.clone(), 6, 4, col.stroke_width(2)))?;
+                            let a = chart.draw_series(DashedLineSeries::new(
+                                pts.clone(),
+                                6,
+                                4,
+                                col.stroke_width(2),
+                            ))?;
                             if !se.label.is_empty() {
-                                a.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2)));
+                                a.label(se.label.clone()).legend(move |(x, y)| {
+                                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(2))
+                                });
                             }
-                            chart.draw_series(pts.iter().map(|&p| Cross::new(p, 4, col.stroke_width(2))))?;
+                            chart.draw_series(
+                                pts.iter().map(|&p| Cross::new(p, 4, col.stroke_width(2))),
+                            )?;
                         }
                         Kind::Refitted => {
-                            let a = chart.draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?;
+                            let a = chart
+                                .draw_series(LineSeries::new(pts.clone(), col.stroke_width(2)))?;
                             if !se.label.is_empty() {
-                                a.label(se.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3)));
+                                a.label(se.label.clone()).legend(move |(x, y)| {
+                                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
+                                });
                             }
-                            chart.draw_series(pts.iter().map(|&p| TriangleMarker::new(p, 4, col.filled())))?;
+                            chart.draw_series(
+                                pts.iter().map(|&p| TriangleMarker::new(p, 4, col.filled())),
+                            )?;
                         }
                     }
                 }
-                chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(RGBColor(180, 180, 180)).label_font(("sans-serif", 12)).position(match legend {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(RGBColor(180, 180, 180))
+                    .label_font(("sans-serif", 12))
+                    .position(match legend {
                         Legend::UpperLeft => SeriesLabelPosition::UpperLeft,
                         Legend::UpperMiddle => SeriesLabelPosition::UpperMiddle,
                         Legend::MiddleRight => SeriesLabelPosition::MiddleRight,
@@ -509,19 +662,29 @@ fn flow_groups(f: &FlowSummary) -> (Option<(f64, Vec<&FlowPoint>)>, Vec<(f64, Ve
     // angle sweep: the recording and pressure level with the most distinct angles
     let mut by_p: Vec<(f64, Vec<&FlowPoint>)> = Vec::new();
     for p in &f.points {
-        match by_p.iter_mut().find(|g| (g.0 - p.pressure_pa).abs() < 0.3e6 && g.1[0].recording == p.recording) {
+        match by_p
+            .iter_mut()
+            .find(|g| (g.0 - p.pressure_pa).abs() < 0.3e6 && g.1[0].recording == p.recording)
+        {
             Some(g) => g.1.push(p),
             None => by_p.push((p.pressure_pa, vec![p])),
         }
     }
-    let angle_sweep = by_p.into_iter().filter(|g| g.1.len() >= 3).max_by_key(|g| g.1.len()).map(|(_, mut v)| {
-        v.sort_by(|a, b| a.angle_rad.total_cmp(&b.angle_rad));
-        let pm = v.iter().map(|p| p.pressure_pa).sum::<f64>() / v.len() as f64;
-        (pm, v)
-    });
+    let angle_sweep = by_p
+        .into_iter()
+        .filter(|g| g.1.len() >= 3)
+        .max_by_key(|g| g.1.len())
+        .map(|(_, mut v)| {
+            v.sort_by(|a, b| a.angle_rad.total_cmp(&b.angle_rad));
+            let pm = v.iter().map(|p| p.pressure_pa).sum::<f64>() / v.len() as f64;
+            (pm, v)
+        });
     let mut by_a: Vec<(f64, Vec<&FlowPoint>)> = Vec::new();
     for p in &f.points {
-        match by_a.iter_mut().find(|g| (g.0 - p.angle_rad).abs() < 0.05f64.to_radians()) {
+        match by_a
+            .iter_mut()
+            .find(|g| (g.0 - p.angle_rad).abs() < 0.05f64.to_radians())
+        {
             Some(g) => g.1.push(p),
             None => by_a.push((p.angle_rad, vec![p])),
         }
@@ -529,7 +692,9 @@ fn flow_groups(f: &FlowSummary) -> (Option<(f64, Vec<&FlowPoint>)>, Vec<(f64, Ve
     let mut pressure_sweeps: Vec<(f64, Vec<&FlowPoint>)> = by_a
         .into_iter()
         .filter(|g| {
-            let (lo, hi) = g.1.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| (a.min(p.pressure_pa), b.max(p.pressure_pa)));
+            let (lo, hi) = g.1.iter().fold((f64::INFINITY, 0.0f64), |(a, b), p| {
+                (a.min(p.pressure_pa), b.max(p.pressure_pa))
+            });
             g.1.len() >= 3 && hi - lo > 2e6
         })
         .map(|(a, mut v)| {
@@ -542,79 +707,280 @@ fn flow_groups(f: &FlowSummary) -> (Option<(f64, Vec<&FlowPoint>)>, Vec<(f64, Ve
 }
 
 fn flow_plots(f: &FlowSummary, has_refit: bool) -> Result<Vec<(String, String)>, CalibError> {
-    let err = |e: Box<dyn std::error::Error>| CalibError::Io { what: "plot".into(), message: e.to_string() };
+    let err = |e: Box<dyn std::error::Error>| CalibError::Io {
+        what: "plot".into(),
+        message: e.to_string(),
+    };
     let mut out = Vec::new();
     let (angle_sweep, pressure_sweeps) = flow_groups(f);
     if let Some((p, pts)) = angle_sweep {
-        let mk = |kind, label: &str, color, sel: &dyn Fn(&FlowPoint) -> f64| Series { label: label.into(), kind, color, points: pts.iter().map(|q| (q.angle_rad.to_degrees(), lpm(sel(q)))).collect() };
-        let mut s = vec![mk(Kind::Measured, "measured", MEASURED, &|q| q.measured_m3_s), mk(Kind::Generated, "twin, generated parameters", GENERATED, &|q| q.predicted_generated_m3_s)];
+        let mk = |kind, label: &str, color, sel: &dyn Fn(&FlowPoint) -> f64| Series {
+            label: label.into(),
+            kind,
+            color,
+            points: pts
+                .iter()
+                .map(|q| (q.angle_rad.to_degrees(), lpm(sel(q))))
+                .collect(),
+        };
+        let mut s = vec![
+            mk(Kind::Measured, "measured", MEASURED, &|q| q.measured_m3_s),
+            mk(
+                Kind::Generated,
+                "twin, generated parameters",
+                GENERATED,
+                &|q| q.predicted_generated_m3_s,
+            ),
+        ];
         if has_refit {
-            s.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|q| q.predicted_m3_s));
+            s.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|q| {
+                q.predicted_m3_s
+            }));
         }
         let title = format!("Flow vs swash angle at {:.1} MPa (seed Fig. 8A)", p / 1e6);
-        out.push((title.clone(), chart(&title, "swash angle (deg)", "delivered flow (L/min)", &s, false, (760, 420), None, Legend::UpperMiddle).map_err(err)?));
-        let mut e = vec![mk(Kind::Generated, "generated - measured", GENERATED, &|q| q.error_generated_m3_s)];
+        out.push((
+            title.clone(),
+            chart(
+                &title,
+                "swash angle (deg)",
+                "delivered flow (L/min)",
+                &s,
+                false,
+                (760, 420),
+                None,
+                Legend::UpperMiddle,
+            )
+            .map_err(err)?,
+        ));
+        let mut e = vec![mk(
+            Kind::Generated,
+            "generated - measured",
+            GENERATED,
+            &|q| q.error_generated_m3_s,
+        )];
         if has_refit {
-            e.push(mk(Kind::Refitted, "refitted - measured", REFITTED, &|q| q.error_m3_s));
+            e.push(mk(Kind::Refitted, "refitted - measured", REFITTED, &|q| {
+                q.error_m3_s
+            }));
         }
         let t2 = format!("Flow error vs swash angle at {:.1} MPa", p / 1e6);
-        out.push((t2.clone(), chart(&t2, "swash angle (deg)", "flow error (L/min)", &e, false, (760, 300), None, Legend::UpperLeft).map_err(err)?));
+        out.push((
+            t2.clone(),
+            chart(
+                &t2,
+                "swash angle (deg)",
+                "flow error (L/min)",
+                &e,
+                false,
+                (760, 300),
+                None,
+                Legend::UpperLeft,
+            )
+            .map_err(err)?,
+        ));
     }
     if !pressure_sweeps.is_empty() {
         let mut s = Vec::new();
         let mut e = Vec::new();
         for (k, (a, pts)) in pressure_sweeps.iter().enumerate() {
             let col = PALETTE[k % PALETTE.len()];
-            let pick = |sel: &dyn Fn(&FlowPoint) -> f64| -> Vec<(f64, f64)> { pts.iter().map(|q| (q.pressure_pa / 1e6, lpm(sel(q)))).collect() };
+            let pick = |sel: &dyn Fn(&FlowPoint) -> f64| -> Vec<(f64, f64)> {
+                pts.iter()
+                    .map(|q| (q.pressure_pa / 1e6, lpm(sel(q))))
+                    .collect()
+            };
             let ad = a.to_degrees();
-            s.push(Series { label: format!("{ad:.1} deg"), kind: Kind::Measured, color: col, points: pick(&|q| q.measured_m3_s) });
-            s.push(Series { label: String::new(), kind: Kind::Generated, color: col, points: pick(&|q| q.predicted_generated_m3_s) });
-            e.push(Series { label: format!("{ad:.1} deg"), kind: Kind::Generated, color: col, points: pick(&|q| q.error_generated_m3_s) });
+            s.push(Series {
+                label: format!("{ad:.1} deg"),
+                kind: Kind::Measured,
+                color: col,
+                points: pick(&|q| q.measured_m3_s),
+            });
+            s.push(Series {
+                label: String::new(),
+                kind: Kind::Generated,
+                color: col,
+                points: pick(&|q| q.predicted_generated_m3_s),
+            });
+            e.push(Series {
+                label: format!("{ad:.1} deg"),
+                kind: Kind::Generated,
+                color: col,
+                points: pick(&|q| q.error_generated_m3_s),
+            });
             if has_refit {
-                s.push(Series { label: String::new(), kind: Kind::Refitted, color: col, points: pick(&|q| q.predicted_m3_s) });
-                e.push(Series { label: String::new(), kind: Kind::Refitted, color: col, points: pick(&|q| q.error_m3_s) });
+                s.push(Series {
+                    label: String::new(),
+                    kind: Kind::Refitted,
+                    color: col,
+                    points: pick(&|q| q.predicted_m3_s),
+                });
+                e.push(Series {
+                    label: String::new(),
+                    kind: Kind::Refitted,
+                    color: col,
+                    points: pick(&|q| q.error_m3_s),
+                });
             }
         }
-        let angles: Vec<String> = pressure_sweeps.iter().map(|g| format!("{:.1}", g.0.to_degrees())).collect();
+        let angles: Vec<String> = pressure_sweeps
+            .iter()
+            .map(|g| format!("{:.1}", g.0.to_degrees()))
+            .collect();
         let title = format!("Flow vs pressure at {} deg (seed Fig. 8B; dots measured, dashed generated, solid refitted)", angles.join(" / "));
-        out.push((title.clone(), chart(&title, "pressure (MPa)", "delivered flow (L/min)", &s, false, (760, 520), None, Legend::MiddleRight).map_err(err)?));
-        let t2 = "Flow error vs pressure (twin - measured; dashed: generated, solid: refitted)".to_string();
-        out.push((t2.clone(), chart(&t2, "pressure (MPa)", "flow error (L/min)", &e, false, (760, 360), None, Legend::UpperLeft).map_err(err)?));
+        out.push((
+            title.clone(),
+            chart(
+                &title,
+                "pressure (MPa)",
+                "delivered flow (L/min)",
+                &s,
+                false,
+                (760, 520),
+                None,
+                Legend::MiddleRight,
+            )
+            .map_err(err)?,
+        ));
+        let t2 = "Flow error vs pressure (twin - measured; dashed: generated, solid: refitted)"
+            .to_string();
+        out.push((
+            t2.clone(),
+            chart(
+                &t2,
+                "pressure (MPa)",
+                "flow error (L/min)",
+                &e,
+                false,
+                (760, 360),
+                None,
+                Legend::UpperLeft,
+            )
+            .map_err(err)?,
+        ));
     }
     Ok(out)
 }
 
 fn frf_plots(f: &FrfSummary, has_refit: bool) -> Result<Vec<(String, String)>, CalibError> {
-    let err = |e: Box<dyn std::error::Error>| CalibError::Io { what: "plot".into(), message: e.to_string() };
-    let mk = |kind, label: &str, color, sel: &dyn Fn(&FrfReportPoint) -> f64| Series { label: label.into(), kind, color, points: f.points.iter().map(|p| (p.freq_hz, sel(p))).collect() };
-    let mut g = vec![mk(Kind::Measured, "measured", MEASURED, &|p| p.measured_gain_db), mk(Kind::Generated, "twin, generated parameters", GENERATED, &|p| p.generated_gain_db)];
-    let mut ph = vec![mk(Kind::Measured, "measured", MEASURED, &|p| p.measured_phase_deg), mk(Kind::Generated, "twin, generated parameters", GENERATED, &|p| p.generated_phase_deg)];
+    let err = |e: Box<dyn std::error::Error>| CalibError::Io {
+        what: "plot".into(),
+        message: e.to_string(),
+    };
+    let mk = |kind, label: &str, color, sel: &dyn Fn(&FrfReportPoint) -> f64| Series {
+        label: label.into(),
+        kind,
+        color,
+        points: f.points.iter().map(|p| (p.freq_hz, sel(p))).collect(),
+    };
+    let mut g = vec![
+        mk(Kind::Measured, "measured", MEASURED, &|p| {
+            p.measured_gain_db
+        }),
+        mk(
+            Kind::Generated,
+            "twin, generated parameters",
+            GENERATED,
+            &|p| p.generated_gain_db,
+        ),
+    ];
+    let mut ph = vec![
+        mk(Kind::Measured, "measured", MEASURED, &|p| {
+            p.measured_phase_deg
+        }),
+        mk(
+            Kind::Generated,
+            "twin, generated parameters",
+            GENERATED,
+            &|p| p.generated_phase_deg,
+        ),
+    ];
     if has_refit {
-        g.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|p| p.predicted_gain_db));
-        ph.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|p| p.predicted_phase_deg));
+        g.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|p| {
+            p.predicted_gain_db
+        }));
+        ph.push(mk(Kind::Refitted, "twin, refitted", REFITTED, &|p| {
+            p.predicted_phase_deg
+        }));
     }
-    let c = vec![mk(Kind::Measured, "coherence of the measured response", MEASURED, &|p| p.coherence)];
+    let c = vec![mk(
+        Kind::Measured,
+        "coherence of the measured response",
+        MEASURED,
+        &|p| p.coherence,
+    )];
     Ok(vec![
-        ("Bode magnitude, swash angle / command (seed Fig. 9)".into(), chart("Bode magnitude: swash angle / command (seed Fig. 9)", "frequency (Hz)", "gain (dB)", &g, true, (760, 380), None, Legend::LowerLeft).map_err(err)?),
-        ("Bode phase".into(), chart("Bode phase: swash angle / command", "frequency (Hz)", "phase (deg)", &ph, true, (760, 380), None, Legend::LowerLeft).map_err(err)?),
-        ("Coherence".into(), chart("Coherence of the measured response", "frequency (Hz)", "coherence (-)", &c, true, (760, 240), Some((0.0, 1.05)), Legend::LowerLeft).map_err(err)?),
+        (
+            "Bode magnitude, swash angle / command (seed Fig. 9)".into(),
+            chart(
+                "Bode magnitude: swash angle / command (seed Fig. 9)",
+                "frequency (Hz)",
+                "gain (dB)",
+                &g,
+                true,
+                (760, 380),
+                None,
+                Legend::LowerLeft,
+            )
+            .map_err(err)?,
+        ),
+        (
+            "Bode phase".into(),
+            chart(
+                "Bode phase: swash angle / command",
+                "frequency (Hz)",
+                "phase (deg)",
+                &ph,
+                true,
+                (760, 380),
+                None,
+                Legend::LowerLeft,
+            )
+            .map_err(err)?,
+        ),
+        (
+            "Coherence".into(),
+            chart(
+                "Coherence of the measured response",
+                "frequency (Hz)",
+                "coherence (-)",
+                &c,
+                true,
+                (760, 240),
+                Some((0.0, 1.05)),
+                Legend::LowerLeft,
+            )
+            .map_err(err)?,
+        ),
     ])
 }
 
 // ------------------------------------------------------------------------------ HTML
 
 fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 /// A table cell carrying its exact value (tests compare `data-value` with summary.json).
 fn cell(key: &str, v: f64, shown: String) -> String {
-    format!("<td class=\"num\" data-key=\"{}\" data-value=\"{v:e}\">{}</td>", esc(key), esc(&shown))
+    format!(
+        "<td class=\"num\" data-key=\"{}\" data-value=\"{v:e}\">{}</td>",
+        esc(key),
+        esc(&shown)
+    )
 }
 
 /// A value cell followed by a verdict badge.
 fn cell_badge(key: &str, v: f64, shown: String, verdict: &str) -> String {
-    format!("<td class=\"num\" data-key=\"{}\" data-value=\"{v:e}\">{} {}</td>", esc(key), esc(&shown), badge(verdict))
+    format!(
+        "<td class=\"num\" data-key=\"{}\" data-value=\"{v:e}\">{} {}</td>",
+        esc(key),
+        esc(&shown),
+        badge(verdict)
+    )
 }
 
 fn badge(v: &str) -> String {
@@ -623,7 +989,10 @@ fn badge(v: &str) -> String {
         "fail" => "fail",
         _ => "nodata",
     };
-    format!("<span class=\"badge {cls}\">{}</span>", esc(&v.to_uppercase()))
+    format!(
+        "<span class=\"badge {cls}\">{}</span>",
+        esc(&v.to_uppercase())
+    )
 }
 
 /// The self-contained HTML page.
@@ -651,8 +1020,30 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
             "<tr><td>max flow error / full flow ({:.2} L/min)</td><td>&lt; {:.2} %</td>{}{}</tr>\n",
             lpm(f.full_flow_m3_s),
             100.0 * t.flow_fraction_of_full_flow,
-            cell_badge("flow.generated_max_error_fraction_of_full_flow", f.generated_max_error_fraction_of_full_flow, format!("{:.2} % ({:.3} L/min)", 100.0 * f.generated_max_error_fraction_of_full_flow, lpm(f.generated_max_abs_error_m3_s)), &s.verdict.generated_flow),
-            if has_refit { cell_badge("flow.max_error_fraction_of_full_flow", f.max_error_fraction_of_full_flow, format!("{:.2} % ({:.3} L/min)", 100.0 * f.max_error_fraction_of_full_flow, lpm(f.max_abs_error_m3_s)), &s.verdict.flow) } else { "<td></td>".into() }
+            cell_badge(
+                "flow.generated_max_error_fraction_of_full_flow",
+                f.generated_max_error_fraction_of_full_flow,
+                format!(
+                    "{:.2} % ({:.3} L/min)",
+                    100.0 * f.generated_max_error_fraction_of_full_flow,
+                    lpm(f.generated_max_abs_error_m3_s)
+                ),
+                &s.verdict.generated_flow
+            ),
+            if has_refit {
+                cell_badge(
+                    "flow.max_error_fraction_of_full_flow",
+                    f.max_error_fraction_of_full_flow,
+                    format!(
+                        "{:.2} % ({:.3} L/min)",
+                        100.0 * f.max_error_fraction_of_full_flow,
+                        lpm(f.max_abs_error_m3_s)
+                    ),
+                    &s.verdict.flow,
+                )
+            } else {
+                "<td></td>".into()
+            }
         );
     }
     if let Some(f) = &s.frf {
@@ -666,35 +1057,122 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
             cell_badge("frf.generated_worst_gain_error_db_in_band", f.generated_worst_gain_error_db_in_band, format!("{:.2} dB / {:.1} deg", f.generated_worst_gain_error_db_in_band, f.generated_worst_phase_error_deg_in_band), &s.verdict.generated_frf),
             if has_refit { cell_badge("frf.worst_gain_error_db_in_band", f.worst_gain_error_db_in_band, format!("{:.2} dB / {:.1} deg", f.worst_gain_error_db_in_band, f.worst_phase_error_deg_in_band), &s.verdict.frf) } else { "<td></td>".into() }
         );
-        let bw = |v: Option<f64>| v.map_or("> highest frequency".to_string(), |x| format!("{x:.2} Hz"));
+        let bw =
+            |v: Option<f64>| v.map_or("> highest frequency".to_string(), |x| format!("{x:.2} Hz"));
         let _ = write!(h, "<tr><td>bandwidth (-3 dB or -90 deg)</td><td>measured {}</td><td>{}</td><td>{}</td></tr>\n", bw(f.bandwidth_hz.measured), bw(f.bandwidth_hz.generated), if has_refit { bw(f.bandwidth_hz.predicted) } else { String::new() });
     }
     h.push_str("</table>\n");
     // calibration
     if let Some(c) = c {
         h.push_str("<h2>Refitted coefficients</h2>\n<table><tr><th>parameter</th><th>generated</th><th>refitted</th><th>std error</th><th>change</th><th>residual RMS before</th><th>after</th><th>method</th></tr>\n");
-        let mut row = |name: &str, unit: &str, b: f64, a: f64, se: f64, rb: String, ra: String, m: &str| {
+        let mut row = |name: &str,
+                       unit: &str,
+                       b: f64,
+                       a: f64,
+                       se: f64,
+                       rb: String,
+                       ra: String,
+                       m: &str| {
             let _ = write!(h, "<tr><td>{} ({})</td><td class=\"num\">{b:.5e}</td>{}<td class=\"num\">{se:.2e} ({:.2} %)</td><td class=\"num\">{:+.2} %</td><td class=\"num\">{}</td><td class=\"num\">{}</td><td class=\"note\">{}</td></tr>\n", esc(name), esc(unit), cell(&format!("calibration.{name}"), a, format!("{a:.5e}")), 100.0 * se / a.abs(), 100.0 * (a / b - 1.0), esc(&rb), esc(&ra), esc(m));
         };
         if let Some(f) = &c.pump.leakage_coefficient_m3 {
-            row(&f.parameter, &f.unit, f.before, f.value, f.std_error, format!("{:.3} L/min", lpm(f.residual_rms_before)), format!("{:.4} L/min", lpm(f.residual_rms_after)), "settled flow points, Eq. 4");
+            row(
+                &f.parameter,
+                &f.unit,
+                f.before,
+                f.value,
+                f.std_error,
+                format!("{:.3} L/min", lpm(f.residual_rms_before)),
+                format!("{:.4} L/min", lpm(f.residual_rms_after)),
+                "settled flow points, Eq. 4",
+            );
         }
         if let Some(f) = &c.pump.friction_coefficient_m3 {
-            row(&f.parameter, &f.unit, f.before, f.value, f.std_error, format!("{:.3} N m", f.residual_rms_before), format!("{:.4} N m", f.residual_rms_after), "settled shaft torque, Eq. 5");
+            row(
+                &f.parameter,
+                &f.unit,
+                f.before,
+                f.value,
+                f.std_error,
+                format!("{:.3} N m", f.residual_rms_before),
+                format!("{:.4} N m", f.residual_rms_after),
+                "settled shaft torque, Eq. 5",
+            );
         }
         if let Some(m) = &c.motor {
             for p in [&m.kt, &m.inertia, &m.damping] {
-                row(&p.parameter, &p.unit, p.before, p.value, p.std_error, format!("{:.4}", m.residual_rms_before), format!("{:.4}", m.residual_rms_after), &format!("sweep dwells {} Hz", m.dwells_used.iter().map(|f| format!("{f:.2}")).collect::<Vec<_>>().join(", ")));
+                row(
+                    &p.parameter,
+                    &p.unit,
+                    p.before,
+                    p.value,
+                    p.std_error,
+                    format!("{:.4}", m.residual_rms_before),
+                    format!("{:.4}", m.residual_rms_after),
+                    &format!(
+                        "sweep dwells {} Hz",
+                        m.dwells_used
+                            .iter()
+                            .map(|f| format!("{f:.2}"))
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    ),
+                );
             }
         }
         if let Some(f) = &c.ball_screw_sn {
-            row("life.screw_sn_exponent", "-", f.slope_before, f.slope, f.slope_std_error, format!("{:.3}", f.residual_rms_before), format!("{:.3}", f.residual_rms_after), "fatigue tests + rainflow spectra (log10 life)");
-            row("life.screw_sn_reference_revolutions", "rev", f.reference_revolutions_before, f.reference_revolutions, f.reference_revolutions_std_error, String::new(), String::new(), "intercept at F_eq = Ca");
+            row(
+                "life.screw_sn_exponent",
+                "-",
+                f.slope_before,
+                f.slope,
+                f.slope_std_error,
+                format!("{:.3}", f.residual_rms_before),
+                format!("{:.3}", f.residual_rms_after),
+                "fatigue tests + rainflow spectra (log10 life)",
+            );
+            row(
+                "life.screw_sn_reference_revolutions",
+                "rev",
+                f.reference_revolutions_before,
+                f.reference_revolutions,
+                f.reference_revolutions_std_error,
+                String::new(),
+                String::new(),
+                "intercept at F_eq = Ca",
+            );
         }
         if let Some(w) = &c.pump_wear {
-            row("life.pump_alpha", "-", w.alpha_before, w.alpha, w.alpha_std_error, format!("{:.2}", w.residual_rms_before), format!("{:.2}", w.residual_rms_after), "leakage drift over hours, Eq. 18");
-            row("life.pump_beta", "-", w.beta_before, w.beta, w.beta_std_error, String::new(), String::new(), "");
-            row("life.pump_reference_life_h", "h", w.reference_life_before, w.reference_life_h, w.reference_life_std_error, String::new(), String::new(), "");
+            row(
+                "life.pump_alpha",
+                "-",
+                w.alpha_before,
+                w.alpha,
+                w.alpha_std_error,
+                format!("{:.2}", w.residual_rms_before),
+                format!("{:.2}", w.residual_rms_after),
+                "leakage drift over hours, Eq. 18",
+            );
+            row(
+                "life.pump_beta",
+                "-",
+                w.beta_before,
+                w.beta,
+                w.beta_std_error,
+                String::new(),
+                String::new(),
+                "",
+            );
+            row(
+                "life.pump_reference_life_h",
+                "h",
+                w.reference_life_before,
+                w.reference_life_h,
+                w.reference_life_std_error,
+                String::new(),
+                String::new(),
+                "",
+            );
         }
         h.push_str("</table>\n");
         if !c.not_fitted.is_empty() {
@@ -709,7 +1187,11 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
     if let Some(f) = &s.flow {
         h.push_str("<h2>Steady flow</h2>\n<p class=\"note\">Settled windows detected from the data (angle, high-side pressure and delivered flow flat within their noise over 0.15 s); each point is the mean over its window. Error = twin - measured.</p>\n");
         for (title, svg) in flow_plots(f, has_refit)? {
-            let _ = write!(h, "<div class=\"plot\" title=\"{}\">{svg}</div>\n", esc(&title));
+            let _ = write!(
+                h,
+                "<div class=\"plot\" title=\"{}\">{svg}</div>\n",
+                esc(&title)
+            );
         }
         h.push_str("<table><tr><th>recording</th><th>window (s)</th><th>angle (deg)</th><th>pressure (MPa)</th><th>measured (L/min)</th><th>spread (L/min)</th><th>generated (L/min)</th><th>error</th>");
         if has_refit {
@@ -731,7 +1213,16 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
                 cell(&format!("flow.points[{k}].error_generated_m3_s"), p.error_generated_m3_s, format!("{:+.3}", lpm(p.error_generated_m3_s)))
             );
             if has_refit {
-                let _ = write!(h, "<td class=\"num\">{:.3}</td>{}", lpm(p.predicted_m3_s), cell(&format!("flow.points[{k}].error_m3_s"), p.error_m3_s, format!("{:+.3}", lpm(p.error_m3_s))));
+                let _ = write!(
+                    h,
+                    "<td class=\"num\">{:.3}</td>{}",
+                    lpm(p.predicted_m3_s),
+                    cell(
+                        &format!("flow.points[{k}].error_m3_s"),
+                        p.error_m3_s,
+                        format!("{:+.3}", lpm(p.error_m3_s))
+                    )
+                );
             }
             h.push_str("</tr>\n");
         }
@@ -740,7 +1231,11 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
     if let Some(f) = &s.frf {
         let _ = write!(h, "<h2>Frequency response</h2>\n<p class=\"note\">Recording {}; {}. Coherence of a stepped-sine dwell = power of the fundamental over the total AC power of the response.</p>\n", esc(&f.recording), esc(&f.method));
         for (title, svg) in frf_plots(f, has_refit)? {
-            let _ = write!(h, "<div class=\"plot\" title=\"{}\">{svg}</div>\n", esc(&title));
+            let _ = write!(
+                h,
+                "<div class=\"plot\" title=\"{}\">{svg}</div>\n",
+                esc(&title)
+            );
         }
         h.push_str("<table><tr><th>f (Hz)</th><th>periods (settle + estimate)</th><th>coherence</th><th>measured gain (dB)</th><th>phase (deg)</th><th>generated gain</th><th>phase</th>");
         if has_refit {
@@ -761,7 +1256,30 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
                 p.generated_phase_deg
             );
             if has_refit {
-                let _ = write!(h, "{}{}{}{}", cell(&format!("frf.points[{k}].predicted_gain_db"), p.predicted_gain_db, format!("{:.2}", p.predicted_gain_db)), cell(&format!("frf.points[{k}].predicted_phase_deg"), p.predicted_phase_deg, format!("{:.1}", p.predicted_phase_deg)), cell(&format!("frf.points[{k}].gain_error_db"), p.gain_error_db, format!("{:+.2}", p.gain_error_db)), cell(&format!("frf.points[{k}].phase_error_deg"), p.phase_error_deg, format!("{:+.1}", p.phase_error_deg)));
+                let _ = write!(
+                    h,
+                    "{}{}{}{}",
+                    cell(
+                        &format!("frf.points[{k}].predicted_gain_db"),
+                        p.predicted_gain_db,
+                        format!("{:.2}", p.predicted_gain_db)
+                    ),
+                    cell(
+                        &format!("frf.points[{k}].predicted_phase_deg"),
+                        p.predicted_phase_deg,
+                        format!("{:.1}", p.predicted_phase_deg)
+                    ),
+                    cell(
+                        &format!("frf.points[{k}].gain_error_db"),
+                        p.gain_error_db,
+                        format!("{:+.2}", p.gain_error_db)
+                    ),
+                    cell(
+                        &format!("frf.points[{k}].phase_error_deg"),
+                        p.phase_error_deg,
+                        format!("{:+.1}", p.phase_error_deg)
+                    )
+                );
             }
             h.push_str("</tr>\n");
         }
@@ -772,12 +1290,26 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
 }
 
 /// Write `index.html` and `summary.json` into `dir`.
-pub fn write(dir: &std::path::Path, s: &ReportSummary, c: Option<&Calibration>) -> Result<(), CalibError> {
-    let io = |what: String| move |e: std::io::Error| CalibError::Io { what: what.clone(), message: e.to_string() };
+pub fn write(
+    dir: &std::path::Path,
+    s: &ReportSummary,
+    c: Option<&Calibration>,
+) -> Result<(), CalibError> {
+    let io = |what: String| {
+        move |e: std::io::Error| CalibError::Io {
+            what: what.clone(),
+            message: e.to_string(),
+        }
+    };
     std::fs::create_dir_all(dir).map_err(io(dir.display().to_string()))?;
     let page = html(s, c)?;
-    std::fs::write(dir.join("index.html"), page).map_err(io(dir.join("index.html").display().to_string()))?;
-    let json = serde_json::to_string_pretty(s).map_err(|e| CalibError::Io { what: "summary.json".into(), message: e.to_string() })?;
-    std::fs::write(dir.join("summary.json"), json + "\n").map_err(io(dir.join("summary.json").display().to_string()))?;
+    std::fs::write(dir.join("index.html"), page)
+        .map_err(io(dir.join("index.html").display().to_string()))?;
+    let json = serde_json::to_string_pretty(s).map_err(|e| CalibError::Io {
+        what: "summary.json".into(),
+        message: e.to_string(),
+    })?;
+    std::fs::write(dir.join("summary.json"), json + "\n")
+        .map_err(io(dir.join("summary.json").display().to_string()))?;
     Ok(())
 }

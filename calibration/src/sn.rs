@@ -82,11 +82,24 @@ pub struct FatigueCampaign {
 impl FatigueCampaign {
     /// Parse a campaign file.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, CalibError> {
-        let c: FatigueCampaign = toml::from_str(text).map_err(|e| CalibError::BadInput { what: origin.to_string(), message: e.to_string() })?;
+        let c: FatigueCampaign = toml::from_str(text).map_err(|e| CalibError::BadInput {
+            what: origin.to_string(),
+            message: e.to_string(),
+        })?;
         for (i, t) in c.constant_amplitude.iter().enumerate() {
-            for (n, v) in [("amplitude_n", t.amplitude_n), ("stroke_m", t.stroke_m), ("cycles_to_failure", t.cycles_to_failure)] {
+            for (n, v) in [
+                ("amplitude_n", t.amplitude_n),
+                ("stroke_m", t.stroke_m),
+                ("cycles_to_failure", t.cycles_to_failure),
+            ] {
                 if !(v.is_finite() && v > 0.0) {
-                    return Err(CalibError::BadInput { what: origin.to_string(), message: format!("[[constant_amplitude]] #{}: {n} = {v}: must be > 0", i + 1) });
+                    return Err(CalibError::BadInput {
+                        what: origin.to_string(),
+                        message: format!(
+                            "[[constant_amplitude]] #{}: {n} = {v}: must be > 0",
+                            i + 1
+                        ),
+                    });
                 }
             }
         }
@@ -94,8 +107,18 @@ impl FatigueCampaign {
             if b.recording.is_some() == b.history.is_some() {
                 return Err(CalibError::BadInput { what: origin.to_string(), message: format!("[[block]] #{}: give exactly one of `recording` (a calibrated recording's name) or `history` (a CSV file)", i + 1) });
             }
-            if !(b.repeats_to_failure.is_finite() && b.repeats_to_failure > 0.0 && b.force_scale.is_finite() && b.force_scale > 0.0) {
-                return Err(CalibError::BadInput { what: origin.to_string(), message: format!("[[block]] #{}: repeats_to_failure and force_scale must be > 0", i + 1) });
+            if !(b.repeats_to_failure.is_finite()
+                && b.repeats_to_failure > 0.0
+                && b.force_scale.is_finite()
+                && b.force_scale > 0.0)
+            {
+                return Err(CalibError::BadInput {
+                    what: origin.to_string(),
+                    message: format!(
+                        "[[block]] #{}: repeats_to_failure and force_scale must be > 0",
+                        i + 1
+                    ),
+                });
             }
         }
         Ok(c)
@@ -113,12 +136,28 @@ pub struct Spectrum {
 }
 
 /// Rainflow spectrum of a force / nut-position history for screw `bs`, forces scaled.
-pub fn spectrum(source: &str, force_n: &[f64], nut_position_m: &[f64], scale: f64, bs: &BallScrewLife) -> Result<Spectrum, CalibError> {
+pub fn spectrum(
+    source: &str,
+    force_n: &[f64],
+    nut_position_m: &[f64],
+    scale: f64,
+    bs: &BallScrewLife,
+) -> Result<Spectrum, CalibError> {
     let f: Vec<f64> = force_n.iter().map(|x| x * scale).collect();
-    let bad = |e: twin::life::LifeError| CalibError::BadInput { what: source.to_string(), message: e.to_string() };
+    let bad = |e: twin::life::LifeError| CalibError::BadInput {
+        what: source.to_string(),
+        message: e.to_string(),
+    };
     // damage with k = 1 and N_ref = 1 is n_rev F_eq / F_ref: the revolutions of each cycle
-    let unit = BallScrewLife { sn: SnLine::Iso3408 { exponent: 1.0, reference_revolutions: 1.0 }, ..*bs };
-    let cyc = ball_screw_damage_by_cycle(&f, nut_position_m, &unit, ResiduePolicy::HalfCycles).map_err(bad)?;
+    let unit = BallScrewLife {
+        sn: SnLine::Iso3408 {
+            exponent: 1.0,
+            reference_revolutions: 1.0,
+        },
+        ..*bs
+    };
+    let cyc = ball_screw_damage_by_cycle(&f, nut_position_m, &unit, ResiduePolicy::HalfCycles)
+        .map_err(bad)?;
     let mut terms = Vec::with_capacity(cyc.len());
     for (c, d) in &cyc {
         let feq = bs.equivalent_force_n(c).map_err(bad)?;
@@ -126,7 +165,12 @@ pub fn spectrum(source: &str, force_n: &[f64], nut_position_m: &[f64], scale: f6
             terms.push((feq, d * bs.ca_n / feq));
         }
     }
-    Ok(Spectrum { source: source.to_string(), cycles: cyc.len(), revolutions: terms.iter().map(|t| t.1).sum(), terms })
+    Ok(Spectrum {
+        source: source.to_string(),
+        cycles: cyc.len(),
+        revolutions: terms.iter().map(|t| t.1).sum(),
+        terms,
+    })
 }
 
 /// Result of the S-N fit.
@@ -159,13 +203,30 @@ pub struct SnFit {
 
 /// Fit the S-N line. `histories` maps a recording name to its (screw force, nut position)
 /// history; `campaign_dir` resolves CSV histories.
-pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String, (Vec<f64>, Vec<f64>)>, campaign_dir: &std::path::Path) -> Result<SnFit, CalibError> {
-    const WHAT: &str = "ball-screw S-N line (life.screw_sn_exponent, life.screw_sn_reference_revolutions)";
-    let g = |n: &str| mp.get(n).map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() });
+pub fn fit_sn(
+    c: &FatigueCampaign,
+    mp: &ModelParams,
+    histories: &BTreeMap<String, (Vec<f64>, Vec<f64>)>,
+    campaign_dir: &std::path::Path,
+) -> Result<SnFit, CalibError> {
+    const WHAT: &str =
+        "ball-screw S-N line (life.screw_sn_exponent, life.screw_sn_reference_revolutions)";
+    let g = |n: &str| {
+        mp.get(n).map_err(|e| CalibError::BadInput {
+            what: "parameters".into(),
+            message: e.to_string(),
+        })
+    };
     let f_ref = c.reference_force_n.unwrap_or(g("screw.ca_n")?);
     let f_max = c.goodman_limit_n.unwrap_or(g("screw.c0a_n")?);
     let lead = g("screw.lead_m")?;
-    let bs = BallScrewLife { ca_n: f_ref, c0a_n: f_max, lead_m: lead, sn: SnLine::default(), goodman_limit_n: f_max };
+    let bs = BallScrewLife {
+        ca_n: f_ref,
+        c0a_n: f_max,
+        lead_m: lead,
+        sn: SnLine::default(),
+        goodman_limit_n: f_max,
+    };
     let n_tests = c.constant_amplitude.len() + c.block.len();
     if n_tests < 3 {
         return Err(CalibError::MissingData { fit: WHAT.into(), missing: format!("{n_tests} fatigue test results (at least 3 are needed, at two or more load levels)"), fix: "give a fatigue campaign (--fatigue FILE.toml) with constant-amplitude and/or block tests to failure".into() });
@@ -179,11 +240,22 @@ pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String
     let mut spectra = Vec::new();
     for (i, t) in c.constant_amplitude.iter().enumerate() {
         if t.mean_n.abs() >= f_max {
-            return Err(CalibError::BadInput { what: "fatigue campaign".into(), message: format!("[[constant_amplitude]] #{}: |mean| {} N reaches the Goodman limit {} N", i + 1, t.mean_n, f_max) });
+            return Err(CalibError::BadInput {
+                what: "fatigue campaign".into(),
+                message: format!(
+                    "[[constant_amplitude]] #{}: |mean| {} N reaches the Goodman limit {} N",
+                    i + 1,
+                    t.mean_n,
+                    f_max
+                ),
+            });
         }
         let feq = t.amplitude_n / (1.0 - t.mean_n.abs() / f_max);
         let nrev = t.cycles_to_failure * 2.0 * t.stroke_m / lead;
-        obs.push(Obs::Ca { log_feq: (feq / f_ref).log10(), log_nrev: nrev.log10() });
+        obs.push(Obs::Ca {
+            log_feq: (feq / f_ref).log10(),
+            log_nrev: nrev.log10(),
+        });
     }
     for (i, b) in c.block.iter().enumerate() {
         let (name, force, pos) = if let Some(r) = &b.recording {
@@ -192,23 +264,63 @@ pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String
                 missing: format!("[[block]] #{} refers to recording `{r}`, which is not among the inputs (inputs: {})", i + 1, histories.keys().cloned().collect::<Vec<_>>().join(", ")),
                 fix: format!("pass {r}.mcap to calibrate, or give the block as a CSV `history`"),
             })?;
-            (format!("recording {r} (twin screw force)"), f.clone(), x.clone())
+            (
+                format!("recording {r} (twin screw force)"),
+                f.clone(),
+                x.clone(),
+            )
         } else {
             let file = campaign_dir.join(b.history.as_deref().unwrap_or_default());
-            let text = std::fs::read_to_string(&file).map_err(|e| CalibError::BadInput { what: file.display().to_string(), message: e.to_string() })?;
-            let f = twin::rainflow::parse_series(&text, Some("force_n")).map_err(|e| CalibError::BadInput { what: file.display().to_string(), message: e.to_string() })?;
-            let x = twin::rainflow::parse_series(&text, Some("nut_position_m")).map_err(|e| CalibError::BadInput { what: file.display().to_string(), message: e.to_string() })?;
+            let text = std::fs::read_to_string(&file).map_err(|e| CalibError::BadInput {
+                what: file.display().to_string(),
+                message: e.to_string(),
+            })?;
+            let f = twin::rainflow::parse_series(&text, Some("force_n")).map_err(|e| {
+                CalibError::BadInput {
+                    what: file.display().to_string(),
+                    message: e.to_string(),
+                }
+            })?;
+            let x = twin::rainflow::parse_series(&text, Some("nut_position_m")).map_err(|e| {
+                CalibError::BadInput {
+                    what: file.display().to_string(),
+                    message: e.to_string(),
+                }
+            })?;
             (file.display().to_string(), f, x)
         };
         let s = spectrum(&name, &force, &pos, b.force_scale, &bs)?;
         if s.terms.is_empty() {
-            return Err(CalibError::MissingData { fit: WHAT.into(), missing: format!("[[block]] #{}: the history {name} has no load cycles with nut travel", i + 1), fix: "use a history in which the screw moves under varying load".into() });
+            return Err(CalibError::MissingData {
+                fit: WHAT.into(),
+                missing: format!(
+                    "[[block]] #{}: the history {name} has no load cycles with nut travel",
+                    i + 1
+                ),
+                fix: "use a history in which the screw moves under varying load".into(),
+            });
         }
-        obs.push(Obs::Block { spec: spectra.len(), log_b: b.repeats_to_failure.log10() });
+        obs.push(Obs::Block {
+            spec: spectra.len(),
+            log_b: b.repeats_to_failure.log10(),
+        });
         spectra.push(s);
     }
-    let levels: Vec<f64> = obs.iter().filter_map(|o| if let Obs::Ca { log_feq, .. } = o { Some(*log_feq) } else { None }).collect();
-    let spread = levels.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let levels: Vec<f64> = obs
+        .iter()
+        .filter_map(|o| {
+            if let Obs::Ca { log_feq, .. } = o {
+                Some(*log_feq)
+            } else {
+                None
+            }
+        })
+        .collect();
+    let spread = levels
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
     if c.block.is_empty() && !(spread.1 - spread.0 > 0.05) {
         return Err(CalibError::MissingData { fit: WHAT.into(), missing: "every constant-amplitude test is at the same equivalent load: the slope is not determined".into(), fix: "test at two or more load levels (a factor of 1.5 or more apart)".into() });
     }
@@ -218,7 +330,11 @@ pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String
         match o {
             Obs::Ca { log_feq, .. } => log_nref - k * log_feq,
             Obs::Block { spec, .. } => {
-                let sum: f64 = spectra[*spec].terms.iter().map(|(feq, nrev)| nrev * (feq / f_ref).powf(k)).sum();
+                let sum: f64 = spectra[*spec]
+                    .terms
+                    .iter()
+                    .map(|(feq, nrev)| nrev * (feq / f_ref).powf(k))
+                    .sum();
                 log_nref - sum.log10()
             }
         }
@@ -227,13 +343,30 @@ pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String
         Obs::Ca { log_nrev, .. } => *log_nrev,
         Obs::Block { log_b, .. } => *log_b,
     };
-    let resid = |th: &[f64]| -> Option<Vec<f64>> { Some(obs.iter().map(|o| observed(o) - predict(th, o)).collect()) };
-    let (k0, n0) = (g("life.screw_sn_exponent")?, g("life.screw_sn_reference_revolutions")?);
+    let resid = |th: &[f64]| -> Option<Vec<f64>> {
+        Some(obs.iter().map(|o| observed(o) - predict(th, o)).collect())
+    };
+    let (k0, n0) = (
+        g("life.screw_sn_exponent")?,
+        g("life.screw_sn_reference_revolutions")?,
+    );
     // start: a log-log line through the constant-amplitude tests where there are two or more
     let start = if levels.len() >= 2 && spread.1 - spread.0 > 0.05 {
-        let pts: Vec<(f64, f64)> = obs.iter().filter_map(|o| if let Obs::Ca { log_feq, log_nrev } = o { Some((*log_feq, *log_nrev)) } else { None }).collect();
+        let pts: Vec<(f64, f64)> = obs
+            .iter()
+            .filter_map(|o| {
+                if let Obs::Ca { log_feq, log_nrev } = o {
+                    Some((*log_feq, *log_nrev))
+                } else {
+                    None
+                }
+            })
+            .collect();
         let n = pts.len() as f64;
-        let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+        let (mx, my) = (
+            pts.iter().map(|p| p.0).sum::<f64>() / n,
+            pts.iter().map(|p| p.1).sum::<f64>() / n,
+        );
         let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
         let sxx: f64 = pts.iter().map(|p| (p.0 - mx) * (p.0 - mx)).sum();
         let k = (-sxy / sxx).max(0.5);
@@ -241,7 +374,20 @@ pub fn fit_sn(c: &FatigueCampaign, mp: &ModelParams, histories: &BTreeMap<String
     } else {
         [k0.ln(), n0.ln()]
     };
-    let out = least_squares(&resid, None, &start, &LsqOptions { fd_step: 1e-6, ..Default::default() }).map_err(|reason| CalibError::NotConverged { fit: WHAT.into(), reason, fix: "add tests at more load levels".into() })?;
+    let out = least_squares(
+        &resid,
+        None,
+        &start,
+        &LsqOptions {
+            fd_step: 1e-6,
+            ..Default::default()
+        },
+    )
+    .map_err(|reason| CalibError::NotConverged {
+        fit: WHAT.into(),
+        reason,
+        fix: "add tests at more load levels".into(),
+    })?;
     let before = resid(&[k0.ln(), n0.ln()]).unwrap_or_default();
     let k = out.theta[0].exp();
     let nref = out.theta[1].exp();

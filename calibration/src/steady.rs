@@ -103,7 +103,16 @@ pub struct PredictedPoint {
 impl PredictedPoint {
     /// All NaN (no prediction).
     pub fn nan() -> Self {
-        PredictedPoint { flow_m3_s: f64::NAN, torque_nm: f64::NAN, angle_rad: f64::NAN, pressure_a_pa: f64::NAN, pressure_b_pa: f64::NAN, pressure_drain_pa: f64::NAN, temperature_drain_k: f64::NAN, current_a: f64::NAN }
+        PredictedPoint {
+            flow_m3_s: f64::NAN,
+            torque_nm: f64::NAN,
+            angle_rad: f64::NAN,
+            pressure_a_pa: f64::NAN,
+            pressure_b_pa: f64::NAN,
+            pressure_drain_pa: f64::NAN,
+            temperature_drain_k: f64::NAN,
+            current_a: f64::NAN,
+        }
     }
 }
 
@@ -121,7 +130,11 @@ impl SteadyPoint {
 /// Robust noise standard deviation of a signal from its second differences (insensitive to
 /// slow trends and steps): median |x[i+1] - 2 x[i] + x[i-1]| / (0.6745 sqrt 6).
 pub fn noise_sd(x: &[f64]) -> f64 {
-    let mut d: Vec<f64> = x.windows(3).map(|w| (w[2] - 2.0 * w[1] + w[0]).abs()).filter(|v| v.is_finite()).collect();
+    let mut d: Vec<f64> = x
+        .windows(3)
+        .map(|w| (w[2] - 2.0 * w[1] + w[0]).abs())
+        .filter(|v| v.is_finite())
+        .collect();
     if d.is_empty() {
         return 0.0;
     }
@@ -133,15 +146,28 @@ pub fn noise_sd(x: &[f64]) -> f64 {
 fn stat(x: &[f64], block: usize) -> Stat {
     let v: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
     if v.is_empty() {
-        return Stat { mean: f64::NAN, sd: f64::NAN, se: f64::NAN };
+        return Stat {
+            mean: f64::NAN,
+            sd: f64::NAN,
+            se: f64::NAN,
+        };
     }
     let n = v.len() as f64;
     let mean = v.iter().sum::<f64>() / n;
-    let sd = if v.len() > 1 { (v.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
-    let bm: Vec<f64> = v.chunks(block.max(1)).filter(|c| c.len() == block.max(1)).map(|c| c.iter().sum::<f64>() / c.len() as f64).collect();
+    let sd = if v.len() > 1 {
+        (v.iter().map(|a| (a - mean) * (a - mean)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    let bm: Vec<f64> = v
+        .chunks(block.max(1))
+        .filter(|c| c.len() == block.max(1))
+        .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+        .collect();
     let se = if bm.len() > 2 {
         let mb = bm.iter().sum::<f64>() / bm.len() as f64;
-        (bm.iter().map(|a| (a - mb) * (a - mb)).sum::<f64>() / (bm.len() - 1) as f64).sqrt() / (bm.len() as f64).sqrt()
+        (bm.iter().map(|a| (a - mb) * (a - mb)).sum::<f64>() / (bm.len() - 1) as f64).sqrt()
+            / (bm.len() as f64).sqrt()
     } else {
         sd / n.sqrt()
     };
@@ -168,14 +194,22 @@ pub fn detect(d: &RigData, pred: Option<&Prediction>, opts: &SteadyOptions) -> V
     let nb = n / block;
     let win = ((opts.window_s / (block as f64 * dt)).round() as usize).max(3);
     let angle = d.column(crate::data::Signal::Angle);
-    let p_high: Vec<f64> = d.samples.iter().map(|s| s.pressure_a.max(s.pressure_b)).collect();
+    let p_high: Vec<f64> = d
+        .samples
+        .iter()
+        .map(|s| s.pressure_a.max(s.pressure_b))
+        .collect();
     let flow: Vec<f64> = d.samples.iter().map(delivered_flow).collect();
     let cmd = d.column(crate::data::Signal::AngleCmd);
     let has_cmd = cmd.iter().all(|v| v.is_finite());
     // (signal, absolute tolerance, noise-based tolerance?) - the command is a set value, not a
     // measurement: it must hold exactly
     let chans: Vec<(&[f64], f64, bool)> = {
-        let mut c: Vec<(&[f64], f64, bool)> = vec![(&angle, opts.tol_angle_rad, true), (&p_high, opts.tol_pressure_pa, true), (&flow, opts.tol_flow_m3_s, true)];
+        let mut c: Vec<(&[f64], f64, bool)> = vec![
+            (&angle, opts.tol_angle_rad, true),
+            (&p_high, opts.tol_pressure_pa, true),
+            (&flow, opts.tol_flow_m3_s, true),
+        ];
         if has_cmd {
             c.push((&cmd, 1e-9, false));
         }
@@ -184,9 +218,22 @@ pub fn detect(d: &RigData, pred: Option<&Prediction>, opts: &SteadyOptions) -> V
     // block means and per-channel thresholds
     let means: Vec<Vec<f64>> = chans
         .iter()
-        .map(|(x, _, _)| (0..nb).map(|b| x[b * block..(b + 1) * block].iter().sum::<f64>() / block as f64).collect())
+        .map(|(x, _, _)| {
+            (0..nb)
+                .map(|b| x[b * block..(b + 1) * block].iter().sum::<f64>() / block as f64)
+                .collect()
+        })
         .collect();
-    let thr: Vec<f64> = chans.iter().map(|(x, tol, noisy)| if *noisy { opts.k_sigma * noise_sd(x) / (block as f64).sqrt() + tol } else { *tol }).collect();
+    let thr: Vec<f64> = chans
+        .iter()
+        .map(|(x, tol, noisy)| {
+            if *noisy {
+                opts.k_sigma * noise_sd(x) / (block as f64).sqrt() + tol
+            } else {
+                *tol
+            }
+        })
+        .collect();
     let mut settled = vec![false; nb];
     for b in win - 1..nb {
         let mut ok = true;
@@ -234,22 +281,40 @@ pub fn detect(d: &RigData, pred: Option<&Prediction>, opts: &SteadyOptions) -> V
     out
 }
 
-fn point(d: &RigData, pred: Option<&Prediction>, i0: usize, i1: usize, block: usize) -> SteadyPoint {
+fn point(
+    d: &RigData,
+    pred: Option<&Prediction>,
+    i0: usize,
+    i1: usize,
+    block: usize,
+) -> SteadyPoint {
     let s = &d.samples[i0..i1];
-    let col = |f: fn(&recordings::msgs::RigSample) -> f64| -> Vec<f64> { s.iter().map(f).collect() };
+    let col =
+        |f: fn(&recordings::msgs::RigSample) -> f64| -> Vec<f64> { s.iter().map(f).collect() };
     let angle = stat(&col(|x| x.swash_angle), block);
     let pa = stat(&col(|x| x.pressure_a), block);
     let pb = stat(&col(|x| x.pressure_b), block);
     let port = if pa.mean >= pb.mean { 'A' } else { 'B' };
-    let flow_v: Vec<f64> = s.iter().map(|x| if port == 'A' { x.flow_a } else { x.flow_b }).collect();
+    let flow_v: Vec<f64> = s
+        .iter()
+        .map(|x| if port == 'A' { x.flow_a } else { x.flow_b })
+        .collect();
     let flow = stat(&flow_v, block);
     let predicted = pred.filter(|p| p.len() >= i1).map(|p| {
         let m = |v: &[f64]| {
-            let w: Vec<f64> = v[i0..i1].iter().copied().filter(|x| x.is_finite()).collect();
+            let w: Vec<f64> = v[i0..i1]
+                .iter()
+                .copied()
+                .filter(|x| x.is_finite())
+                .collect();
             w.iter().sum::<f64>() / w.len().max(1) as f64
         };
         PredictedPoint {
-            flow_m3_s: if port == 'A' { m(&p.flow_a) } else { m(&p.flow_b) },
+            flow_m3_s: if port == 'A' {
+                m(&p.flow_a)
+            } else {
+                m(&p.flow_b)
+            },
             torque_nm: m(&p.shaft_torque),
             angle_rad: m(&p.swash_angle),
             pressure_a_pa: m(&p.pressure_a),

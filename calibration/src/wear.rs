@@ -51,13 +51,28 @@ pub struct WearSeries {
 
 impl WearSeries {
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, CalibError> {
-        let s: WearSeries = toml::from_str(text).map_err(|e| CalibError::BadInput { what: origin.into(), message: e.to_string() })?;
+        let s: WearSeries = toml::from_str(text).map_err(|e| CalibError::BadInput {
+            what: origin.into(),
+            message: e.to_string(),
+        })?;
         if !(s.end_of_life_leakage_ratio.is_finite() && s.end_of_life_leakage_ratio > 1.0) {
-            return Err(CalibError::BadInput { what: origin.into(), message: format!("end_of_life_leakage_ratio = {}: must be > 1", s.end_of_life_leakage_ratio) });
+            return Err(CalibError::BadInput {
+                what: origin.into(),
+                message: format!(
+                    "end_of_life_leakage_ratio = {}: must be > 1",
+                    s.end_of_life_leakage_ratio
+                ),
+            });
         }
         for p in &s.point {
             for b in &p.since_previous {
-                if !(b.hours.is_finite() && b.hours >= 0.0 && b.pressure_pa.is_finite() && b.pressure_pa > 0.0 && b.speed_rad_s.is_finite() && b.speed_rad_s != 0.0) {
+                if !(b.hours.is_finite()
+                    && b.hours >= 0.0
+                    && b.pressure_pa.is_finite()
+                    && b.pressure_pa > 0.0
+                    && b.speed_rad_s.is_finite()
+                    && b.speed_rad_s != 0.0)
+                {
                     return Err(CalibError::BadInput { what: origin.into(), message: format!("{}: since_previous block {b:?}: hours >= 0, pressure_pa > 0 and speed_rad_s != 0 are required", p.recording) });
                 }
             }
@@ -104,13 +119,28 @@ pub struct WearFit {
 }
 
 /// Fit the wear constants from per-recording leakage fits `(hours-ordered points, E, se(E))`.
-pub fn fit_wear(series: &WearSeries, leak: &[(f64, f64)], reference_pressure_pa: f64, reference_speed_rad_s: f64, before: (f64, f64, f64)) -> Result<WearFit, CalibError> {
-    const WHAT: &str = "pump wear constants (life.pump_alpha, life.pump_beta, life.pump_reference_life_h)";
+pub fn fit_wear(
+    series: &WearSeries,
+    leak: &[(f64, f64)],
+    reference_pressure_pa: f64,
+    reference_speed_rad_s: f64,
+    before: (f64, f64, f64),
+) -> Result<WearFit, CalibError> {
+    const WHAT: &str =
+        "pump wear constants (life.pump_alpha, life.pump_beta, life.pump_reference_life_h)";
     let n = series.point.len();
     if n != leak.len() {
-        return Err(CalibError::BadInput { what: "wear series".into(), message: format!("{} points but {} leakage fits", n, leak.len()) });
+        return Err(CalibError::BadInput {
+            what: "wear series".into(),
+            message: format!("{} points but {} leakage fits", n, leak.len()),
+        });
     }
-    let blocks: Vec<&LogBlock> = series.point.iter().flat_map(|p| p.since_previous.iter()).filter(|b| b.hours > 0.0).collect();
+    let blocks: Vec<&LogBlock> = series
+        .point
+        .iter()
+        .flat_map(|p| p.since_previous.iter())
+        .filter(|b| b.hours > 0.0)
+        .collect();
     let distinct = |f: &dyn Fn(&LogBlock) -> f64| {
         let mut v: Vec<f64> = blocks.iter().map(|b| f(b)).collect();
         v.sort_by(|a, b| a.total_cmp(b));
@@ -119,16 +149,26 @@ pub fn fit_wear(series: &WearSeries, leak: &[(f64, f64)], reference_pressure_pa:
     };
     let fix = "record the leakage (flow-pressure sweeps) at 5 or more accumulated hours, with the pump run at two or more pressures and two or more speeds between them, and list the operating log in the series file";
     if n < 5 {
-        return Err(CalibError::MissingData { fit: WHAT.into(), missing: format!("{n} recordings in the wear series (at least 5 are needed for 4 constants)"), fix: fix.into() });
+        return Err(CalibError::MissingData {
+            fit: WHAT.into(),
+            missing: format!(
+                "{n} recordings in the wear series (at least 5 are needed for 4 constants)"
+            ),
+            fix: fix.into(),
+        });
     }
     if distinct(&|b| b.pressure_pa) < 2 || distinct(&|b| b.speed_rad_s.abs()) < 2 {
         return Err(CalibError::MissingData { fit: WHAT.into(), missing: format!("the operating log has {} distinct pressure(s) and {} distinct speed(s): alpha needs two or more pressures and beta two or more speeds", distinct(&|b| b.pressure_pa), distinct(&|b| b.speed_rad_s.abs())), fix: fix.into() });
     }
     let r = series.end_of_life_leakage_ratio;
-    let hours: Vec<f64> = series.point.iter().scan(0.0, |h, p| {
-        *h += p.since_previous.iter().map(|b| b.hours).sum::<f64>();
-        Some(*h)
-    }).collect();
+    let hours: Vec<f64> = series
+        .point
+        .iter()
+        .scan(0.0, |h, p| {
+            *h += p.since_previous.iter().map(|b| b.hours).sum::<f64>();
+            Some(*h)
+        })
+        .collect();
     let damage = |th: &[f64]| -> Vec<f64> {
         let (alpha, beta, lref) = (th[1].exp(), th[2].exp(), th[3].exp());
         let mut d = 0.0;
@@ -137,7 +177,9 @@ pub fn fit_wear(series: &WearSeries, leak: &[(f64, f64)], reference_pressure_pa:
             .iter()
             .map(|p| {
                 for b in &p.since_previous {
-                    let life = lref * (b.pressure_pa / reference_pressure_pa).powf(-alpha) * (b.speed_rad_s.abs() / reference_speed_rad_s).powf(-beta);
+                    let life = lref
+                        * (b.pressure_pa / reference_pressure_pa).powf(-alpha)
+                        * (b.speed_rad_s.abs() / reference_speed_rad_s).powf(-beta);
                     d += b.hours / life;
                 }
                 d
@@ -149,16 +191,40 @@ pub fn fit_wear(series: &WearSeries, leak: &[(f64, f64)], reference_pressure_pa:
     let resid = |th: &[f64]| -> Option<Vec<f64>> {
         let e_new = e_first * th[0].exp();
         let d = damage(th);
-        Some(leak.iter().zip(&d).zip(&sig).map(|(((e, _), dk), s)| (e - e_new * (1.0 + (r - 1.0) * dk)) / s).collect())
+        Some(
+            leak.iter()
+                .zip(&d)
+                .zip(&sig)
+                .map(|(((e, _), dk), s)| (e - e_new * (1.0 + (r - 1.0) * dk)) / s)
+                .collect(),
+        )
     };
     let (a0, b0, l0) = before;
     // start: the generated exponents, and L_ref from the total leakage growth
     let th_gen = [0.0, a0.max(0.1).ln(), b0.max(0.1).ln(), l0.ln()];
     let d_gen = damage(&th_gen).last().copied().unwrap_or(0.0);
     let growth = (leak[n - 1].0 / e_first - 1.0) / (r - 1.0);
-    let l_start = if d_gen > 0.0 && growth > 0.0 { l0 * d_gen / growth } else { l0 };
+    let l_start = if d_gen > 0.0 && growth > 0.0 {
+        l0 * d_gen / growth
+    } else {
+        l0
+    };
     let start = [0.0, a0.max(0.1).ln(), b0.max(0.1).ln(), l_start.ln()];
-    let out = least_squares(&resid, None, &start, &LsqOptions { fd_step: 1e-6, patience: 200, ..Default::default() }).map_err(|reason| CalibError::NotConverged { fit: WHAT.into(), reason, fix: fix.into() })?;
+    let out = least_squares(
+        &resid,
+        None,
+        &start,
+        &LsqOptions {
+            fd_step: 1e-6,
+            patience: 200,
+            ..Default::default()
+        },
+    )
+    .map_err(|reason| CalibError::NotConverged {
+        fit: WHAT.into(),
+        reason,
+        fix: fix.into(),
+    })?;
     let th = &out.theta;
     let (alpha, beta, lref) = (th[1].exp(), th[2].exp(), th[3].exp());
     let e_new = e_first * th[0].exp();

@@ -1,7 +1,9 @@
 //! The fits recover the emulator's known truth (leakage, friction, Kt, inertia within 3 %).
 mod common;
 
-use calibration::calibrate::{apply_overrides, calibrate, fitted_config, replay_all, CalibrateOptions, FitKind};
+use calibration::calibrate::{
+    apply_overrides, calibrate, fitted_config, replay_all, CalibrateOptions, FitKind,
+};
 use calibration::CalibError;
 use common::*;
 use rig_io::emulator::Truth;
@@ -16,39 +18,123 @@ fn flow_and_sweep_fits_recover_the_default_truth() {
     let (cfg, mp) = prototype();
     let t0 = std::time::Instant::now();
     let flow_rep = replay_all(vec![flow.clone(), angle.clone()], &mp, 1000.0).expect("replay");
-    let c = calibrate(&flow_rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Leakage, FitKind::Friction]), ..Default::default() }).expect("flow fits");
+    let c = calibrate(
+        &flow_rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Leakage, FitKind::Friction]),
+            ..Default::default()
+        },
+    )
+    .expect("flow fits");
     let t_flow = t0.elapsed().as_secs_f64();
     let l = c.pump.leakage_coefficient_m3.as_ref().expect("leakage");
     let f = c.pump.friction_coefficient_m3.as_ref().expect("friction");
     let tv = |n: &str| tp.get(n).expect(n);
-    assert!(rel(l.value, tv("pump.leakage_coefficient_m3")) < 0.03, "leakage {} vs truth {}", l.value, tv("pump.leakage_coefficient_m3"));
-    assert!(rel(f.value, tv("pump.friction_coefficient_m3")) < 0.03, "friction {} vs truth {}", f.value, tv("pump.friction_coefficient_m3"));
-    assert!(l.std_error > 0.0 && l.std_error < 0.01 * l.value && f.std_error > 0.0, "std errors {} {}", l.std_error, f.std_error);
-    assert!(l.residual_rms_after < 0.1 * l.residual_rms_before, "flow residual {} -> {}", l.residual_rms_before, l.residual_rms_after);
-    assert!(f.residual_rms_after < 0.1 * f.residual_rms_before, "torque residual {} -> {}", f.residual_rms_before, f.residual_rms_after);
-    assert_eq!((l.before, l.after), (mp.get("pump.leakage_coefficient_m3").expect("e"), l.value));
+    assert!(
+        rel(l.value, tv("pump.leakage_coefficient_m3")) < 0.03,
+        "leakage {} vs truth {}",
+        l.value,
+        tv("pump.leakage_coefficient_m3")
+    );
+    assert!(
+        rel(f.value, tv("pump.friction_coefficient_m3")) < 0.03,
+        "friction {} vs truth {}",
+        f.value,
+        tv("pump.friction_coefficient_m3")
+    );
+    assert!(
+        l.std_error > 0.0 && l.std_error < 0.01 * l.value && f.std_error > 0.0,
+        "std errors {} {}",
+        l.std_error,
+        f.std_error
+    );
+    assert!(
+        l.residual_rms_after < 0.1 * l.residual_rms_before,
+        "flow residual {} -> {}",
+        l.residual_rms_before,
+        l.residual_rms_after
+    );
+    assert!(
+        f.residual_rms_after < 0.1 * f.residual_rms_before,
+        "torque residual {} -> {}",
+        f.residual_rms_before,
+        f.residual_rms_after
+    );
+    assert_eq!(
+        (l.before, l.after),
+        (mp.get("pump.leakage_coefficient_m3").expect("e"), l.value)
+    );
     eprintln!("flow fits (replay + detection + LM) in {t_flow:.2} s");
     // the sweep alone: motor only
     let rep = replay_all(vec![sweep], &mp, 1000.0).expect("replay");
-    let c = calibrate(&rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Motor]), ..Default::default() }).expect("motor fit");
+    let c = calibrate(
+        &rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Motor]),
+            ..Default::default()
+        },
+    )
+    .expect("motor fit");
     let m = c.motor.as_ref().expect("motor");
-    assert!(rel(m.kt.value, tv("motor.kt")) < 0.03, "Kt {} vs truth {} (before {})", m.kt.value, tv("motor.kt"), m.kt.before);
-    assert!(rel(m.inertia.value, tv("motor.inertia_kgm2")) < 0.03, "J {} vs truth {}", m.inertia.value, tv("motor.inertia_kgm2"));
-    assert!(m.residual_rms_after < 0.2 * m.residual_rms_before, "{} -> {}", m.residual_rms_before, m.residual_rms_after);
+    assert!(
+        rel(m.kt.value, tv("motor.kt")) < 0.03,
+        "Kt {} vs truth {} (before {})",
+        m.kt.value,
+        tv("motor.kt"),
+        m.kt.before
+    );
+    assert!(
+        rel(m.inertia.value, tv("motor.inertia_kgm2")) < 0.03,
+        "J {} vs truth {}",
+        m.inertia.value,
+        tv("motor.inertia_kgm2")
+    );
+    assert!(
+        m.residual_rms_after < 0.2 * m.residual_rms_before,
+        "{} -> {}",
+        m.residual_rms_before,
+        m.residual_rms_after
+    );
     // the refitted twin closes the gap above 10 Hz (seed Fig. 9A -> 9B)
     for p in m.frf.iter().filter(|p| p.freq_hz > 10.0) {
-        assert!((p.after_gain_db - p.measured.gain_db).abs() < 1.0 && (p.after_phase_deg - p.measured.phase_deg).abs() < 5.0, "{} Hz: after {} dB {} deg vs measured {} {}", p.freq_hz, p.after_gain_db, p.after_phase_deg, p.measured.gain_db, p.measured.phase_deg);
+        assert!(
+            (p.after_gain_db - p.measured.gain_db).abs() < 1.0
+                && (p.after_phase_deg - p.measured.phase_deg).abs() < 5.0,
+            "{} Hz: after {} dB {} deg vs measured {} {}",
+            p.freq_hz,
+            p.after_gain_db,
+            p.after_phase_deg,
+            p.measured.gain_db,
+            p.measured.phase_deg
+        );
     }
-    assert!(m.frf.iter().any(|p| p.freq_hz > 10.0 && ((p.before_gain_db - p.measured.gain_db).abs() > 1.0 || (p.before_phase_deg - p.measured.phase_deg).abs() > 5.0)), "the generated parameters should miss the response above 10 Hz");
+    assert!(
+        m.frf.iter().any(|p| p.freq_hz > 10.0
+            && ((p.before_gain_db - p.measured.gain_db).abs() > 1.0
+                || (p.before_phase_deg - p.measured.phase_deg).abs() > 5.0)),
+        "the generated parameters should miss the response above 10 Hz"
+    );
     // the overlay reproduces the fitted set and keeps the rig's controller
     let (text, back) = fitted_config(&cfg, &mp, &c.overrides, "# test\n").expect("overlay");
     let target = apply_overrides(&mp, &c.overrides).expect("target");
     for p in &target.params {
-        assert_eq!(back.get(&p.name).expect("p").to_bits(), p.value.to_bits(), "{}", p.name);
+        assert_eq!(
+            back.get(&p.name).expect("p").to_bits(),
+            p.value.to_bits(),
+            "{}",
+            p.name
+        );
     }
-    assert_eq!(back.get("controller.kp_speed_a_s_rad").expect("k"), mp.get("controller.kp_speed_a_s_rad").expect("k"), "controller gains stay the rig's");
+    assert_eq!(
+        back.get("controller.kp_speed_a_s_rad").expect("k"),
+        mp.get("controller.kp_speed_a_s_rad").expect("k"),
+        "controller gains stay the rig's"
+    );
     assert!(!text.contains("preset ="), "preset-free overlay");
-    let again = estimate(&Config::from_toml_str(&text, "fitted.toml").expect("parse")).expect("estimate");
+    let again =
+        estimate(&Config::from_toml_str(&text, "fitted.toml").expect("parse")).expect("estimate");
     assert_eq!(again.get("motor.kt").expect("kt"), m.kt.value);
 }
 
@@ -58,10 +144,28 @@ fn a_250_hz_sweep_also_recovers_kt_and_inertia() {
     let (sweep, tp) = emulate("short-sweep", SHORT_SWEEP, &truth, 250.0, 17);
     let (_, mp) = prototype();
     let rep = replay_all(vec![sweep], &mp, 1000.0).expect("replay");
-    let c = calibrate(&rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Motor]), ..Default::default() }).expect("motor fit");
+    let c = calibrate(
+        &rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Motor]),
+            ..Default::default()
+        },
+    )
+    .expect("motor fit");
     let m = c.motor.as_ref().expect("motor");
-    assert!(rel(m.kt.value, tp.get("motor.kt").expect("kt")) < 0.03, "Kt {} vs {}", m.kt.value, tp.get("motor.kt").expect("kt"));
-    assert!(rel(m.inertia.value, tp.get("motor.inertia_kgm2").expect("j")) < 0.03, "J {} vs {}", m.inertia.value, tp.get("motor.inertia_kgm2").expect("j"));
+    assert!(
+        rel(m.kt.value, tp.get("motor.kt").expect("kt")) < 0.03,
+        "Kt {} vs {}",
+        m.kt.value,
+        tp.get("motor.kt").expect("kt")
+    );
+    assert!(
+        rel(m.inertia.value, tp.get("motor.inertia_kgm2").expect("j")) < 0.03,
+        "J {} vs {}",
+        m.inertia.value,
+        tp.get("motor.inertia_kgm2").expect("j")
+    );
 }
 
 #[test]
@@ -71,24 +175,61 @@ fn missing_segments_are_named_with_the_data_that_would_fix_them() {
     let (_, mp) = prototype();
     let rep = replay_all(vec![angle], &mp, 1000.0).expect("replay");
     // flow-angle alone: all points at 3.5 MPa, leakage cannot be told from a flow offset
-    let e = calibrate(&rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Leakage]), ..Default::default() }).expect_err("leakage needs pressure range");
+    let e = calibrate(
+        &rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Leakage]),
+            ..Default::default()
+        },
+    )
+    .expect_err("leakage needs pressure range");
     let msg = e.to_string();
-    assert!(matches!(e, CalibError::MissingData { .. }) && msg.contains("MPa") && msg.contains("flow-pressure"), "{msg}");
+    assert!(
+        matches!(e, CalibError::MissingData { .. })
+            && msg.contains("MPa")
+            && msg.contains("flow-pressure"),
+        "{msg}"
+    );
     assert_eq!(e.exit_code(), 2);
     // the motor fit needs a sweep
-    let e = calibrate(&rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Motor]), ..Default::default() }).expect_err("no sweep");
+    let e = calibrate(
+        &rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Motor]),
+            ..Default::default()
+        },
+    )
+    .expect_err("no sweep");
     assert!(e.to_string().contains("frequency-sweep"), "{e}");
     // auto: friction is still fitted, the rest is listed as not fitted with reasons
     let c = calibrate(&rep, &mp, &CalibrateOptions::default()).expect("auto");
     assert!(c.pump.friction_coefficient_m3.is_some() && c.pump.leakage_coefficient_m3.is_none());
-    assert!(c.not_fitted.iter().any(|n| n.fit == "leakage") && c.not_fitted.iter().any(|n| n.fit == "motor"));
+    assert!(
+        c.not_fitted.iter().any(|n| n.fit == "leakage")
+            && c.not_fitted.iter().any(|n| n.fit == "motor")
+    );
     // a sweep that stops at 5 Hz is too short for Kt and J
     let short = SHORT_SWEEP.replace("[2.83, 4.64, 7.61, 12.5, 20.5]", "[2.83, 4.64]");
     let (s, _) = emulate("too-short", &short, &truth, 1000.0, 4);
     let rep = replay_all(vec![s], &mp, 1000.0).expect("replay");
-    let e = calibrate(&rep, &mp, &CalibrateOptions { fits: Some(vec![FitKind::Motor]), ..Default::default() }).expect_err("too short");
+    let e = calibrate(
+        &rep,
+        &mp,
+        &CalibrateOptions {
+            fits: Some(vec![FitKind::Motor]),
+            ..Default::default()
+        },
+    )
+    .expect_err("too short");
     let msg = e.to_string();
-    assert!(msg.contains("motor.kt") && (msg.contains("dwells") || msg.contains("not separately determined")) && msg.contains("frequency sweep"), "{msg}");
+    assert!(
+        msg.contains("motor.kt")
+            && (msg.contains("dwells") || msg.contains("not separately determined"))
+            && msg.contains("frequency sweep"),
+        "{msg}"
+    );
     // nothing fittable at all: a constant segment
     let constant = SHORT_SWEEP.replace("  { kind = \"stepped_sine\", mean_deg = 9.0, amplitude_deg = 2.5, freq_hz = [2.83, 4.64, 7.61, 12.5, 20.5], settle_periods = 3, estimate_periods = 10 },\n", "");
     let (s, _) = emulate("constant", &constant, &truth, 1000.0, 5);

@@ -11,7 +11,11 @@ use std::process::Command;
 /// Python with scipy, or None (skip) unless EVDP_REQUIRE_PYTHON=1 (then a missing oracle fails).
 fn python() -> Option<String> {
     let py = std::env::var("EVDP_PYTHON").unwrap_or_else(|_| "python3".into());
-    let ok = Command::new(&py).args(["-c", "import scipy, numpy"]).output().map(|o| o.status.success()).unwrap_or(false);
+    let ok = Command::new(&py)
+        .args(["-c", "import scipy, numpy"])
+        .output()
+        .map(|o| o.status.success())
+        .unwrap_or(false);
     if ok {
         return Some(py);
     }
@@ -23,7 +27,11 @@ fn python() -> Option<String> {
 }
 
 fn vec_of(v: &serde_json::Value, k: &str) -> Vec<f64> {
-    v[k].as_array().unwrap_or_else(|| panic!("fixture lacks {k}")).iter().map(|x| x.as_f64().unwrap_or(f64::NAN)).collect()
+    v[k].as_array()
+        .unwrap_or_else(|| panic!("fixture lacks {k}"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or(f64::NAN))
+        .collect()
 }
 
 fn close(a: f64, b: f64, rel: f64, abs: f64) -> bool {
@@ -36,8 +44,16 @@ fn welch_csd_and_coherence_match_scipy() {
     let dir = std::env::temp_dir().join(format!("evdp-frf-fixtures-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("py/frf_fixtures.py");
-    let out = Command::new(&py).arg(&script).arg(&dir).output().expect("run fixture script");
-    assert!(out.status.success(), "frf_fixtures.py failed: {}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(&py)
+        .arg(&script)
+        .arg(&dir)
+        .output()
+        .expect("run fixture script");
+    assert!(
+        out.status.success(),
+        "frf_fixtures.py failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     for name in ["biquad_noise", "delay_noise", "odd_nperseg"] {
         let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).expect("fixture");
         let v: serde_json::Value = serde_json::from_str(&text).expect("json");
@@ -46,24 +62,59 @@ fn welch_csd_and_coherence_match_scipy() {
         let nper = v["nperseg"].as_u64().expect("nperseg") as usize;
         let nov = v["noverlap"].as_u64().expect("noverlap") as usize;
         let s = welch(&x, &y, fs, nper, nov).expect("welch");
-        let (f, pxx, pyy, re, im, coh) = (vec_of(&v, "f"), vec_of(&v, "pxx"), vec_of(&v, "pyy"), vec_of(&v, "pxy_re"), vec_of(&v, "pxy_im"), vec_of(&v, "coherence"));
+        let (f, pxx, pyy, re, im, coh) = (
+            vec_of(&v, "f"),
+            vec_of(&v, "pxx"),
+            vec_of(&v, "pyy"),
+            vec_of(&v, "pxy_re"),
+            vec_of(&v, "pxy_im"),
+            vec_of(&v, "coherence"),
+        );
         assert_eq!(s.freq_hz.len(), f.len(), "{name}: bins");
         let scale = pxx.iter().fold(0.0f64, |m, v| m.max(*v));
         let hc = h1(&s);
         for k in 0..f.len() {
             assert!(close(s.freq_hz[k], f[k], 1e-12, 1e-12), "{name}: f[{k}]");
-            assert!(close(s.pxx[k], pxx[k], 1e-9, 1e-12 * scale), "{name}: Pxx[{k}] {} vs scipy {}", s.pxx[k], pxx[k]);
-            assert!(close(s.pyy[k], pyy[k], 1e-9, 1e-12 * scale), "{name}: Pyy[{k}]");
-            assert!(close(s.pxy[k].re, re[k], 1e-9, 1e-12 * scale) && close(s.pxy[k].im, im[k], 1e-9, 1e-12 * scale), "{name}: Pxy[{k}] {} vs scipy {}+{}j", s.pxy[k], re[k], im[k]);
-            assert!(close(hc[k].1, coh[k], 1e-8, 1e-10), "{name}: coherence[{k}] {} vs scipy {}", hc[k].1, coh[k]);
+            assert!(
+                close(s.pxx[k], pxx[k], 1e-9, 1e-12 * scale),
+                "{name}: Pxx[{k}] {} vs scipy {}",
+                s.pxx[k],
+                pxx[k]
+            );
+            assert!(
+                close(s.pyy[k], pyy[k], 1e-9, 1e-12 * scale),
+                "{name}: Pyy[{k}]"
+            );
+            assert!(
+                close(s.pxy[k].re, re[k], 1e-9, 1e-12 * scale)
+                    && close(s.pxy[k].im, im[k], 1e-9, 1e-12 * scale),
+                "{name}: Pxy[{k}] {} vs scipy {}+{}j",
+                s.pxy[k],
+                re[k],
+                im[k]
+            );
+            assert!(
+                close(hc[k].1, coh[k], 1e-8, 1e-10),
+                "{name}: coherence[{k}] {} vs scipy {}",
+                hc[k].1,
+                coh[k]
+            );
         }
         if name == "biquad_noise" {
             // H1 of the noise-free biquad equals its transfer function where the input has power
             let (b, a) = (vec_of(&v, "b"), vec_of(&v, "a"));
             for k in 1..f.len() - 1 {
                 let z = Complex64::from_polar(1.0, -2.0 * PI * f[k] / fs);
-                let num: Complex64 = b.iter().enumerate().map(|(i, c)| c * z.powu(i as u32)).sum();
-                let den: Complex64 = a.iter().enumerate().map(|(i, c)| c * z.powu(i as u32)).sum();
+                let num: Complex64 = b
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| c * z.powu(i as u32))
+                    .sum();
+                let den: Complex64 = a
+                    .iter()
+                    .enumerate()
+                    .map(|(i, c)| c * z.powu(i as u32))
+                    .sum();
                 let h = num / den;
                 let e = (hc[k].0 - h).norm() / h.norm().max(1e-3);
                 assert!(e < 0.08, "{name}: H1 at {} Hz off the biquad by {e}", f[k]);
@@ -74,7 +125,13 @@ fn welch_csd_and_coherence_match_scipy() {
 }
 
 /// y'' + 2 zeta wn y' + wn^2 y = wn^2 u, integrated by RK4 at 20 kHz with u evaluated exactly.
-fn second_order(u: &dyn Fn(f64) -> f64, t_end: f64, fs: f64, wn: f64, zeta: f64) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+fn second_order(
+    u: &dyn Fn(f64) -> f64,
+    t_end: f64,
+    fs: f64,
+    wn: f64,
+    zeta: f64,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let h = 5e-5;
     let f = |t: f64, s: [f64; 2]| [s[1], wn * wn * (u(t) - s[0]) - 2.0 * zeta * wn * s[1]];
     let mut s = [u(0.0), 0.0];
@@ -89,10 +146,19 @@ fn second_order(u: &dyn Fn(f64) -> f64, t_end: f64, fs: f64, wn: f64, zeta: f64)
         for j in 0..sub {
             let t = t0 + j as f64 * h;
             let k1 = f(t, s);
-            let k2 = f(t + h / 2.0, [s[0] + h / 2.0 * k1[0], s[1] + h / 2.0 * k1[1]]);
-            let k3 = f(t + h / 2.0, [s[0] + h / 2.0 * k2[0], s[1] + h / 2.0 * k2[1]]);
+            let k2 = f(
+                t + h / 2.0,
+                [s[0] + h / 2.0 * k1[0], s[1] + h / 2.0 * k1[1]],
+            );
+            let k3 = f(
+                t + h / 2.0,
+                [s[0] + h / 2.0 * k2[0], s[1] + h / 2.0 * k2[1]],
+            );
             let k4 = f(t + h, [s[0] + h * k3[0], s[1] + h * k3[1]]);
-            s = [s[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]), s[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])];
+            s = [
+                s[0] + h / 6.0 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+                s[1] + h / 6.0 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            ];
         }
     }
     (ts, us, ys)
@@ -131,22 +197,53 @@ fn stepped_sine_matches_an_analytic_second_order_system() {
         // noise on the response: coherence below 1 but the estimate unbiased
         let mut seed = 7u64;
         let mut noise = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.02
         };
         let yn: Vec<f64> = y.iter().map(|v| v + noise()).collect();
         let dw = detect_dwells(&t, &x);
-        assert_eq!(dw.len(), freqs.len(), "fs {fs}: dwells {:?}", dw.iter().map(|d| d.freq_hz).collect::<Vec<_>>());
+        assert_eq!(
+            dw.len(),
+            freqs.len(),
+            "fs {fs}: dwells {:?}",
+            dw.iter().map(|d| d.freq_hz).collect::<Vec<_>>()
+        );
         let pts = stepped_sine_frf(&t, &x, &yn, &dw, &SteppedSineOptions::default());
         for (p, f) in pts.iter().zip(freqs) {
-            assert!((p.freq_hz - f).abs() < 1e-3 * f, "fs {fs}: frequency {} vs {f}", p.freq_hz);
+            assert!(
+                (p.freq_hz - f).abs() < 1e-3 * f,
+                "fs {fs}: frequency {} vs {f}",
+                p.freq_hz
+            );
             let h = analytic(f, wn, zeta);
             let (g, ph) = (20.0 * h.norm().log10(), h.arg().to_degrees());
-            eprintln!("fs {fs} {f} Hz: gain {:.4} vs {g:.4}, phase {:.3} vs {ph:.3}, settle {} est {}", p.gain_db, p.phase_deg, p.settle_periods, p.estimate_periods);
-            assert!((p.gain_db - g).abs() < 0.05, "fs {fs}, {f} Hz: gain {} dB vs analytic {g}", p.gain_db);
-            assert!((p.phase_deg - ph).abs() < 0.3, "fs {fs}, {f} Hz: phase {} vs analytic {ph}", p.phase_deg);
-            assert!(p.coherence > 0.99 && p.coherence <= 1.0, "coherence {}", p.coherence);
-            assert!(p.settle_periods >= 1 && p.estimate_periods >= 8, "{f} Hz: {} + {}", p.settle_periods, p.estimate_periods);
+            eprintln!(
+                "fs {fs} {f} Hz: gain {:.4} vs {g:.4}, phase {:.3} vs {ph:.3}, settle {} est {}",
+                p.gain_db, p.phase_deg, p.settle_periods, p.estimate_periods
+            );
+            assert!(
+                (p.gain_db - g).abs() < 0.05,
+                "fs {fs}, {f} Hz: gain {} dB vs analytic {g}",
+                p.gain_db
+            );
+            assert!(
+                (p.phase_deg - ph).abs() < 0.3,
+                "fs {fs}, {f} Hz: phase {} vs analytic {ph}",
+                p.phase_deg
+            );
+            assert!(
+                p.coherence > 0.99 && p.coherence <= 1.0,
+                "coherence {}",
+                p.coherence
+            );
+            assert!(
+                p.settle_periods >= 1 && p.estimate_periods >= 8,
+                "{f} Hz: {} + {}",
+                p.settle_periods,
+                p.estimate_periods
+            );
         }
     }
 }

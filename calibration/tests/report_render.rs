@@ -33,27 +33,68 @@ fn report_has_the_contract_keys_equal_numbers_and_renders() {
     let fitted = apply_overrides(&mp, &cal.overrides).expect("fitted");
     let data: Vec<_> = rep.iter().map(|r| r.data.clone()).collect();
     let gen: Vec<Prediction> = rep.iter().map(|r| r.pred.clone()).collect();
-    let refit: Vec<Prediction> = replay_all(data.clone(), &fitted, 1000.0).expect("replay").into_iter().map(|r| r.pred).collect();
-    let input = ReportInput { recordings: &data, generated: &gen, refitted: Some(&refit), mp: &mp, calibration: Some(&cal), tolerances: Tolerances::default(), refitted_label: "test".into() };
+    let refit: Vec<Prediction> = replay_all(data.clone(), &fitted, 1000.0)
+        .expect("replay")
+        .into_iter()
+        .map(|r| r.pred)
+        .collect();
+    let input = ReportInput {
+        recordings: &data,
+        generated: &gen,
+        refitted: Some(&refit),
+        mp: &mp,
+        calibration: Some(&cal),
+        tolerances: Tolerances::default(),
+        refitted_label: "test".into(),
+    };
     let s = build(&input).expect("build");
     let dir = std::env::temp_dir().join(format!("evdp-report-{}", std::process::id()));
     write(&dir, &s, Some(&cal)).expect("write");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary")).expect("json");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).expect("summary"))
+            .expect("json");
     // CONTRACT.md report keys
-    for k in ["angle_rad", "pressure_pa", "measured_m3_s", "predicted_m3_s"] {
-        assert!(json["flow"]["points"][0][k].is_number(), "flow.points[].{k}");
+    for k in [
+        "angle_rad",
+        "pressure_pa",
+        "measured_m3_s",
+        "predicted_m3_s",
+    ] {
+        assert!(
+            json["flow"]["points"][0][k].is_number(),
+            "flow.points[].{k}"
+        );
     }
     for k in ["max_abs_error_m3_s", "max_error_fraction_of_full_flow"] {
         assert!(json["flow"][k].is_number(), "flow.{k}");
     }
-    for k in ["freq_hz", "measured_gain_db", "measured_phase_deg", "predicted_gain_db", "predicted_phase_deg", "coherence"] {
+    for k in [
+        "freq_hz",
+        "measured_gain_db",
+        "measured_phase_deg",
+        "predicted_gain_db",
+        "predicted_phase_deg",
+        "coherence",
+    ] {
         assert!(json["frf"]["points"][0][k].is_number(), "frf.points[].{k}");
     }
-    assert!(json["frf"]["bandwidth_hz"]["measured"].is_number() && json["frf"]["bandwidth_hz"]["predicted"].is_number(), "frf.bandwidth_hz");
+    assert!(
+        json["frf"]["bandwidth_hz"]["measured"].is_number()
+            && json["frf"]["bandwidth_hz"]["predicted"].is_number(),
+        "frf.bandwidth_hz"
+    );
     assert!(json["verdict"]["tolerances"].is_object());
     // the refitted twin passes, the generated one does not (seed: 4.35 % of full flow, Fig. 9A)
-    assert_eq!(json["verdict"]["flow"], "pass", "{}", json["flow"]["max_error_fraction_of_full_flow"]);
-    assert_eq!(json["verdict"]["frf"], "pass", "{} dB {} deg", json["frf"]["worst_gain_error_db_in_band"], json["frf"]["worst_phase_error_deg_in_band"]);
+    assert_eq!(
+        json["verdict"]["flow"], "pass",
+        "{}",
+        json["flow"]["max_error_fraction_of_full_flow"]
+    );
+    assert_eq!(
+        json["verdict"]["frf"], "pass",
+        "{} dB {} deg",
+        json["frf"]["worst_gain_error_db_in_band"], json["frf"]["worst_phase_error_deg_in_band"]
+    );
     assert_eq!(json["verdict"]["generated_flow"], "fail");
     assert_eq!(json["verdict"]["generated_frf"], "fail");
     // every number the page shows in a keyed cell equals the summary's
@@ -62,11 +103,23 @@ fn report_has_the_contract_keys_equal_numbers_and_renders() {
     for part in html.split("data-key=\"").skip(1) {
         let key = &part[..part.find('"').expect("key end")];
         let vpos = part.find("data-value=\"").expect("value") + 12;
-        let val: f64 = part[vpos..vpos + part[vpos..].find('"').expect("value end")].parse().expect("number");
+        let val: f64 = part[vpos..vpos + part[vpos..].find('"').expect("value end")]
+            .parse()
+            .expect("number");
         if let Some(name) = key.strip_prefix("calibration.") {
-            assert_eq!(cal.overrides.get(name).copied().or_else(|| cal.motor.as_ref().filter(|m| m.damping.parameter == name).map(|m| m.damping.value)), Some(val), "{key}");
+            assert_eq!(
+                cal.overrides.get(name).copied().or_else(|| cal
+                    .motor
+                    .as_ref()
+                    .filter(|m| m.damping.parameter == name)
+                    .map(|m| m.damping.value)),
+                Some(val),
+                "{key}"
+            );
         } else {
-            let j = get(&json, key).as_f64().unwrap_or_else(|| panic!("summary lacks {key}"));
+            let j = get(&json, key)
+                .as_f64()
+                .unwrap_or_else(|| panic!("summary lacks {key}"));
             assert_eq!(j, val, "{key}: page {val} vs summary {j}");
         }
         n += 1;
@@ -76,7 +129,11 @@ fn report_has_the_contract_keys_equal_numbers_and_renders() {
     for bad in ["<script", "<link", " src=", "url(", "<img"] {
         assert!(!html.contains(bad), "page contains {bad}");
     }
-    assert!(html.matches("<svg").count() >= 7, "plots: {}", html.matches("<svg").count());
+    assert!(
+        html.matches("<svg").count() >= 7,
+        "plots: {}",
+        html.matches("<svg").count()
+    );
     render(&dir);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -84,9 +141,19 @@ fn report_has_the_contract_keys_equal_numbers_and_renders() {
 /// Headless Chromium screenshot; a missing browser is a failure when the oracles are required
 /// (EVDP_REQUIRE_PYTHON=1, as scripts/test.sh sets, or EVDP_REQUIRE_CHROMIUM=1).
 fn render(dir: &std::path::Path) {
-    let browser = ["chromium", "chromium-browser", "google-chrome"].into_iter().find(|b| Command::new(b).arg("--version").output().map(|o| o.status.success()).unwrap_or(false));
+    let browser = ["chromium", "chromium-browser", "google-chrome"]
+        .into_iter()
+        .find(|b| {
+            Command::new(b)
+                .arg("--version")
+                .output()
+                .map(|o| o.status.success())
+                .unwrap_or(false)
+        });
     let Some(browser) = browser else {
-        if std::env::var("EVDP_REQUIRE_PYTHON").as_deref() == Ok("1") || std::env::var("EVDP_REQUIRE_CHROMIUM").as_deref() == Ok("1") {
+        if std::env::var("EVDP_REQUIRE_PYTHON").as_deref() == Ok("1")
+            || std::env::var("EVDP_REQUIRE_CHROMIUM").as_deref() == Ok("1")
+        {
             panic!("headless Chromium is required to render the report (scripts/deps/30-calibration.sh installs `chromium`)");
         }
         eprintln!("SKIP: chromium not found, the report was not rendered");
@@ -95,29 +162,66 @@ fn render(dir: &std::path::Path) {
     let png = dir.join("shot.png");
     let profile = dir.join("profile");
     let out = Command::new(browser)
-        .args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"])
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+        ])
         .arg(format!("--user-data-dir={}", profile.display()))
         .arg(format!("--screenshot={}", png.display()))
         .arg("--window-size=1200,2400")
         .arg(format!("file://{}", dir.join("index.html").display()))
         .output()
         .expect("run chromium");
-    assert!(png.is_file(), "no screenshot: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        png.is_file(),
+        "no screenshot: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let dec = png::Decoder::new(std::fs::File::open(&png).expect("png"));
     let mut reader = dec.read_info().expect("png info");
     let mut buf = vec![0; reader.output_buffer_size()];
     let info = reader.next_frame(&mut buf).expect("frame");
     let ch = info.color_type.samples();
     let px: Vec<&[u8]> = buf[..info.buffer_size()].chunks(ch).collect();
-    let non_white = px.iter().filter(|p| p[0] < 240 || p[1] < 240 || p[2] < 240).count();
+    let non_white = px
+        .iter()
+        .filter(|p| p[0] < 240 || p[1] < 240 || p[2] < 240)
+        .count();
     let frac = non_white as f64 / px.len() as f64;
-    assert!(frac > 0.03, "screenshot is blank ({:.2} % non-white pixels)", 100.0 * frac);
+    assert!(
+        frac > 0.03,
+        "screenshot is blank ({:.2} % non-white pixels)",
+        100.0 * frac
+    );
     // the verdict badges (green PASS, red FAIL) and the twins' colours are on the page
-    let near = |c: (u8, u8, u8)| px.iter().filter(|p| (p[0] as i32 - c.0 as i32).abs() < 25 && (p[1] as i32 - c.1 as i32).abs() < 25 && (p[2] as i32 - c.2 as i32).abs() < 25).count();
+    let near = |c: (u8, u8, u8)| {
+        px.iter()
+            .filter(|p| {
+                (p[0] as i32 - c.0 as i32).abs() < 25
+                    && (p[1] as i32 - c.1 as i32).abs() < 25
+                    && (p[2] as i32 - c.2 as i32).abs() < 25
+            })
+            .count()
+    };
     assert!(near((26, 127, 55)) > 200, "no green PASS badge");
     assert!(near((198, 40, 40)) > 200, "no red FAIL badge");
-    assert!(near((214, 95, 0)) > 50 && near((0, 90, 180)) > 50, "the generated (orange) and refitted (blue) twins are not drawn");
-    eprintln!("rendered {} ({}x{}, {:.1} % non-white)", png.display(), info.width, info.height, 100.0 * frac);
+    assert!(
+        near((214, 95, 0)) > 50 && near((0, 90, 180)) > 50,
+        "the generated (orange) and refitted (blue) twins are not drawn"
+    );
+    eprintln!(
+        "rendered {} ({}x{}, {:.1} % non-white)",
+        png.display(),
+        info.width,
+        info.height,
+        100.0 * frac
+    );
 }
 
 #[test]
@@ -142,15 +246,33 @@ angle = [
     let rep = replay_all(vec![d], &mp, 1000.0).expect("replay");
     let data: Vec<_> = rep.iter().map(|r| r.data.clone()).collect();
     let gen: Vec<Prediction> = rep.iter().map(|r| r.pred.clone()).collect();
-    let input = ReportInput { recordings: &data, generated: &gen, refitted: None, mp: &mp, calibration: None, tolerances: Tolerances::default(), refitted_label: String::new() };
+    let input = ReportInput {
+        recordings: &data,
+        generated: &gen,
+        refitted: None,
+        mp: &mp,
+        calibration: None,
+        tolerances: Tolerances::default(),
+        refitted_label: String::new(),
+    };
     let s = build(&input).expect("build");
     let f = s.frf.as_ref().expect("frf from the chirp");
     assert!(f.method.contains("Welch"), "{}", f.method);
     assert!(f.points.len() > 20, "{} points", f.points.len());
     // nominal truth: the twin is the plant, the H1 estimates agree where coherent
-    for p in f.points.iter().filter(|p| p.freq_hz > 0.7 && p.freq_hz < 6.0) {
+    for p in f
+        .points
+        .iter()
+        .filter(|p| p.freq_hz > 0.7 && p.freq_hz < 6.0)
+    {
         assert!(p.coherence >= 0.8);
-        assert!((p.generated_gain_db - p.measured_gain_db).abs() < 0.3, "{} Hz: {} vs {} dB", p.freq_hz, p.generated_gain_db, p.measured_gain_db);
+        assert!(
+            (p.generated_gain_db - p.measured_gain_db).abs() < 0.3,
+            "{} Hz: {} vs {} dB",
+            p.freq_hz,
+            p.generated_gain_db,
+            p.measured_gain_db
+        );
     }
     assert!(s.flow.is_none() || s.flow.as_ref().is_some_and(|f| f.points.len() <= 1));
 }

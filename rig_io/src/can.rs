@@ -42,7 +42,10 @@ pub mod dbc;
 pub mod rig;
 
 pub use bus::{AsyncBus, BusEvent, ErrorClass, LinkProblem, SyncBus, TimestampSource};
-pub use rig::{Assembled, Command, CommandKind, FrameClass, Quantity, RawFrame, RigCodec, Role, SampleAssembler, TwinStatusValues};
+pub use rig::{
+    Assembled, Command, CommandKind, FrameClass, Quantity, RawFrame, RigCodec, Role,
+    SampleAssembler, TwinStatusValues,
+};
 /// The socket layer and its runtime, re-exported for the CLI and tests (same versions).
 pub use socketcan;
 pub use tokio;
@@ -55,7 +58,9 @@ pub const DBC_FILE_NAME: &str = "evdp_rig.dbc";
 /// The interface of a `can:IFACE` bus argument (`None` for other buses). An empty or overlong
 /// name is an error naming the argument.
 pub fn iface_for_bus(bus: &str) -> Result<Option<&str>, String> {
-    let Some(iface) = bus.strip_prefix("can:") else { return Ok(None) };
+    let Some(iface) = bus.strip_prefix("can:") else {
+        return Ok(None);
+    };
     if iface.is_empty() || iface.len() > 15 || iface.contains(['/', ' ', ':']) {
         return Err(format!("--bus {bus}: `{iface}` is not a network interface name (expected e.g. can:vcan0, at most 15 characters)"));
     }

@@ -25,7 +25,13 @@ pub enum EmulatorError {
     #[error("{origin}: TOML error: {message}")]
     Toml { origin: String, message: String },
     #[error("{origin}: [{table}] \"{name}\" = {value}: {expected}")]
-    BadValue { origin: String, table: &'static str, name: String, value: f64, expected: &'static str },
+    BadValue {
+        origin: String,
+        table: &'static str,
+        name: String,
+        value: f64,
+        expected: &'static str,
+    },
     #[error("{origin}: {source}")]
     Param { origin: String, source: ParamError },
     #[error(transparent)]
@@ -101,11 +107,17 @@ pub struct Wear {
 impl Wear {
     /// Eq. 18 life at a constant operating point, h.
     pub fn life_h(&self, dp_pa: f64, speed_rad_s: f64) -> f64 {
-        self.reference_life_h * (dp_pa / self.reference_pressure_pa).powf(-self.alpha) * (speed_rad_s.abs() / self.reference_speed_rad_s).powf(-self.beta)
+        self.reference_life_h
+            * (dp_pa / self.reference_pressure_pa).powf(-self.alpha)
+            * (speed_rad_s.abs() / self.reference_speed_rad_s).powf(-self.beta)
     }
     /// Accumulated damage of the history, -.
     pub fn damage(&self) -> f64 {
-        self.history.iter().filter(|b| b.hours > 0.0 && b.pressure_pa > 0.0 && b.speed_rad_s != 0.0).map(|b| b.hours / self.life_h(b.pressure_pa, b.speed_rad_s)).sum()
+        self.history
+            .iter()
+            .filter(|b| b.hours > 0.0 && b.pressure_pa > 0.0 && b.speed_rad_s != 0.0)
+            .map(|b| b.hours / self.life_h(b.pressure_pa, b.speed_rad_s))
+            .sum()
     }
     /// Accumulated hours, h.
     pub fn hours(&self) -> f64 {
@@ -116,23 +128,48 @@ impl Wear {
         1.0 + (self.end_of_life_leakage_ratio - 1.0) * self.damage()
     }
     fn validate(&self, origin: &str) -> Result<(), EmulatorError> {
-        let bad = |name: &str, value: f64, expected: &'static str| Err(EmulatorError::BadValue { origin: origin.into(), table: "wear", name: name.into(), value, expected });
+        let bad = |name: &str, value: f64, expected: &'static str| {
+            Err(EmulatorError::BadValue {
+                origin: origin.into(),
+                table: "wear",
+                name: name.into(),
+                value,
+                expected,
+            })
+        };
         for (n, v) in [("alpha", self.alpha), ("beta", self.beta)] {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(n, v, "finite and >= 0");
             }
         }
-        for (n, v) in [("reference_life_h", self.reference_life_h), ("reference_pressure_pa", self.reference_pressure_pa), ("reference_speed_rad_s", self.reference_speed_rad_s)] {
+        for (n, v) in [
+            ("reference_life_h", self.reference_life_h),
+            ("reference_pressure_pa", self.reference_pressure_pa),
+            ("reference_speed_rad_s", self.reference_speed_rad_s),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return bad(n, v, "> 0");
             }
         }
         if !(self.end_of_life_leakage_ratio.is_finite() && self.end_of_life_leakage_ratio > 1.0) {
-            return bad("end_of_life_leakage_ratio", self.end_of_life_leakage_ratio, "> 1");
+            return bad(
+                "end_of_life_leakage_ratio",
+                self.end_of_life_leakage_ratio,
+                "> 1",
+            );
         }
         for b in &self.history {
-            if !(b.hours.is_finite() && b.hours >= 0.0 && b.pressure_pa.is_finite() && b.pressure_pa >= 0.0 && b.speed_rad_s.is_finite()) {
-                return bad("history.hours", b.hours, "hours >= 0, pressure_pa >= 0, finite speed_rad_s");
+            if !(b.hours.is_finite()
+                && b.hours >= 0.0
+                && b.pressure_pa.is_finite()
+                && b.pressure_pa >= 0.0
+                && b.speed_rad_s.is_finite())
+            {
+                return bad(
+                    "history.hours",
+                    b.hours,
+                    "hours >= 0, pressure_pa >= 0, finite speed_rad_s",
+                );
             }
         }
         Ok(())
@@ -163,20 +200,41 @@ impl Default for Truth {
 impl Truth {
     /// Truth equal to the generated parameters (sensor models kept).
     pub fn nominal() -> Self {
-        Truth { description: "nominal: truth equals the generated parameters".into(), scale: BTreeMap::new(), set: BTreeMap::new(), sensors: SensorModels::default(), wear: None }
+        Truth {
+            description: "nominal: truth equals the generated parameters".into(),
+            scale: BTreeMap::new(),
+            set: BTreeMap::new(),
+            sensors: SensorModels::default(),
+            wear: None,
+        }
     }
 
     /// Parse a truth TOML (`description`, `[scale]`, `[set]`, `[sensors]`).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, EmulatorError> {
-        let t: Truth = toml::from_str(text).map_err(|e| EmulatorError::Toml { origin: origin.into(), message: e.to_string() })?;
+        let t: Truth = toml::from_str(text).map_err(|e| EmulatorError::Toml {
+            origin: origin.into(),
+            message: e.to_string(),
+        })?;
         for (k, v) in &t.scale {
             if !(v.is_finite() && *v > 0.0) {
-                return Err(EmulatorError::BadValue { origin: origin.into(), table: "scale", name: k.clone(), value: *v, expected: "a factor > 0" });
+                return Err(EmulatorError::BadValue {
+                    origin: origin.into(),
+                    table: "scale",
+                    name: k.clone(),
+                    value: *v,
+                    expected: "a factor > 0",
+                });
             }
         }
         for (k, v) in &t.set {
             if !v.is_finite() {
-                return Err(EmulatorError::BadValue { origin: origin.into(), table: "set", name: k.clone(), value: *v, expected: "a finite SI value" });
+                return Err(EmulatorError::BadValue {
+                    origin: origin.into(),
+                    table: "set",
+                    name: k.clone(),
+                    value: *v,
+                    expected: "a finite SI value",
+                });
             }
         }
         t.sensors.validate(origin)?;
@@ -190,17 +248,43 @@ impl Truth {
     pub fn apply(&self, nominal: &ModelParams, origin: &str) -> Result<ModelParams, EmulatorError> {
         let mut p = nominal.clone();
         for (k, f) in &self.scale {
-            let v = p.get(k).map_err(|e| EmulatorError::Param { origin: origin.into(), source: unknown(k, nominal, e) })?;
-            p.set(k, v * f, &format!("emulator truth: generated x {f}")).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+            let v = p.get(k).map_err(|e| EmulatorError::Param {
+                origin: origin.into(),
+                source: unknown(k, nominal, e),
+            })?;
+            p.set(k, v * f, &format!("emulator truth: generated x {f}"))
+                .map_err(|e| EmulatorError::Param {
+                    origin: origin.into(),
+                    source: e,
+                })?;
         }
         for (k, v) in &self.set {
-            p.set(k, *v, "emulator truth: set").map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+            p.set(k, *v, "emulator truth: set")
+                .map_err(|e| EmulatorError::Param {
+                    origin: origin.into(),
+                    source: e,
+                })?;
         }
         if let Some(w) = &self.wear {
             let name = "pump.leakage_coefficient_m3";
-            let e = p.get(name).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+            let e = p.get(name).map_err(|e| EmulatorError::Param {
+                origin: origin.into(),
+                source: e,
+            })?;
             let f = w.leakage_factor();
-            p.set(name, e * f, &format!("emulator truth: worn pump, {:.0} h, damage {:.3}, leakage x {f:.4}", w.hours(), w.damage())).map_err(|e| EmulatorError::Param { origin: origin.into(), source: e })?;
+            p.set(
+                name,
+                e * f,
+                &format!(
+                    "emulator truth: worn pump, {:.0} h, damage {:.3}, leakage x {f:.4}",
+                    w.hours(),
+                    w.damage()
+                ),
+            )
+            .map_err(|e| EmulatorError::Param {
+                origin: origin.into(),
+                source: e,
+            })?;
         }
         Ok(p)
     }
@@ -232,7 +316,10 @@ pub struct Sensor {
 
 impl Sensor {
     const fn new(noise_sd: f64, resolution: f64) -> Self {
-        Sensor { noise_sd, resolution }
+        Sensor {
+            noise_sd,
+            resolution,
+        }
     }
     fn read(&self, x: f64, rng: &mut StdRng) -> f64 {
         let mut y = x;
@@ -304,13 +391,36 @@ impl SensorModels {
     /// Ideal sensors at the same rate (no noise, no quantisation, no dropouts).
     pub fn ideal(self) -> Self {
         let z = Sensor::new(0.0, 0.0);
-        SensorModels { swash_angle: z, shaft_speed: z, shaft_torque: z, pressure: z, flow: z, servo_current: z, servo_speed: z, case_temperature: z, dropout_probability: 0.0, ..self }
+        SensorModels {
+            swash_angle: z,
+            shaft_speed: z,
+            shaft_torque: z,
+            pressure: z,
+            flow: z,
+            servo_current: z,
+            servo_speed: z,
+            case_temperature: z,
+            dropout_probability: 0.0,
+            ..self
+        }
     }
 
     fn validate(&self, origin: &str) -> Result<(), EmulatorError> {
-        let bad = |name: &str, value: f64, expected: &'static str| Err(EmulatorError::BadValue { origin: origin.into(), table: "sensors", name: name.into(), value, expected });
+        let bad = |name: &str, value: f64, expected: &'static str| {
+            Err(EmulatorError::BadValue {
+                origin: origin.into(),
+                table: "sensors",
+                name: name.into(),
+                value,
+                expected,
+            })
+        };
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 10_000.0) {
-            return bad("rate_hz", self.rate_hz, "> 0 and <= 10000 Hz (the twin steps at 10 kHz)");
+            return bad(
+                "rate_hz",
+                self.rate_hz,
+                "> 0 and <= 10000 Hz (the twin steps at 10 kHz)",
+            );
         }
         if !(self.latency_s.is_finite() && self.latency_s >= 0.0) {
             return bad("latency_s", self.latency_s, ">= 0 s");
@@ -318,8 +428,18 @@ impl SensorModels {
         if !(0.0..1.0).contains(&self.dropout_probability) {
             return bad("dropout_probability", self.dropout_probability, "in [0, 1)");
         }
-        for (n, s) in [("swash_angle", self.swash_angle), ("pressure", self.pressure), ("flow", self.flow), ("servo_current", self.servo_current), ("case_temperature", self.case_temperature)] {
-            if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0 && s.resolution.is_finite() && s.resolution >= 0.0) {
+        for (n, s) in [
+            ("swash_angle", self.swash_angle),
+            ("pressure", self.pressure),
+            ("flow", self.flow),
+            ("servo_current", self.servo_current),
+            ("case_temperature", self.case_temperature),
+        ] {
+            if !(s.noise_sd.is_finite()
+                && s.noise_sd >= 0.0
+                && s.resolution.is_finite()
+                && s.resolution >= 0.0)
+            {
                 return bad(n, s.noise_sd, "noise_sd and resolution >= 0");
             }
         }
@@ -335,9 +455,16 @@ pub fn protocol_duties(name: &str) -> Result<Vec<DutyCycle>, EmulatorError> {
     let names: Vec<&str> = match name {
         "flow-angle" | "flow-pressure" | "frequency-sweep" => vec![name],
         "all" => vec!["flow-angle", "flow-pressure", "frequency-sweep"],
-        other => return Err(EmulatorError::UnknownProtocol { name: other.to_string() }),
+        other => {
+            return Err(EmulatorError::UnknownProtocol {
+                name: other.to_string(),
+            })
+        }
     };
-    names.into_iter().map(|n| DutyCycle::builtin(n).map_err(EmulatorError::from)).collect()
+    names
+        .into_iter()
+        .map(|n| DutyCycle::builtin(n).map_err(EmulatorError::from))
+        .collect()
 }
 
 /// One emitted sample: reception (log) time and the message (stamp = measurement time).
@@ -372,10 +499,25 @@ pub const DEFAULT_EPOCH_NS: u64 = 1_767_225_600_000_000_000;
 
 impl Emulator {
     /// An emulator over `duties` run back to back with the true parameters `truth_params`.
-    pub fn new(truth_params: &ModelParams, duties: Vec<DutyCycle>, sensors: SensorModels, epoch_ns: u64) -> Result<Self, EmulatorError> {
+    pub fn new(
+        truth_params: &ModelParams,
+        duties: Vec<DutyCycle>,
+        sensors: SensorModels,
+        epoch_ns: u64,
+    ) -> Result<Self, EmulatorError> {
         let model = Evdp::new(truth_params)?;
-        let first = duties.first().ok_or_else(|| EmulatorError::UnknownProtocol { name: "(none)".into() })?;
-        let max_a = truth_params.get("pump.swash_angle_max_rad").map_err(|e| EmulatorError::Param { origin: "params".into(), source: e })?;
+        let first = duties
+            .first()
+            .ok_or_else(|| EmulatorError::UnknownProtocol {
+                name: "(none)".into(),
+            })?;
+        let max_a =
+            truth_params
+                .get("pump.swash_angle_max_rad")
+                .map_err(|e| EmulatorError::Param {
+                    origin: "params".into(),
+                    source: e,
+                })?;
         for d in &duties {
             d.validate_against(max_a)?;
         }
@@ -422,7 +564,9 @@ impl Emulator {
     /// Advance to the next sample instant and read the sensors. `None` at the end.
     pub fn next_sample(&mut self) -> Result<Option<Emitted>, EmulatorError> {
         loop {
-            let Some(duty) = self.duties.get(self.duty_idx) else { return Ok(None) };
+            let Some(duty) = self.duties.get(self.duty_idx) else {
+                return Ok(None);
+            };
             let n_duty = (duty.duration_s() / self.model.dt).round() as u64;
             if self.step_in_duty >= n_duty {
                 self.t_offset_s += duty.duration_s();
@@ -441,7 +585,9 @@ impl Emulator {
             self.t_local_s = self.step_in_duty as f64 * self.model.dt;
             let t_meas = self.t_offset_s + self.t_local_s;
             let sample = self.read(t_meas);
-            if self.sensors.dropout_probability > 0.0 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability {
+            if self.sensors.dropout_probability > 0.0
+                && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability
+            {
                 self.dropped += 1;
                 continue;
             }
@@ -449,7 +595,10 @@ impl Emulator {
             let stamp_ns = self.epoch_ns + (t_meas * 1e9).round() as u64;
             return Ok(Some(Emitted {
                 log_time_ns: stamp_ns + (self.sensors.latency_s * 1e9).round() as u64,
-                sample: RigSample { header: Header::new(stamp_ns, "evdp_rig"), ..sample },
+                sample: RigSample {
+                    header: Header::new(stamp_ns, "evdp_rig"),
+                    ..sample
+                },
                 protocol: self.duty_idx,
             }));
         }
@@ -464,7 +613,11 @@ impl Emulator {
             swash_angle_cmd: o.angle_cmd_rad,
             swash_angle: s.swash_angle.read(o.angle_rad, r),
             shaft_speed: s.shaft_speed.read(o.shaft_speed_rad_s, r),
-            shaft_torque: if s.has_torque_meter { s.shaft_torque.read(o.shaft_torque_nm, r) } else { f64::NAN },
+            shaft_torque: if s.has_torque_meter {
+                s.shaft_torque.read(o.shaft_torque_nm, r)
+            } else {
+                f64::NAN
+            },
             pressure_a: s.pressure.read(o.p_a_pa, r),
             pressure_b: s.pressure.read(o.p_b_pa, r),
             flow_a: s.flow.read(o.flow_a_m3_s, r),
@@ -491,7 +644,10 @@ mod tests {
         assert!((r("motor.kt") - 0.9).abs() < 1e-12);
         assert!((r("motor.inertia_kgm2") - 1.25).abs() < 1e-12);
         // the controller stays tuned to the generated parameters
-        assert_eq!(t.get("controller.kp_speed_a_s_rad").expect("k"), p.get("controller.kp_speed_a_s_rad").expect("k"));
+        assert_eq!(
+            t.get("controller.kp_speed_a_s_rad").expect("k"),
+            p.get("controller.kp_speed_a_s_rad").expect("k")
+        );
     }
 
     #[test]
@@ -504,23 +660,29 @@ mod tests {
         assert!((w.damage() - 0.3125).abs() < 1e-12, "{}", w.damage());
         assert_eq!(w.hours(), 3000.0);
         let tp = t.apply(&p, "wear.toml").expect("apply");
-        let r = tp.get("pump.leakage_coefficient_m3").expect("e") / p.get("pump.leakage_coefficient_m3").expect("e");
+        let r = tp.get("pump.leakage_coefficient_m3").expect("e")
+            / p.get("pump.leakage_coefficient_m3").expect("e");
         assert!((r - 1.3125).abs() < 1e-12, "{r}");
         let back = Truth::from_toml_str(&t.to_toml_string(), "round trip").expect("round trip");
         assert_eq!(back, t);
-        let e = Truth::from_toml_str(&text.replace("= 2.0", "= 0.5"), "wear.toml").expect_err("ratio");
+        let e =
+            Truth::from_toml_str(&text.replace("= 2.0", "= 0.5"), "wear.toml").expect_err("ratio");
         assert!(e.to_string().contains("end_of_life_leakage_ratio"), "{e}");
     }
 
     #[test]
     fn truth_file_errors_name_the_entry() {
-        let e = Truth::from_toml_str("[scale]\n\"motor.kt\" = -1\n", "truth.toml").expect_err("neg");
+        let e =
+            Truth::from_toml_str("[scale]\n\"motor.kt\" = -1\n", "truth.toml").expect_err("neg");
         assert!(e.to_string().contains("motor.kt") && e.to_string().contains("truth.toml"));
         let e = Truth::from_toml_str("[scal]\n", "truth.toml").expect_err("unknown");
         assert!(e.to_string().contains("scal"));
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let t = Truth::from_toml_str("[scale]\n\"motor.kk\" = 1.1\n", "truth.toml").expect("parse");
-        let e = t.apply(&p, "truth.toml").expect_err("unknown name").to_string();
+        let e = t
+            .apply(&p, "truth.toml")
+            .expect_err("unknown name")
+            .to_string();
         assert!(e.contains("motor.kk") && e.contains("motor.kt"), "{e}");
     }
 
@@ -529,7 +691,13 @@ mod tests {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let truth = Truth::default().apply(&p, "t").expect("apply");
         let run = || {
-            let mut em = Emulator::new(&truth, protocol_duties("flow-angle").expect("d"), SensorModels::default(), DEFAULT_EPOCH_NS).expect("em");
+            let mut em = Emulator::new(
+                &truth,
+                protocol_duties("flow-angle").expect("d"),
+                SensorModels::default(),
+                DEFAULT_EPOCH_NS,
+            )
+            .expect("em");
             let mut v = Vec::new();
             while let Some(s) = em.next_sample().expect("sample") {
                 v.push(s);
@@ -541,9 +709,16 @@ mod tests {
         };
         let (a, b) = (run(), run());
         assert_eq!(a, b);
-        let dt: Vec<u64> = a.windows(2).map(|w| w[1].sample.header.stamp.to_nanos() - w[0].sample.header.stamp.to_nanos()).collect();
+        let dt: Vec<u64> = a
+            .windows(2)
+            .map(|w| w[1].sample.header.stamp.to_nanos() - w[0].sample.header.stamp.to_nanos())
+            .collect();
         assert!(dt.iter().all(|&d| d == 1_000_000), "1 kHz");
-        assert_eq!(a[0].log_time_ns - a[0].sample.header.stamp.to_nanos(), 1_000_000, "1 ms latency");
+        assert_eq!(
+            a[0].log_time_ns - a[0].sample.header.stamp.to_nanos(),
+            1_000_000,
+            "1 ms latency"
+        );
         // at -18 deg the pump delivers at port B; quantised angle readings are on the grid
         let last = &a[2999].sample;
         assert!(last.flow_b > 0.0 && last.flow_a < 0.0, "{last:?}");
@@ -554,8 +729,12 @@ mod tests {
     #[test]
     fn dropouts_are_counted() {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
-        let sensors = SensorModels { dropout_probability: 0.1, ..SensorModels::default() };
-        let mut em = Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0).expect("em");
+        let sensors = SensorModels {
+            dropout_probability: 0.1,
+            ..SensorModels::default()
+        };
+        let mut em =
+            Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0).expect("em");
         for _ in 0..2000 {
             em.next_sample().expect("s");
         }

@@ -2,5 +2,5 @@
 #![forbid(unsafe_code)]
 pub mod can;
 pub mod emulator;
-pub mod runner;
 pub mod ros2;
+pub mod runner;

@@ -39,7 +39,8 @@ use std::time::Duration;
 use recordings::msgs::{topics, Diagnostics, Residual, RigSample, TwinPrediction};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
-    Context, Gid, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+    Context, Gid, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Subscription,
 };
 use tokio::sync::Notify;
 
@@ -72,18 +73,27 @@ pub enum Ros2Error {
 
 /// The domain id of a bus spelling: `Ok(None)` when `bus` is not a ROS 2 bus; `ros2:ID` gives ID;
 /// `ros2` gives `ros_domain_id_env` (the value of `ROS_DOMAIN_ID`, empty meaning unset) or 0.
-pub fn domain_for_bus(bus: &str, ros_domain_id_env: Option<&str>) -> Result<Option<u16>, Ros2Error> {
+pub fn domain_for_bus(
+    bus: &str,
+    ros_domain_id_env: Option<&str>,
+) -> Result<Option<u16>, Ros2Error> {
     let parse = |s: &str| s.trim().parse::<u16>().ok().filter(|d| *d <= MAX_DOMAIN_ID);
     if bus == "ros2" {
         return match ros_domain_id_env.map(str::trim).filter(|v| !v.is_empty()) {
             None => Ok(Some(0)),
-            Some(v) => parse(v).map(Some).ok_or_else(|| Ros2Error::BadEnvDomain { bus: bus.into(), value: v.into() }),
+            Some(v) => parse(v).map(Some).ok_or_else(|| Ros2Error::BadEnvDomain {
+                bus: bus.into(),
+                value: v.into(),
+            }),
         };
     }
     match bus.strip_prefix("ros2:") {
         Some(id) => match parse(id) {
             Some(d) if !id.is_empty() && id.bytes().all(|b| b.is_ascii_digit()) => Ok(Some(d)),
-            _ => Err(Ros2Error::BadBusDomain { bus: bus.into(), id: id.into() }),
+            _ => Err(Ros2Error::BadBusDomain {
+                bus: bus.into(),
+                id: id.into(),
+            }),
         },
         None => Ok(None),
     }
@@ -149,12 +159,16 @@ pub fn qos(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: depth.max(1) })
+        .history(History::KeepLast {
+            depth: depth.max(1),
+        })
 }
 
 /// Wall-clock time, ns since the Unix epoch.
 pub fn now_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Set by SIGINT or SIGTERM (watched from the moment the node starts).
@@ -188,11 +202,17 @@ struct Base {
 
 fn create_err(what: impl Into<String>) -> impl FnOnce(ros2_client::CreateError) -> Ros2Error {
     let what = what.into();
-    move |e| Ros2Error::Create { what, reason: e.to_string() }
+    move |e| Ros2Error::Create {
+        what,
+        reason: e.to_string(),
+    }
 }
 
 fn topic_name(name: &str) -> Result<Name, Ros2Error> {
-    Name::parse(name).map_err(|e| Ros2Error::BadName { name: name.into(), reason: format!("{e:?}") })
+    Name::parse(name).map_err(|e| Ros2Error::BadName {
+        name: name.into(),
+        reason: format!("{e:?}"),
+    })
 }
 
 impl Base {
@@ -204,10 +224,16 @@ impl Base {
             .build()
             .map_err(Ros2Error::Runtime)?;
         // Signals first, so that a SIGINT during start-up already means "stop" and not "die".
-        let stop = StopSignal { flag: Arc::new(AtomicBool::new(false)), notify: Arc::new(Notify::new()) };
+        let stop = StopSignal {
+            flag: Arc::new(AtomicBool::new(false)),
+            notify: Arc::new(Notify::new()),
+        };
         let streams = rt.block_on(async {
             use tokio::signal::unix::{signal, SignalKind};
-            Ok::<_, std::io::Error>((signal(SignalKind::interrupt())?, signal(SignalKind::terminate())?))
+            Ok::<_, std::io::Error>((
+                signal(SignalKind::interrupt())?,
+                signal(SignalKind::terminate())?,
+            ))
         });
         let (mut sigint, mut sigterm) = streams.map_err(Ros2Error::Runtime)?;
         let s = stop.clone();
@@ -226,41 +252,72 @@ impl Base {
             what: format!("create a DDS participant on domain {}", opts.domain_id),
             reason: e.to_string(),
         })?;
-        let context = Context::from_domain_participant(participant).map_err(create_err("create the ROS 2 context"))?;
-        let name = NodeName::new(&opts.namespace, node_name)
-            .map_err(|e| Ros2Error::BadName { name: format!("{}/{node_name}", opts.namespace), reason: format!("{e:?}") })?;
+        let context = Context::from_domain_participant(participant)
+            .map_err(create_err("create the ROS 2 context"))?;
+        let name = NodeName::new(&opts.namespace, node_name).map_err(|e| Ros2Error::BadName {
+            name: format!("{}/{node_name}", opts.namespace),
+            reason: format!("{e:?}"),
+        })?;
         let mut node = context
             .new_node(name, NodeOptions::new().enable_rosout(false))
-            .map_err(|e| Ros2Error::Create { what: "create the ROS 2 node".into(), reason: format!("{e:?}") })?;
-        let spinner = node.spinner().map_err(create_err("create the node's spinner"))?;
+            .map_err(|e| Ros2Error::Create {
+                what: "create the ROS 2 node".into(),
+                reason: format!("{e:?}"),
+            })?;
+        let spinner = node
+            .spinner()
+            .map_err(create_err("create the node's spinner"))?;
         let handle = rt.spawn(async move {
             // errors end the spinner; the node still publishes and receives without it
             let _ = spinner.spin().await;
         });
-        Ok(Base { rt, context: Some(context), node: Some(node), spinner: Some(handle), stop, domain_id: opts.domain_id })
+        Ok(Base {
+            rt,
+            context: Some(context),
+            node: Some(node),
+            spinner: Some(handle),
+            stop,
+            domain_id: opts.domain_id,
+        })
     }
 
     fn node_mut(&mut self) -> &mut Node {
         self.node.as_mut().expect("node exists until teardown")
     }
 
-    fn publisher<M: serde::Serialize>(&mut self, topic: &str, pkg: &str, ty: &str, depth: usize) -> Result<(Publisher<M>, ros2_client::dds::rustdds::Topic), Ros2Error> {
+    fn publisher<M: serde::Serialize>(
+        &mut self,
+        topic: &str,
+        pkg: &str,
+        ty: &str,
+        depth: usize,
+    ) -> Result<(Publisher<M>, ros2_client::dds::rustdds::Topic), Ros2Error> {
         let name = topic_name(topic)?;
         let node = self.node_mut();
         let t = node
             .create_topic(&name, MessageTypeName::new(pkg, ty), &qos(depth))
             .map_err(create_err(format!("create topic {topic}")))?;
-        let p = node.create_publisher(&t, None).map_err(create_err(format!("create a publisher on {topic}")))?;
+        let p = node
+            .create_publisher(&t, None)
+            .map_err(create_err(format!("create a publisher on {topic}")))?;
         Ok((p, t))
     }
 
-    fn subscription<M: 'static>(&mut self, topic: &str, pkg: &str, ty: &str, depth: usize) -> Result<(Subscription<M>, ros2_client::dds::rustdds::Topic), Ros2Error> {
+    fn subscription<M: 'static>(
+        &mut self,
+        topic: &str,
+        pkg: &str,
+        ty: &str,
+        depth: usize,
+    ) -> Result<(Subscription<M>, ros2_client::dds::rustdds::Topic), Ros2Error> {
         let name = topic_name(topic)?;
         let node = self.node_mut();
         let t = node
             .create_topic(&name, MessageTypeName::new(pkg, ty), &qos(depth))
             .map_err(create_err(format!("create topic {topic}")))?;
-        let s = node.create_subscription(&t, None).map_err(create_err(format!("subscribe to {topic}")))?;
+        let s = node
+            .create_subscription(&t, None)
+            .map_err(create_err(format!("subscribe to {topic}")))?;
         Ok((s, t))
     }
 
@@ -270,7 +327,9 @@ impl Base {
             if let Some(node) = self.node.as_ref() {
                 node.stop_spinner();
             }
-            let _ = self.rt.block_on(async { tokio::time::timeout(Duration::from_secs(2), h).await });
+            let _ = self
+                .rt
+                .block_on(async { tokio::time::timeout(Duration::from_secs(2), h).await });
         }
     }
 
@@ -345,10 +404,22 @@ impl TwinNode {
     pub fn start(opts: &Ros2Options) -> Result<TwinNode, Ros2Error> {
         let mut base = Base::start(opts, "evdp_twin")?;
         let t = &opts.topics;
-        let (samples, t0) = base.subscription::<RigSample>(&t.rig_sample, "evdp_msgs", "RigSample", opts.depth)?;
-        let (prediction, t1) = base.publisher::<TwinPrediction>(&t.twin_prediction, "evdp_msgs", "TwinPrediction", opts.depth)?;
-        let (residual, t2) = base.publisher::<Residual>(&t.twin_residual, "evdp_msgs", "Residual", opts.depth)?;
-        let (diagnostics, t3) = base.publisher::<Diagnostics>(&t.twin_diagnostics, "evdp_msgs", "Diagnostics", opts.depth)?;
+        let (samples, t0) =
+            base.subscription::<RigSample>(&t.rig_sample, "evdp_msgs", "RigSample", opts.depth)?;
+        let (prediction, t1) = base.publisher::<TwinPrediction>(
+            &t.twin_prediction,
+            "evdp_msgs",
+            "TwinPrediction",
+            opts.depth,
+        )?;
+        let (residual, t2) =
+            base.publisher::<Residual>(&t.twin_residual, "evdp_msgs", "Residual", opts.depth)?;
+        let (diagnostics, t3) = base.publisher::<Diagnostics>(
+            &t.twin_diagnostics,
+            "evdp_msgs",
+            "Diagnostics",
+            opts.depth,
+        )?;
         Ok(TwinNode {
             samples: Some(samples),
             prediction: Some(prediction),
@@ -419,7 +490,10 @@ impl TwinNode {
                 let ns = |t: ros2_client::ROSTime| u64::try_from(t.to_nanos()).ok();
                 Some(Received {
                     sample,
-                    receive_time_ns: info.received_timestamp().and_then(ns).unwrap_or_else(now_ns),
+                    receive_time_ns: info
+                        .received_timestamp()
+                        .and_then(ns)
+                        .unwrap_or_else(now_ns),
                     source_time_ns: info.source_timestamp().and_then(ns),
                 })
             }
@@ -463,19 +537,28 @@ impl TwinNode {
 
     /// Publish a prediction; `false` (and counted) when DDS refused it.
     pub fn publish_prediction(&mut self, p: TwinPrediction) -> bool {
-        let r = self.prediction.as_ref().map_or(Ok(()), |w| w.publish(p).map_err(|_| ()));
+        let r = self
+            .prediction
+            .as_ref()
+            .map_or(Ok(()), |w| w.publish(p).map_err(|_| ()));
         self.count(r)
     }
 
     /// Publish a residual; `false` (and counted) when DDS refused it.
     pub fn publish_residual(&mut self, r: Residual) -> bool {
-        let r = self.residual.as_ref().map_or(Ok(()), |w| w.publish(r).map_err(|_| ()));
+        let r = self
+            .residual
+            .as_ref()
+            .map_or(Ok(()), |w| w.publish(r).map_err(|_| ()));
         self.count(r)
     }
 
     /// Publish diagnostics; `false` (and counted) when DDS refused it.
     pub fn publish_diagnostics(&mut self, d: Diagnostics) -> bool {
-        let r = self.diagnostics.as_ref().map_or(Ok(()), |w| w.publish(d).map_err(|_| ()));
+        let r = self
+            .diagnostics
+            .as_ref()
+            .map_or(Ok(()), |w| w.publish(d).map_err(|_| ()));
         self.count(r)
     }
 
@@ -521,7 +604,11 @@ impl RigCommand {
     /// Parse a command text (case-insensitive keyword, whitespace separated).
     pub fn parse(text: &str) -> RigCommand {
         let mut it = text.split_whitespace();
-        match (it.next().map(str::to_ascii_lowercase).as_deref(), it.next(), it.next()) {
+        match (
+            it.next().map(str::to_ascii_lowercase).as_deref(),
+            it.next(),
+            it.next(),
+        ) {
             (Some("stop"), None, _) => RigCommand::Stop,
             (Some("start" | "protocol"), Some(p), None) => RigCommand::Start(p.to_string()),
             _ => RigCommand::Unknown(text.to_string()),
@@ -543,9 +630,26 @@ impl RigNode {
     /// Join domain `opts.domain_id` as node `<namespace>/evdp_rig_emulator`.
     pub fn start(opts: &Ros2Options) -> Result<RigNode, Ros2Error> {
         let mut base = Base::start(opts, "evdp_rig_emulator")?;
-        let (samples, t0) = base.publisher::<RigSample>(&opts.topics.rig_sample, "evdp_msgs", "RigSample", opts.depth)?;
-        let (commands, t1) = base.subscription::<String>(&opts.topics.rig_command, "std_msgs", "String", opts.depth)?;
-        Ok(RigNode { samples: Some(samples), commands: Some(commands), topics: vec![t0, t1], base, publish_errors: 0, done: false })
+        let (samples, t0) = base.publisher::<RigSample>(
+            &opts.topics.rig_sample,
+            "evdp_msgs",
+            "RigSample",
+            opts.depth,
+        )?;
+        let (commands, t1) = base.subscription::<String>(
+            &opts.topics.rig_command,
+            "std_msgs",
+            "String",
+            opts.depth,
+        )?;
+        Ok(RigNode {
+            samples: Some(samples),
+            commands: Some(commands),
+            topics: vec![t0, t1],
+            base,
+            publish_errors: 0,
+            done: false,
+        })
     }
 
     pub fn domain_id(&self) -> u16 {
@@ -642,7 +746,12 @@ pub struct StepTimes {
 
 impl Default for StepTimes {
     fn default() -> Self {
-        StepTimes { bins: vec![0; 50_000], count: 0, sum_s: 0.0, max_s: 0.0 }
+        StepTimes {
+            bins: vec![0; 50_000],
+            count: 0,
+            sum_s: 0.0,
+            max_s: 0.0,
+        }
     }
 }
 
@@ -703,23 +812,44 @@ mod tests {
         assert_eq!(domain_for_bus("ros2", None).unwrap(), Some(0));
         assert_eq!(domain_for_bus("ros2", Some("")).unwrap(), Some(0));
         assert_eq!(domain_for_bus("ros2", Some(" 42 ")).unwrap(), Some(42));
-        assert_eq!(domain_for_bus("ros2:7", Some("42")).unwrap(), Some(7), "the suffix wins");
+        assert_eq!(
+            domain_for_bus("ros2:7", Some("42")).unwrap(),
+            Some(7),
+            "the suffix wins"
+        );
         assert_eq!(domain_for_bus("ros2:232", None).unwrap(), Some(232));
         assert_eq!(domain_for_bus("can:vcan0", Some("x")).unwrap(), None);
         assert_eq!(domain_for_bus("none", None).unwrap(), None);
-        for bad in ["ros2:", "ros2:233", "ros2:-1", "ros2:x", "ros2:1.5", "ros2:+3", "ros2: 3", "ros2:99999"] {
+        for bad in [
+            "ros2:",
+            "ros2:233",
+            "ros2:-1",
+            "ros2:x",
+            "ros2:1.5",
+            "ros2:+3",
+            "ros2: 3",
+            "ros2:99999",
+        ] {
             let e = domain_for_bus(bad, None).expect_err(bad).to_string();
             assert!(e.contains(bad) && e.contains("232"), "{e}");
         }
-        let e = domain_for_bus("ros2", Some("300")).expect_err("env").to_string();
+        let e = domain_for_bus("ros2", Some("300"))
+            .expect_err("env")
+            .to_string();
         assert!(e.contains("ROS_DOMAIN_ID") && e.contains("300"), "{e}");
     }
 
     #[test]
     fn commands_parse() {
         assert_eq!(RigCommand::parse("stop"), RigCommand::Stop);
-        assert_eq!(RigCommand::parse(" START flow-angle "), RigCommand::Start("flow-angle".into()));
-        assert_eq!(RigCommand::parse("protocol all"), RigCommand::Start("all".into()));
+        assert_eq!(
+            RigCommand::parse(" START flow-angle "),
+            RigCommand::Start("flow-angle".into())
+        );
+        assert_eq!(
+            RigCommand::parse("protocol all"),
+            RigCommand::Start("all".into())
+        );
         assert!(matches!(RigCommand::parse("start"), RigCommand::Unknown(_)));
         assert!(matches!(RigCommand::parse("dance"), RigCommand::Unknown(_)));
     }
@@ -727,7 +857,10 @@ mod tests {
     #[test]
     fn qos_is_reliable_volatile_keep_last_100() {
         let q = qos(QOS_DEPTH);
-        assert!(matches!(q.reliability, ros2_client::qos::Reliability::Reliable { .. }));
+        assert!(matches!(
+            q.reliability,
+            ros2_client::qos::Reliability::Reliable { .. }
+        ));
         assert_eq!(q.durability, Durability::Volatile);
         assert_eq!(q.history, History::KeepLast { depth: 100 });
     }
@@ -739,7 +872,11 @@ mod tests {
         for i in 1..=1000 {
             t.add(i as f64 * 1e-6);
         }
-        assert!((t.quantile_s(0.99) - 990e-6).abs() < 1.5e-6, "{}", t.quantile_s(0.99));
+        assert!(
+            (t.quantile_s(0.99) - 990e-6).abs() < 1.5e-6,
+            "{}",
+            t.quantile_s(0.99)
+        );
         assert!((t.quantile_s(0.5) - 500e-6).abs() < 1.5e-6);
         assert!((t.mean_s() - 500.5e-6).abs() < 1e-9);
         assert_eq!(t.max_s(), 1e-3);

@@ -16,7 +16,13 @@ use twin::params::ModelParams;
 #[derive(Debug, thiserror::Error)]
 pub enum RunnerError {
     #[error("sample at t = {t_s:.6} s (stamp {stamp_ns} ns): field `{field}` is {value}, but the twin needs it ({expected})")]
-    BadSample { field: &'static str, value: f64, t_s: f64, stamp_ns: u64, expected: &'static str },
+    BadSample {
+        field: &'static str,
+        value: f64,
+        t_s: f64,
+        stamp_ns: u64,
+        expected: &'static str,
+    },
     #[error("sample stamp {stamp_ns} ns is {back_s:.6} s before the previous one; samples must be in time order")]
     TimeWentBack { stamp_ns: u64, back_s: f64 },
     #[error(transparent)]
@@ -55,11 +61,26 @@ pub struct AlarmConfig {
 impl Default for AlarmConfig {
     fn default() -> Self {
         AlarmConfig {
-            swash_angle: Threshold { raise: 0.5f64.to_radians(), clear: 0.3f64.to_radians() },
-            flow: Threshold { raise: 2.0 / 60_000.0, clear: 1.5 / 60_000.0 },
-            pressure: Threshold { raise: 0.0, clear: 0.0 },
-            current: Threshold { raise: 3.0, clear: 2.0 },
-            temperature: Threshold { raise: 5.0, clear: 3.0 },
+            swash_angle: Threshold {
+                raise: 0.5f64.to_radians(),
+                clear: 0.3f64.to_radians(),
+            },
+            flow: Threshold {
+                raise: 2.0 / 60_000.0,
+                clear: 1.5 / 60_000.0,
+            },
+            pressure: Threshold {
+                raise: 0.0,
+                clear: 0.0,
+            },
+            current: Threshold {
+                raise: 3.0,
+                clear: 2.0,
+            },
+            temperature: Threshold {
+                raise: 5.0,
+                clear: 3.0,
+            },
             debounce: 20,
         }
     }
@@ -78,7 +99,11 @@ pub struct RunnerOptions {
 
 impl Default for RunnerOptions {
     fn default() -> Self {
-        RunnerOptions { alarms: AlarmConfig::default(), ambient_k: None, initial_temperature_k: None }
+        RunnerOptions {
+            alarms: AlarmConfig::default(),
+            ambient_k: None,
+            initial_temperature_k: None,
+        }
     }
 }
 
@@ -171,11 +196,25 @@ impl Runner {
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(RunnerError::BadSample { field, value: v, t_s, stamp_ns, expected })
+                Err(RunnerError::BadSample {
+                    field,
+                    value: v,
+                    t_s,
+                    stamp_ns,
+                    expected,
+                })
             }
         };
-        let cmd = need("swash_angle_cmd", s.swash_angle_cmd, "the commanded angle drives the twin's controller")?;
-        let w = need("shaft_speed", s.shaft_speed, "the shaft speed drives the pump")?;
+        let cmd = need(
+            "swash_angle_cmd",
+            s.swash_angle_cmd,
+            "the commanded angle drives the twin's controller",
+        )?;
+        let w = need(
+            "shaft_speed",
+            s.shaft_speed,
+            "the shaft speed drives the pump",
+        )?;
         let pa = need("pressure_a", s.pressure_a, "port pressures set the load")?;
         let pb = need("pressure_b", s.pressure_b, "port pressures set the load")?;
         Ok(Inputs {
@@ -196,20 +235,31 @@ impl Runner {
             // included) is answered by a stepped state
             self.t0_ns = stamp_ns.saturating_sub((self.model.dt * 1e9).round() as u64);
             self.last_ns = stamp_ns;
-            let t_case = if s.case_temperature.is_finite() { s.case_temperature } else { 313.15 };
+            let t_case = if s.case_temperature.is_finite() {
+                s.case_temperature
+            } else {
+                313.15
+            };
             self.ambient_k = self.opts.ambient_k.unwrap_or(t_case);
             let inp = self.inputs(s, 0.0, stamp_ns)?;
-            let st = self.model.initial_state(&inp, self.opts.initial_temperature_k.unwrap_or(t_case));
+            let st = self
+                .model
+                .initial_state(&inp, self.opts.initial_temperature_k.unwrap_or(t_case));
             self.state = Some(st);
         }
         if stamp_ns < self.last_ns {
-            return Err(RunnerError::TimeWentBack { stamp_ns, back_s: (self.last_ns - stamp_ns) as f64 * 1e-9 });
+            return Err(RunnerError::TimeWentBack {
+                stamp_ns,
+                back_s: (self.last_ns - stamp_ns) as f64 * 1e-9,
+            });
         }
         self.last_ns = stamp_ns;
         let t_s = (stamp_ns - self.t0_ns) as f64 * 1e-9;
         let inp = self.inputs(s, t_s, stamp_ns)?;
         let dt = self.model.dt;
-        let Some(st) = self.state.as_mut() else { return Err(RunnerError::NotInitialised) };
+        let Some(st) = self.state.as_mut() else {
+            return Err(RunnerError::NotInitialised);
+        };
         // advance until the twin's time reaches the sample's: the previous sample's inputs hold
         // over the first half of the interval and this sample's over the second (centred
         // zero-order hold, so a command change between samples is neither early nor late on
@@ -226,7 +276,10 @@ impl Runner {
         self.prev_inputs = Some(inp);
         self.stats.samples += 1;
         let o = self.last;
-        let header = Header { stamp: s.header.stamp, frame_id: "evdp_twin".into() };
+        let header = Header {
+            stamp: s.header.stamp,
+            frame_id: "evdp_twin".into(),
+        };
         let pred = prediction_from(&o, header.clone(), s.swash_angle_cmd);
         let mut res = Residual {
             header,
@@ -242,13 +295,23 @@ impl Runner {
         };
         let a = self.opts.alarms;
         let c = &mut self.stats.alarms_raised;
-        res.alarm_swash_angle = self.alarms[0].update(res.swash_angle, a.swash_angle, a.debounce, c);
-        let worst_flow = if res.flow_a.abs() >= res.flow_b.abs() || !res.flow_b.is_finite() { res.flow_a } else { res.flow_b };
+        res.alarm_swash_angle =
+            self.alarms[0].update(res.swash_angle, a.swash_angle, a.debounce, c);
+        let worst_flow = if res.flow_a.abs() >= res.flow_b.abs() || !res.flow_b.is_finite() {
+            res.flow_a
+        } else {
+            res.flow_b
+        };
         res.alarm_flow = self.alarms[1].update(worst_flow, a.flow, a.debounce, c);
-        let worst_p = if res.pressure_a.abs() >= res.pressure_b.abs() { res.pressure_a } else { res.pressure_b };
+        let worst_p = if res.pressure_a.abs() >= res.pressure_b.abs() {
+            res.pressure_a
+        } else {
+            res.pressure_b
+        };
         res.alarm_pressure = self.alarms[2].update(worst_p, a.pressure, a.debounce, c);
         res.alarm_current = self.alarms[3].update(res.servo_current, a.current, a.debounce, c);
-        res.alarm_temperature = self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
+        res.alarm_temperature =
+            self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
         res.alarm_count = *c;
         Ok((pred, res))
     }
@@ -259,47 +322,51 @@ impl Runner {
 pub fn prediction_from(o: &Outputs, header: Header, angle_cmd_rad: f64) -> TwinPrediction {
     let pin = o.power_shaft_w + o.power_electric_w;
     TwinPrediction {
-            header,
-            swash_angle_cmd: angle_cmd_rad,
-            swash_angle: o.angle_rad,
-            shaft_speed: o.shaft_speed_rad_s,
-            shaft_torque: o.shaft_torque_nm,
-            pressure_a: o.p_a_pa,
-            pressure_b: o.p_b_pa,
-            flow_a: o.flow_a_m3_s,
-            flow_b: o.flow_b_m3_s,
-            servo_current: o.current_a,
-            servo_speed: o.motor_speed_rad_s,
-            case_temperature: o.t_fluid_k[2],
-            servo_voltage: o.voltage_v,
-            pressure_drain: o.p_drain_pa,
-            pressure_transmission: o.p_transmission_pa,
-            pressure_motor_volume: o.p_motor_volume_pa,
-            flow_ideal: o.flow_ideal_m3_s,
-            flow_leak: o.flow_leak_m3_s,
-            temperature_port_a: o.t_fluid_k[0],
-            temperature_port_b: o.t_fluid_k[1],
-            temperature_drain: o.t_fluid_k[2],
-            temperature_transmission: o.t_fluid_k[3],
-            temperature_motor_volume: o.t_fluid_k[4],
-            temperature_heat_sink: o.t_fluid_k[5],
-            temperature_winding: o.t_solid_k[0],
-            temperature_motor_shell: o.t_solid_k[1],
-            temperature_pump_housing: o.t_solid_k[2],
-            power_shaft: o.power_shaft_w,
-            power_electric: o.power_electric_w,
-            power_hydraulic: o.power_hydraulic_w,
-            loss_copper: o.loss_copper_w,
-            loss_rotor: o.loss_rotor_w,
-            loss_volumetric: o.loss_volumetric_w,
-            loss_mechanical: o.loss_mechanical_w,
-            loss_gear: o.loss_gear_w,
-            loss_screw: o.loss_screw_w,
-            loss_swash: o.loss_swash_w,
-            efficiency_total: if pin.abs() > 1e-9 { o.power_hydraulic_w / pin } else { f64::NAN },
-            screw_force: o.screw_force_n,
-            load_moment: o.load_moment_nm,
-        }
+        header,
+        swash_angle_cmd: angle_cmd_rad,
+        swash_angle: o.angle_rad,
+        shaft_speed: o.shaft_speed_rad_s,
+        shaft_torque: o.shaft_torque_nm,
+        pressure_a: o.p_a_pa,
+        pressure_b: o.p_b_pa,
+        flow_a: o.flow_a_m3_s,
+        flow_b: o.flow_b_m3_s,
+        servo_current: o.current_a,
+        servo_speed: o.motor_speed_rad_s,
+        case_temperature: o.t_fluid_k[2],
+        servo_voltage: o.voltage_v,
+        pressure_drain: o.p_drain_pa,
+        pressure_transmission: o.p_transmission_pa,
+        pressure_motor_volume: o.p_motor_volume_pa,
+        flow_ideal: o.flow_ideal_m3_s,
+        flow_leak: o.flow_leak_m3_s,
+        temperature_port_a: o.t_fluid_k[0],
+        temperature_port_b: o.t_fluid_k[1],
+        temperature_drain: o.t_fluid_k[2],
+        temperature_transmission: o.t_fluid_k[3],
+        temperature_motor_volume: o.t_fluid_k[4],
+        temperature_heat_sink: o.t_fluid_k[5],
+        temperature_winding: o.t_solid_k[0],
+        temperature_motor_shell: o.t_solid_k[1],
+        temperature_pump_housing: o.t_solid_k[2],
+        power_shaft: o.power_shaft_w,
+        power_electric: o.power_electric_w,
+        power_hydraulic: o.power_hydraulic_w,
+        loss_copper: o.loss_copper_w,
+        loss_rotor: o.loss_rotor_w,
+        loss_volumetric: o.loss_volumetric_w,
+        loss_mechanical: o.loss_mechanical_w,
+        loss_gear: o.loss_gear_w,
+        loss_screw: o.loss_screw_w,
+        loss_swash: o.loss_swash_w,
+        efficiency_total: if pin.abs() > 1e-9 {
+            o.power_hydraulic_w / pin
+        } else {
+            f64::NAN
+        },
+        screw_force: o.screw_force_n,
+        load_moment: o.load_moment_nm,
+    }
 }
 
 #[cfg(test)]
@@ -313,7 +380,13 @@ mod tests {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let truth = Truth::nominal().apply(&p, "t").expect("t");
         let sensors = SensorModels::default();
-        let mut em = Emulator::new(&truth, protocol_duties("flow-angle").expect("d"), sensors, DEFAULT_EPOCH_NS).expect("em");
+        let mut em = Emulator::new(
+            &truth,
+            protocol_duties("flow-angle").expect("d"),
+            sensors,
+            DEFAULT_EPOCH_NS,
+        )
+        .expect("em");
         let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
         let (mut n, mut sa, mut sf) = (0.0, 0.0, 0.0);
         let (mut last_cmd, mut since) = (f64::NAN, 0u32);
@@ -321,7 +394,11 @@ mod tests {
             let (_, res) = r.on_sample(&e.sample).expect("runner");
             // steady state: 0.4 s after the last set-point change (transients differ by the
             // rig's 1 ms sampling of the command, not by the model)
-            since = if e.sample.swash_angle_cmd == last_cmd { since + 1 } else { 0 };
+            since = if e.sample.swash_angle_cmd == last_cmd {
+                since + 1
+            } else {
+                0
+            };
             last_cmd = e.sample.swash_angle_cmd;
             if since > 400 {
                 n += 1.0;
@@ -333,8 +410,16 @@ mod tests {
         let (rms_a, rms_f) = ((sa / n).sqrt(), (sf / n).sqrt());
         // noise: angle 0.005 deg + quantisation; flow 0.05 L/min (the pressure noise fed back as
         // load adds a little flow through the leakage and compressibility)
-        assert!(rms_a < 2.5 * sensors.swash_angle.noise_sd, "angle residual rms {} deg", rms_a.to_degrees());
-        assert!(rms_f < 3.0 * sensors.flow.noise_sd, "flow residual rms {} L/min", rms_f * 60_000.0);
+        assert!(
+            rms_a < 2.5 * sensors.swash_angle.noise_sd,
+            "angle residual rms {} deg",
+            rms_a.to_degrees()
+        );
+        assert!(
+            rms_f < 3.0 * sensors.flow.noise_sd,
+            "flow residual rms {} L/min",
+            rms_f * 60_000.0
+        );
         assert_eq!(r.stats().alarms_raised, 0);
     }
 
@@ -342,7 +427,13 @@ mod tests {
     fn perturbed_truth_raises_the_flow_residual() {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let truth = Truth::default().apply(&p, "t").expect("t");
-        let mut em = Emulator::new(&truth, protocol_duties("flow-pressure").expect("d"), SensorModels::default(), 0).expect("em");
+        let mut em = Emulator::new(
+            &truth,
+            protocol_duties("flow-pressure").expect("d"),
+            SensorModels::default(),
+            0,
+        )
+        .expect("em");
         let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
         let mut worst: f64 = 0.0;
         while let Some(e) = em.next_sample().expect("s") {
@@ -350,14 +441,25 @@ mod tests {
             worst = worst.max(res.flow_a.abs());
         }
         // +30 % leakage at 21 MPa: about 0.3 x 5 % of full flow = 0.75 L/min at least
-        assert!(worst * 60_000.0 > 0.5, "worst flow residual {} L/min", worst * 60_000.0);
+        assert!(
+            worst * 60_000.0 > 0.5,
+            "worst flow residual {} L/min",
+            worst * 60_000.0
+        );
     }
 
     #[test]
     fn nan_required_field_is_a_named_error() {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
-        let s = RigSample { swash_angle_cmd: 0.1, shaft_speed: 733.0, pressure_a: f64::NAN, pressure_b: 0.5e6, case_temperature: 313.0, ..Default::default() };
+        let s = RigSample {
+            swash_angle_cmd: 0.1,
+            shaft_speed: 733.0,
+            pressure_a: f64::NAN,
+            pressure_b: 0.5e6,
+            case_temperature: 313.0,
+            ..Default::default()
+        };
         let e = r.on_sample(&s).expect_err("nan").to_string();
         assert!(e.contains("pressure_a") && e.contains("NaN"), "{e}");
     }
@@ -365,11 +467,17 @@ mod tests {
     #[test]
     fn alarm_hysteresis() {
         let mut a = AlarmState::default();
-        let th = Threshold { raise: 1.0, clear: 0.5 };
+        let th = Threshold {
+            raise: 1.0,
+            clear: 0.5,
+        };
         let mut c = 0;
         assert!(!a.update(2.0, th, 2, &mut c));
         assert!(a.update(2.0, th, 2, &mut c));
-        assert!(a.update(0.8, th, 2, &mut c), "stays on between clear and raise");
+        assert!(
+            a.update(0.8, th, 2, &mut c),
+            "stays on between clear and raise"
+        );
         assert!(!a.update(0.4, th, 2, &mut c));
         assert_eq!(c, 1);
     }

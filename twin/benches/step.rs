@@ -15,7 +15,9 @@ fn bench(c: &mut Criterion) {
         let mut st = m.initial_state(&inp, 343.15);
         let mut g = c.benchmark_group(format!("step/{preset}"));
         g.throughput(Throughput::Elements(1));
-        g.bench_function("one_step_full_load", |b| b.iter(|| black_box(m.step(black_box(&inp), &mut st).expect("step"))));
+        g.bench_function("one_step_full_load", |b| {
+            b.iter(|| black_box(m.step(black_box(&inp), &mut st).expect("step")))
+        });
         g.finish();
     }
     let p = estimate(&Config::preset("evdp37kw").expect("preset")).expect("estimate");
@@ -28,13 +30,20 @@ fn bench(c: &mut Criterion) {
         b.iter(|| {
             let mut st = m.initial_state(&inputs_at(&duty, 0.0), 343.15);
             for k in 0..100_000u64 {
-                black_box(m.step(&inputs_at(&duty, k as f64 * m.dt), &mut st).expect("step"));
+                black_box(
+                    m.step(&inputs_at(&duty, k as f64 * m.dt), &mut st)
+                        .expect("step"),
+                );
             }
         })
     });
     g.bench_function("reference_one_cycle_10s_simulate", |b| {
         b.iter(|| {
-            let opts = RunOptions { max_time_s: Some(10.0), probe_bandwidth: false, ..Default::default() };
+            let opts = RunOptions {
+                max_time_s: Some(10.0),
+                probe_bandwidth: false,
+                ..Default::default()
+            };
             black_box(simulate(&m, &p, &duty, opts, &mut |_| {}, &mut |_, _| true).expect("run"))
         })
     });

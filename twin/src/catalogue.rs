@@ -122,7 +122,9 @@ impl Catalogue {
         self.motor
             .iter()
             .find(|m| m.part_number == part)
-            .ok_or_else(|| CatalogueError::Missing { what: format!("motor {part}") })
+            .ok_or_else(|| CatalogueError::Missing {
+                what: format!("motor {part}"),
+            })
     }
 
     /// Pump row by size.
@@ -130,7 +132,9 @@ impl Catalogue {
         self.pump
             .iter()
             .find(|m| m.size == size)
-            .ok_or_else(|| CatalogueError::Missing { what: format!("pump size {size}") })
+            .ok_or_else(|| CatalogueError::Missing {
+                what: format!("pump size {size}"),
+            })
     }
 
     /// Gearhead selection (MODEL.md 2.2, step 1): candidates with the ratio nearest to the
@@ -144,35 +148,54 @@ impl Catalogue {
             .map(|g| (g.ratio - ratio).abs())
             .fold(f64::INFINITY, f64::min);
         let tol = 1e-6 + 1e-3 * ratio;
-        let mut cands: Vec<&GearheadRow> =
-            self.gearhead.iter().filter(|g| ((g.ratio - ratio).abs() - best_dr).abs() <= tol).collect();
+        let mut cands: Vec<&GearheadRow> = self
+            .gearhead
+            .iter()
+            .filter(|g| ((g.ratio - ratio).abs() - best_dr).abs() <= tol)
+            .collect();
         cands.sort_by(|a, b| a.mass_kg.total_cmp(&b.mass_kg));
-        if let Some(g) = cands.iter().find(|g| g.max_continuous_torque_nm >= torque_out_nm) {
+        if let Some(g) = cands
+            .iter()
+            .find(|g| g.max_continuous_torque_nm >= torque_out_nm)
+        {
             return Some((g, true));
         }
         cands
             .into_iter()
-            .max_by(|a, b| a.max_continuous_torque_nm.total_cmp(&b.max_continuous_torque_nm))
+            .max_by(|a, b| {
+                a.max_continuous_torque_nm
+                    .total_cmp(&b.max_continuous_torque_nm)
+            })
             .map(|g| (g, false))
     }
 
     /// Ball-screw selection (MODEL.md 2.2, step 2): rows with the requested lead (or the nearest
     /// lead when none matches), then the smallest diameter with Ca >= `force_n`; if none, the
     /// largest. Returns the row, whether the lead matched exactly, and whether Ca covers the force.
-    pub fn select_ballscrew(&self, lead_m: f64, force_n: f64) -> Option<(&BallscrewRow, bool, bool)> {
+    pub fn select_ballscrew(
+        &self,
+        lead_m: f64,
+        force_n: f64,
+    ) -> Option<(&BallscrewRow, bool, bool)> {
         let best_dl = self
             .ballscrew
             .iter()
             .map(|b| (b.lead_m - lead_m).abs())
             .fold(f64::INFINITY, f64::min);
         let exact = best_dl <= 1e-9;
-        let mut cands: Vec<&BallscrewRow> =
-            self.ballscrew.iter().filter(|b| ((b.lead_m - lead_m).abs() - best_dl).abs() <= 1e-9).collect();
+        let mut cands: Vec<&BallscrewRow> = self
+            .ballscrew
+            .iter()
+            .filter(|b| ((b.lead_m - lead_m).abs() - best_dl).abs() <= 1e-9)
+            .collect();
         cands.sort_by(|a, b| a.diameter_m.total_cmp(&b.diameter_m));
         if let Some(b) = cands.iter().find(|b| b.ca_n >= force_n) {
             return Some((b, exact, true));
         }
-        cands.into_iter().max_by(|a, b| a.ca_n.total_cmp(&b.ca_n)).map(|b| (b, exact, false))
+        cands
+            .into_iter()
+            .max_by(|a, b| a.ca_n.total_cmp(&b.ca_n))
+            .map(|b| (b, exact, false))
     }
 }
 
@@ -183,8 +206,16 @@ mod tests {
     #[test]
     fn embedded_catalogue_parses_with_sources() {
         let c = Catalogue::embedded().expect("catalogue");
-        assert!(c.motor.len() >= 10 && c.gearhead.len() >= 20 && c.ballscrew.len() >= 15 && c.pump.len() == 6);
-        assert!(c.motor.iter().all(|m| !m.source.is_empty() && !m.status.is_empty()));
+        assert!(
+            c.motor.len() >= 10
+                && c.gearhead.len() >= 20
+                && c.ballscrew.len() >= 15
+                && c.pump.len() == 6
+        );
+        assert!(c
+            .motor
+            .iter()
+            .all(|m| !m.source.is_empty() && !m.status.is_empty()));
         let m = c.motor("393023").expect("ref motor");
         assert!((m.kt_nm_a - 0.0232).abs() < 1e-12);
     }

@@ -258,19 +258,39 @@ mod tests {
         for row in TABLE {
             let t = row[0] + 273.15;
             let s = f.state(101_325.0, t);
-            assert!(rel(s.nu_m2_s() * 1e6, row[1]) < 0.01, "nu at {} degC: {}", row[0], s.nu_m2_s() * 1e6);
+            assert!(
+                rel(s.nu_m2_s() * 1e6, row[1]) < 0.01,
+                "nu at {} degC: {}",
+                row[0],
+                s.nu_m2_s() * 1e6
+            );
             assert!(rel(s.rho_kg_m3, row[2]) < 0.01, "rho at {}", row[0]);
-            assert!(rel(s.mu_pa_s, row[3]) < 0.01, "mu at {}: {}", row[0], s.mu_pa_s);
+            assert!(
+                rel(s.mu_pa_s, row[3]) < 0.01,
+                "mu at {}: {}",
+                row[0],
+                s.mu_pa_s
+            );
             assert!(rel(s.cp_j_kg_k, row[4]) < 0.01, "cp at {}", row[0]);
             assert!(rel(s.lambda_w_m_k, row[5]) < 0.01, "lambda at {}", row[0]);
             // Pr is given to 2-3 significant figures only
-            assert!(rel(s.prandtl(), row[6]) < 0.015, "Pr at {}: {}", row[0], s.prandtl());
+            assert!(
+                rel(s.prandtl(), row[6]) < 0.015,
+                "Pr at {}: {}",
+                row[0],
+                s.prandtl()
+            );
         }
     }
 
     #[test]
     fn eq11_polynomial_viscosity_within_its_stated_fit_error() {
-        let f = Fluid { c: FluidCoefficients { viscosity_model: ViscosityModel::Eq11Polynomial, ..Default::default() } };
+        let f = Fluid {
+            c: FluidCoefficients {
+                viscosity_model: ViscosityModel::Eq11Polynomial,
+                ..Default::default()
+            },
+        };
         for row in TABLE {
             let mu = f.viscosity(101_325.0, row[0] + 273.15);
             assert!(rel(mu, row[3]) < 0.0135, "poly mu at {}: {mu}", row[0]);

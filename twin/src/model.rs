@@ -60,7 +60,12 @@ pub enum ModelError {
     #[error(transparent)]
     Param(#[from] ParamError),
     #[error("parameter `{name}` = {value} {unit}: {expected}")]
-    BadParam { name: &'static str, value: f64, unit: &'static str, expected: String },
+    BadParam {
+        name: &'static str,
+        value: f64,
+        unit: &'static str,
+        expected: String,
+    },
     #[error("state `{state}` became non-finite ({value}) at t = {t_s:.6} s (step {step}); inputs: angle_cmd {angle_cmd_rad} rad, shaft {shaft_speed_rad_s} rad/s, load {load_pressure_pa} Pa")]
     NonFinite {
         state: &'static str,
@@ -72,11 +77,23 @@ pub enum ModelError {
         load_pressure_pa: f64,
     },
     #[error("input `{name}` = {value} {unit} is not usable: {expected}")]
-    BadInput { name: &'static str, value: f64, unit: &'static str, expected: &'static str },
+    BadInput {
+        name: &'static str,
+        value: f64,
+        unit: &'static str,
+        expected: &'static str,
+    },
 }
 
 /// Fluid nodes, in the order used by arrays in [`State`].
-pub const FLUID_NODES: [&str; 6] = ["port_a", "port_b", "drain", "transmission", "motor_volume", "heat_sink"];
+pub const FLUID_NODES: [&str; 6] = [
+    "port_a",
+    "port_b",
+    "drain",
+    "transmission",
+    "motor_volume",
+    "heat_sink",
+];
 /// Solid nodes.
 pub const SOLID_NODES: [&str; 3] = ["winding", "motor_shell", "pump_housing"];
 
@@ -419,14 +436,30 @@ fn nusselt_cylinder(re: f64, pr: f64) -> f64 {
 /// `c` = V/(B dt) (m^3/(s Pa)); `q` = source flow; `g_l`, `p_dr` leakage to the case.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-fn solve_port(p: f64, c: f64, q: f64, g_l: f64, p_dr: f64, g_cv: f64, p_s: f64, g_lv: f64, p_set: f64) -> f64 {
+fn solve_port(
+    p: f64,
+    c: f64,
+    q: f64,
+    g_l: f64,
+    p_dr: f64,
+    g_cv: f64,
+    p_s: f64,
+    g_lv: f64,
+    p_set: f64,
+) -> f64 {
     let lin = |cv: f64, lv: f64| {
-        (c * p + q + g_l * p_dr + cv * g_cv * p_s + lv * g_lv * p_set) / (c + g_l + cv * g_cv + lv * g_lv)
+        (c * p + q + g_l * p_dr + cv * g_cv * p_s + lv * g_lv * p_set)
+            / (c + g_l + cv * g_cv + lv * g_lv)
     };
     let resid = |x: f64| {
-        c * (x - p) - (q + g_l * (p_dr - x) + g_cv * (p_s - x).max(0.0) - g_lv * (x - p_set).max(0.0))
+        c * (x - p)
+            - (q + g_l * (p_dr - x) + g_cv * (p_s - x).max(0.0) - g_lv * (x - p_set).max(0.0))
     };
-    let (b1, b2) = if p_s <= p_set { (p_s, p_set) } else { (p_set, p_s) };
+    let (b1, b2) = if p_s <= p_set {
+        (p_s, p_set)
+    } else {
+        (p_set, p_s)
+    };
     if resid(b1) >= 0.0 {
         lin(1.0, 0.0)
     } else if resid(b2) <= 0.0 {
@@ -444,14 +477,36 @@ impl Evdp {
         let g = |n: &str| p.get(n);
         let dt = g("numerics.step_s")?;
         if !(dt.is_finite() && dt > 0.0 && dt <= 1e-3) {
-            return Err(ModelError::BadParam { name: "numerics.step_s", value: dt, unit: "s", expected: "> 0 and <= 1e-3 s".into() });
+            return Err(ModelError::BadParam {
+                name: "numerics.step_s",
+                value: dt,
+                unit: "s",
+                expected: "> 0 and <= 1e-3 s".into(),
+            });
         }
-        let n_cur = ratio_of(1.0 / g("controller.current_sample_hz")?, dt, "controller.current_sample_hz")?;
-        let n_spd = ratio_of(1.0 / g("controller.speed_sample_hz")?, dt, "controller.speed_sample_hz")?;
-        let n_pos = ratio_of(1.0 / g("controller.position_sample_hz")?, dt, "controller.position_sample_hz")?;
+        let n_cur = ratio_of(
+            1.0 / g("controller.current_sample_hz")?,
+            dt,
+            "controller.current_sample_hz",
+        )?;
+        let n_spd = ratio_of(
+            1.0 / g("controller.speed_sample_hz")?,
+            dt,
+            "controller.speed_sample_hz",
+        )?;
+        let n_pos = ratio_of(
+            1.0 / g("controller.position_sample_hz")?,
+            dt,
+            "controller.position_sample_hz",
+        )?;
         let n_th_f = g("thermal.decimation")?;
         if !(n_th_f >= 1.0 && n_th_f <= 1e5 && n_th_f.fract() == 0.0) {
-            return Err(ModelError::BadParam { name: "thermal.decimation", value: n_th_f, unit: "-", expected: "an integer from 1 to 100000".into() });
+            return Err(ModelError::BadParam {
+                name: "thermal.decimation",
+                value: n_th_f,
+                unit: "-",
+                expected: "an integer from 1 to 100000".into(),
+            });
         }
         let z = g("pump.pistons")?;
         let d_max = g("pump.displacement_max_m3_per_rev")?;
@@ -474,7 +529,12 @@ impl Evdp {
             ("pump.pistons", z, "-"),
         ] {
             if !(v.is_finite() && v > 0.0) {
-                return Err(ModelError::BadParam { name, value: v, unit, expected: "must be > 0".into() });
+                return Err(ModelError::BadParam {
+                    name,
+                    value: v,
+                    unit,
+                    expected: "must be > 0".into(),
+                });
             }
         }
         Ok(Self {
@@ -601,7 +661,9 @@ impl Evdp {
             flow_ideal_m3_s: d * w / (2.0 * PI),
             flow_leak_m3_s: self.e_pv * dp / mu * gv,
             torque_ideal_nm: d * dp / (2.0 * PI),
-            torque_loss_nm: self.e_pm * mu * w.abs() * hm + self.c_f * d.abs() * dp.abs() / (2.0 * PI) + self.t_c,
+            torque_loss_nm: self.e_pm * mu * w.abs() * hm
+                + self.c_f * d.abs() * dp.abs() / (2.0 * PI)
+                + self.t_c,
         }
     }
 
@@ -623,7 +685,14 @@ impl Evdp {
     }
 
     /// Per-piston swashplate moment at shaft angle `phi` (MODEL.md 3.2.4), N m.
-    pub fn load_moment_per_piston(&self, angle_rad: f64, p_a: f64, p_b: f64, w_p: f64, phi: f64) -> f64 {
+    pub fn load_moment_per_piston(
+        &self,
+        angle_rad: f64,
+        p_a: f64,
+        p_b: f64,
+        w_p: f64,
+        phi: f64,
+    ) -> f64 {
         let t = angle_rad.tan();
         let c2 = 1.0 / (1.0 + t * t);
         let r = self.pitch_radius;
@@ -638,7 +707,11 @@ impl Evdp {
             // kidney A spans [delta, pi + delta]; the pressure changes over a transition of
             // `port_transition` around each switch (relief grooves), linearly
             let psi = (phik - self.delta).rem_euclid(2.0 * PI);
-            let dist = if psi < PI { psi.min(PI - psi) } else { -(psi - PI).min(2.0 * PI - psi) };
+            let dist = if psi < PI {
+                psi.min(PI - psi)
+            } else {
+                -(psi - PI).min(2.0 * PI - psi)
+            };
             let w_a = (0.5 + dist * self.inv_transition).clamp(0.0, 1.0);
             let pk = p_b + w_a * (p_a - p_b);
             let f = pk * self.piston_area + self.piston_mass * r * w_p * w_p * t * c;
@@ -672,7 +745,10 @@ impl Evdp {
             p_pa: [pa, pb, ps + 0.1e6, ps + 0.05e6, ps + 0.02e6, ps],
             t_fluid_k: [temperature_k; 6],
             t_solid_k: [temperature_k; 3],
-            ctrl: ControllerState { prev_angle_rad: alpha, ..Default::default() },
+            ctrl: ControllerState {
+                prev_angle_rad: alpha,
+                ..Default::default()
+            },
             acc: Accum::default(),
             cache: Cache::default(),
         };
@@ -763,13 +839,29 @@ impl Evdp {
         let c = &mut st.ctrl;
         // sample-rate counters (count down; 0 = this step samples), cheaper than a modulo
         let (do_pos, do_spd, do_cur) = (c.tick_pos == 0, c.tick_spd == 0, c.tick_cur == 0);
-        c.tick_pos = if do_pos { self.n_pos - 1 } else { c.tick_pos - 1 };
-        c.tick_spd = if do_spd { self.n_spd - 1 } else { c.tick_spd - 1 };
-        c.tick_cur = if do_cur { self.n_cur - 1 } else { c.tick_cur - 1 };
+        c.tick_pos = if do_pos {
+            self.n_pos - 1
+        } else {
+            c.tick_pos - 1
+        };
+        c.tick_spd = if do_spd {
+            self.n_spd - 1
+        } else {
+            c.tick_spd - 1
+        };
+        c.tick_cur = if do_cur {
+            self.n_cur - 1
+        } else {
+            c.tick_cur - 1
+        };
         if do_pos {
             let ts = self.n_pos as f64 * dt;
             // angle sensor (quantised when sensor.angle_resolution_rad > 0)
-            let a_meas = if self.angle_resolution > 0.0 { (alpha / self.angle_resolution).round() * self.angle_resolution } else { alpha };
+            let a_meas = if self.angle_resolution > 0.0 {
+                (alpha / self.angle_resolution).round() * self.angle_resolution
+            } else {
+                alpha
+            };
             let e = inp.angle_cmd_rad - a_meas;
             let d_meas = (a_meas - c.prev_angle_rad) / ts;
             c.prev_angle_rad = a_meas;
@@ -797,7 +889,9 @@ impl Evdp {
             match self.motor_model {
                 MotorModel::Dc => {
                     let e = c.current_ref_a - st.current_a;
-                    let raw = self.kp_i * e + self.ki_i * c.int_current + self.backemf_ff * self.kt_ctrl * st.motor_speed_rad_s;
+                    let raw = self.kp_i * e
+                        + self.ki_i * c.int_current
+                        + self.backemf_ff * self.kt_ctrl * st.motor_speed_rad_s;
                     let out = raw.clamp(-self.u_lim, self.u_lim);
                     c.saturated_voltage = out != raw;
                     if !c.saturated_voltage || raw.signum() != e.signum() {
@@ -882,7 +976,9 @@ impl Evdp {
         let p_b = st.p_pa[B];
         let m_sw = match self.load_moment {
             LoadMomentModel::Averaged => self.load_moment_averaged_tan(tan_a, p_a, p_b, w_p),
-            LoadMomentModel::PerPiston => self.load_moment_per_piston(alpha, p_a, p_b, w_p, st.shaft_angle_rad),
+            LoadMomentModel::PerPiston => {
+                self.load_moment_per_piston(alpha, p_a, p_b, w_p, st.shaft_angle_rad)
+            }
         };
         let j_eff = self.j_fixed + self.j_sw * k_a * k_a;
         let b_lin = self.f_g + self.f_s * self.k_lin * self.k_lin + self.c_sw * k_a * k_a;
@@ -905,7 +1001,8 @@ impl Evdp {
         let a_dot = k_a * w_new;
         let q_g = self.f_g * w_new * w_new;
         let q_s = self.f_s * v_nut * v_nut;
-        let q_sw = self.c_sw * a_dot * a_dot + self.m_c * smooth_sign(a_dot / self.sw_smooth) * a_dot;
+        let q_sw =
+            self.c_sw * a_dot * a_dot + self.m_c * smooth_sign(a_dot / self.sw_smooth) * a_dot;
         let q_mr = t_rotor * w_new;
 
         // ------------------------------------------------ pump node (MODEL.md 3.2.3)
@@ -920,7 +1017,9 @@ impl Evdp {
         let gv = 1.0 + self.k_v * (x - 1.0);
         let hm = 1.0 + self.k_m * (x - 1.0);
         let mu_pm = st.cache.mu_gap[0].min(st.cache.mu_gap[1]);
-        let t_pm = self.e_pm * mu_pm * w_p.abs() * hm + self.c_f * d_p.abs() * (p_a - p_b).abs() / (2.0 * PI) + self.t_c;
+        let t_pm = self.e_pm * mu_pm * w_p.abs() * hm
+            + self.c_f * d_p.abs() * (p_a - p_b).abs() / (2.0 * PI)
+            + self.t_c;
         let dwp = (w_p - st.shaft_speed_prev_rad_s) / dt;
         st.shaft_speed_prev_rad_s = w_p;
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
@@ -937,17 +1036,47 @@ impl Evdp {
         let cm = st.cache.c_mass;
         let gm = st.cache.g_mass;
         let p_dr0 = st.p_pa[DR];
-        let m_th = if q_th >= 0.0 { rho[B] * q_th } else { rho[A] * q_th }; // B -> A, kg/s
+        let m_th = if q_th >= 0.0 {
+            rho[B] * q_th
+        } else {
+            rho[A] * q_th
+        }; // B -> A, kg/s
         let (ka, kb, ks) = (rho[A], rho[B], rho[SK]);
         let (gma, gmb) = (gm[0] * gv, gm[1] * gv);
         let (c_a, c_b) = (cm[A], cm[B]);
-        let pa1 = solve_port(p_a, c_a, m_th, gma, p_dr0, ks * self.g_cv, p_s, ka * self.g_lv, p_set).max(self.p_min);
-        let pb1 = solve_port(p_b, c_b, -m_th, gmb, p_dr0, ks * self.g_cv, p_s, kb * self.g_lv, p_set).max(self.p_min);
+        let pa1 = solve_port(
+            p_a,
+            c_a,
+            m_th,
+            gma,
+            p_dr0,
+            ks * self.g_cv,
+            p_s,
+            ka * self.g_lv,
+            p_set,
+        )
+        .max(self.p_min);
+        let pb1 = solve_port(
+            p_b,
+            c_b,
+            -m_th,
+            gmb,
+            p_dr0,
+            ks * self.g_cv,
+            p_s,
+            kb * self.g_lv,
+            p_set,
+        )
+        .max(self.p_min);
         let (g_dt, g_tm, g_ms) = (gm[2], gm[3], gm[4]);
         let (c_d, c_t, c_m) = (cm[DR], cm[TR], cm[MV]);
-        let pd1 = ((c_d * p_dr0 + gma * pa1 + gmb * pb1 + g_dt * st.p_pa[TR]) / (c_d + gma + gmb + g_dt)).max(self.p_min);
-        let pt1 = ((c_t * st.p_pa[TR] + g_dt * pd1 + g_tm * st.p_pa[MV]) / (c_t + g_dt + g_tm)).max(self.p_min);
-        let pm1 = ((c_m * st.p_pa[MV] + g_tm * pt1 + g_ms * p_s) / (c_m + g_tm + g_ms)).max(self.p_min);
+        let pd1 = ((c_d * p_dr0 + gma * pa1 + gmb * pb1 + g_dt * st.p_pa[TR])
+            / (c_d + gma + gmb + g_dt))
+            .max(self.p_min);
+        let pt1 = ((c_t * st.p_pa[TR] + g_dt * pd1 + g_tm * st.p_pa[MV]) / (c_t + g_dt + g_tm))
+            .max(self.p_min);
+        let pm1 =
+            ((c_m * st.p_pa[MV] + g_tm * pt1 + g_ms * p_s) / (c_m + g_tm + g_ms)).max(self.p_min);
         st.p_pa[A] = pa1;
         st.p_pa[B] = pb1;
         st.p_pa[DR] = pd1;
@@ -969,7 +1098,11 @@ impl Evdp {
         let (q_lva, q_lvb) = (m_lva / ka, m_lvb / kb);
         let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
         // compression loss: ideal work m dp / rho_suction minus delivered volume x dp
-        let (rho_suc, rho_del) = if q_th >= 0.0 { (rho[B], rho[A]) } else { (rho[A], rho[B]) };
+        let (rho_suc, rho_del) = if q_th >= 0.0 {
+            (rho[B], rho[A])
+        } else {
+            (rho[A], rho[B])
+        };
         let q_comp = m_th.abs() * (pa1 - pb1).abs() * (1.0 / rho_suc - 1.0 / rho_del);
 
         // ------------------------------------------------ accumulate for the thermal clock (kg, J)
@@ -1002,7 +1135,11 @@ impl Evdp {
         }
         self.check_finite(inp, st)?;
 
-        let (p_del, p_suc) = if q_lva >= q_lvb { (pa1, pb1) } else { (pb1, pa1) };
+        let (p_del, p_suc) = if q_lva >= q_lvb {
+            (pa1, pb1)
+        } else {
+            (pb1, pa1)
+        };
         let q_load = q_lva + q_lvb;
         Ok(Outputs {
             t_s: st.t_s,
@@ -1056,7 +1193,12 @@ impl Evdp {
         } else {
             ("ambient_k", inp.ambient_k, "K")
         };
-        ModelError::BadInput { name, value, unit, expected: "a finite number" }
+        ModelError::BadInput {
+            name,
+            value,
+            unit,
+            expected: "a finite number",
+        }
     }
 
     #[inline]
@@ -1108,7 +1250,11 @@ impl Evdp {
             ("p_heat_sink_pa", st.p_pa[5]),
             ("t_s", st.t_s),
         ];
-        let (state, value) = list.iter_mut().find(|(_, v)| !v.is_finite()).map(|x| *x).unwrap_or(("unknown", f64::NAN));
+        let (state, value) = list
+            .iter_mut()
+            .find(|(_, v)| !v.is_finite())
+            .map(|x| *x)
+            .unwrap_or(("unknown", f64::NAN));
         ModelError::NonFinite {
             state,
             value,
@@ -1160,7 +1306,13 @@ impl Evdp {
             let area_flow = PI * 0.25 * self.port_dia * self.port_dia;
             let v = q_th.abs() / (cc.rho[n] * area_flow);
             let re = s.rho_kg_m3 * v * self.port_len / s.mu_pa_s;
-            h_of(nusselt_plate(re, s.prandtl()), s.lambda_w_m_k, self.port_len) * PI * self.port_dia * self.port_len
+            h_of(
+                nusselt_plate(re, s.prandtl()),
+                s.lambda_w_m_k,
+                self.port_len,
+            ) * PI
+                * self.port_dia
+                * self.port_len
         };
         let ua_a = ua_port(A);
         let ua_b = ua_port(B);
@@ -1168,30 +1320,48 @@ impl Evdp {
             let s = props(DR, &tf);
             let v = ac.shaft_speed * inv * 0.5 * self.block_dia;
             let re = s.rho_kg_m3 * v * self.block_dia / s.mu_pa_s;
-            h_of(nusselt_cylinder(re, s.prandtl()), s.lambda_w_m_k, self.block_dia) * self.case_area
+            h_of(
+                nusselt_cylinder(re, s.prandtl()),
+                s.lambda_w_m_k,
+                self.block_dia,
+            ) * self.case_area
         };
         let ua_tr = {
             let s = props(TR, &tf);
             let v = ac.abs_nut_speed * inv;
             let re = s.rho_kg_m3 * v * self.trans_len / s.mu_pa_s;
-            h_of(nusselt_plate(re, s.prandtl()), s.lambda_w_m_k, self.trans_len) * self.trans_area
+            h_of(
+                nusselt_plate(re, s.prandtl()),
+                s.lambda_w_m_k,
+                self.trans_len,
+            ) * self.trans_area
         };
         let ua_mv = {
             let s = props(MV, &tf);
             let v = ac.abs_motor_speed * inv * 0.5 * self.rotor_dia;
             let re = s.rho_kg_m3 * v * self.rotor_dia / s.mu_pa_s;
-            h_of(nusselt_cylinder(re, s.prandtl()), s.lambda_w_m_k, self.rotor_dia) * self.motor_area
+            h_of(
+                nusselt_cylinder(re, s.prandtl()),
+                s.lambda_w_m_k,
+                self.rotor_dia,
+            ) * self.motor_area
         };
 
         let cp = |t: f64| f.specific_heat(t);
         let h = |n: usize, t: f64| f.enthalpy(p[n], t, rho[n]);
         let th_hs = st.t_solid_k[HS];
         // fluid node: returns new T. inflows: (mass flow kg/s, specific enthalpy J/kg)
-        let node = |n: usize, t: f64, inflows: &[(f64, f64)], walls: &[(f64, f64)], q_direct: f64| -> f64 {
+        let node = |n: usize,
+                    t: f64,
+                    inflows: &[(f64, f64)],
+                    walls: &[(f64, f64)],
+                    q_direct: f64|
+         -> f64 {
             let m = rho[n] * self.vol[n];
             let c = m * cp(t);
             let hn = h(n, t);
-            let mut num = q_direct + f.c.alpha_p_per_k * t * self.vol[n] * (p[n] - st.cache.p_prev[n]) * inv;
+            let mut num =
+                q_direct + f.c.alpha_p_per_k * t * self.vol[n] * (p[n] - st.cache.p_prev[n]) * inv;
             let mut den = c * inv;
             for &(md, hin) in inflows {
                 if md > 0.0 {
@@ -1224,7 +1394,11 @@ impl Evdp {
         t[del] = node(
             del,
             t[del],
-            &[(md_th, h_pump_out), (q_cv[del], sink_h), (rev(q_leak[del]), h(DR, t[DR]))],
+            &[
+                (md_th, h_pump_out),
+                (q_cv[del], sink_h),
+                (rev(q_leak[del]), h(DR, t[DR])),
+            ],
             &[(ua_port_of(del), th_hs)],
             0.0,
         );
@@ -1234,14 +1408,21 @@ impl Evdp {
         t[DR] = node(
             DR,
             t[DR],
-            &[(q_leak[A].max(0.0), ha), (q_leak[B].max(0.0), hb), ((-q_dt).max(0.0), h(TR, t[TR]))],
+            &[
+                (q_leak[A].max(0.0), ha),
+                (q_leak[B].max(0.0), hb),
+                ((-q_dt).max(0.0), h(TR, t[TR])),
+            ],
             &[(ua_dr, th_hs)],
             (ac.e_pm + ac.e_sw) * inv,
         );
         t[TR] = node(
             TR,
             t[TR],
-            &[(q_dt.max(0.0), h(DR, t[DR])), ((-q_tm).max(0.0), h(MV, t[MV]))],
+            &[
+                (q_dt.max(0.0), h(DR, t[DR])),
+                ((-q_tm).max(0.0), h(MV, t[MV])),
+            ],
             &[(ua_tr, th_hs)],
             (ac.e_g + ac.e_s) * inv,
         );
@@ -1256,7 +1437,11 @@ impl Evdp {
         t[SK] = node(
             SK,
             t[SK],
-            &[(q_lv[A], h(A, t[A])), (q_lv[B], h(B, t[B])), (q_ms.max(0.0), h(MV, t[MV]))],
+            &[
+                (q_lv[A], h(A, t[A])),
+                (q_lv[B], h(B, t[B])),
+                (q_ms.max(0.0), h(MV, t[MV])),
+            ],
             &[(self.ua_sink, t_amb)],
             0.0,
         );
@@ -1273,12 +1458,23 @@ impl Evdp {
         };
         let g_ws = 1.0 / self.r_sst;
         ts[WD] = solid(self.c_winding, ts[WD], ac.e_cu * inv, &[(g_ws, ts[SH])]);
-        ts[SH] = solid(self.c_shell, ts[SH], ac.e_mr * inv, &[(g_ws, ts[WD]), (ua_mv, t[MV])]);
+        ts[SH] = solid(
+            self.c_shell,
+            ts[SH],
+            ac.e_mr * inv,
+            &[(g_ws, ts[WD]), (ua_mv, t[MV])],
+        );
         ts[HS] = solid(
             self.c_housing,
             ts[HS],
             0.0,
-            &[(ua_dr, t[DR]), (ua_a, t[A]), (ua_b, t[B]), (ua_tr, t[TR]), (self.ua_shell, t_amb)],
+            &[
+                (ua_dr, t[DR]),
+                (ua_a, t[A]),
+                (ua_b, t[B]),
+                (ua_tr, t[TR]),
+                (self.ua_shell, t_amb),
+            ],
         );
         st.t_fluid_k = t;
         st.t_solid_k = ts;

@@ -154,7 +154,13 @@ pub struct RunOptions {
 
 impl Default for RunOptions {
     fn default() -> Self {
-        Self { record_every: 0, progress_every: 20_000, probe_bandwidth: true, life: true, max_time_s: None }
+        Self {
+            record_every: 0,
+            progress_every: 20_000,
+            probe_bandwidth: true,
+            life: true,
+            max_time_s: None,
+        }
     }
 }
 
@@ -266,7 +272,10 @@ pub fn frf_probe(
     for k in 0..n {
         let t = k as f64 * dt;
         let u = amplitude_rad * (w * t).sin();
-        let inp = Inputs { angle_cmd_rad: mean_rad + u, ..*base };
+        let inp = Inputs {
+            angle_cmd_rad: mean_rad + u,
+            ..*base
+        };
         let o = model.step(&inp, &mut st)?;
         let t1 = t + dt;
         if t >= t_settle - 1e-12 {
@@ -295,13 +304,18 @@ pub fn simulate(
 ) -> Result<Summary, SimError> {
     duty.validate_against(params.get("pump.swash_angle_max_rad")?)?;
     let dt = model.dt;
-    let duration = opts.max_time_s.map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
+    let duration = opts
+        .max_time_s
+        .map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
     let n_steps = (duration / dt).round() as u64;
     let cycle = duty.cycle_s();
     // the last complete duty cycle (or the whole run when it is shorter than one cycle)
     let n_complete = (duration / cycle + 1e-9).floor();
-    let (last_cycle_start, last_cycle_end) =
-        if n_complete >= 1.0 { ((n_complete - 1.0) * cycle, n_complete * cycle) } else { (0.0, duration) };
+    let (last_cycle_start, last_cycle_end) = if n_complete >= 1.0 {
+        ((n_complete - 1.0) * cycle, n_complete * cycle)
+    } else {
+        (0.0, duration)
+    };
 
     let id_full = duty.window_id("full_load");
     let id_part = duty.window_id("part_load");
@@ -315,9 +329,14 @@ pub fn simulate(
     let mut acc_full = WindowAcc::default();
     let mut acc_part = WindowAcc::default();
     let (mut trk_max, mut trk_sq, mut trk_n) = (0.0f64, 0.0f64, 0u64);
-    let mut correl: Vec<Correl> = vec![Correl::default(); sine.as_ref().map_or(0, |s| s.frequencies.len())];
+    let mut correl: Vec<Correl> =
+        vec![Correl::default(); sine.as_ref().map_or(0, |s| s.frequencies.len())];
     let mut f_idx = 0usize;
-    let hist_cap = if opts.life { ((last_cycle_end - last_cycle_start) / dt).ceil() as usize + 2 } else { 0 };
+    let hist_cap = if opts.life {
+        ((last_cycle_end - last_cycle_start) / dt).ceil() as usize + 2
+    } else {
+        0
+    };
     let mut h_force = Vec::with_capacity(hist_cap);
     let mut h_pos = Vec::with_capacity(hist_cap);
     let mut h_dp = Vec::with_capacity(hist_cap);
@@ -399,14 +418,22 @@ pub fn simulate(
     }
     on_progress(duration, duration);
 
-    let names: Vec<&str> = FLUID_NODES.iter().chain(SOLID_NODES.iter()).copied().collect();
+    let names: Vec<&str> = FLUID_NODES
+        .iter()
+        .chain(SOLID_NODES.iter())
+        .copied()
+        .collect();
     let mut temperature_peak_k = BTreeMap::new();
     let mut temperature_peak_time_s = BTreeMap::new();
     let mut temperature_final_k = BTreeMap::new();
     for (j, n) in names.iter().enumerate() {
         temperature_peak_k.insert(n.to_string(), peak_t[j]);
         temperature_peak_time_s.insert(n.to_string(), peak_time[j]);
-        let fin = if j < 6 { last_o.t_fluid_k[j] } else { last_o.t_solid_k[j - 6] };
+        let fin = if j < 6 {
+            last_o.t_fluid_k[j]
+        } else {
+            last_o.t_solid_k[j - 6]
+        };
         temperature_final_k.insert(n.to_string(), fin);
     }
     let hottest = FLUID_NODES
@@ -421,7 +448,14 @@ pub fn simulate(
     let eff = |p: &Option<PowerLevels>| p.map(|p| p.hydraulic_w / (p.shaft_w + p.electric_w));
 
     let frf = match &sine {
-        Some(s) if !s.frequencies.is_empty() => Some(finish_frf(model, &st, &inputs_at(duty, duration), s, &correl, opts.probe_bandwidth)?),
+        Some(s) if !s.frequencies.is_empty() => Some(finish_frf(
+            model,
+            &st,
+            &inputs_at(duty, duration),
+            s,
+            &correl,
+            opts.probe_bandwidth,
+        )?),
         _ => None,
     };
 
@@ -441,9 +475,18 @@ pub fn simulate(
         steps: n_steps,
         integrator: INTEGRATOR.to_string(),
         mass_total_kg: params.mass_total_kg(),
-        efficiency_total: LoadPair { full_load: eff(&full), part_load: eff(&part) },
-        losses_w: LoadPair { full_load: full.map(|p| p.losses_w), part_load: part.map(|p| p.losses_w) },
-        power_levels: LoadPair { full_load: full, part_load: part },
+        efficiency_total: LoadPair {
+            full_load: eff(&full),
+            part_load: eff(&part),
+        },
+        losses_w: LoadPair {
+            full_load: full.map(|p| p.losses_w),
+            part_load: part.map(|p| p.losses_w),
+        },
+        power_levels: LoadPair {
+            full_load: full,
+            part_load: part,
+        },
         temperature_peak_k,
         temperature_peak_time_s,
         temperature_final_k,
@@ -474,12 +517,23 @@ fn finish_frf(
         .zip(correl)
         .map(|(f, c)| {
             let (g, p) = c.h();
-            FrfPoint { freq_hz: f.freq_hz, gain_db: g, phase_deg: p, in_duty: true }
+            FrfPoint {
+                freq_hz: f.freq_hz,
+                gain_db: g,
+                phase_deg: p,
+                in_duty: true,
+            }
         })
         .collect();
     unwrap_phase(&mut points);
-    let worst_gain_db = points.iter().map(|p| p.gain_db).fold(f64::INFINITY, f64::min);
-    let worst_phase_deg = points.iter().map(|p| p.phase_deg).fold(f64::INFINITY, f64::min);
+    let worst_gain_db = points
+        .iter()
+        .map(|p| p.gain_db)
+        .fold(f64::INFINITY, f64::min);
+    let worst_phase_deg = points
+        .iter()
+        .map(|p| p.phase_deg)
+        .fold(f64::INFINITY, f64::min);
     let f_max = s.frequencies.iter().map(|f| f.freq_hz).fold(0.0, f64::max);
     if probe && crossing(&points).is_none() {
         let mut f = f_max;
@@ -488,7 +542,12 @@ fn finish_frf(
         while f < 2000.0 {
             f *= 1.25;
             let (g, p) = frf_probe(model, st, &base_in, s.mean_rad, s.amplitude_rad, f, 3, 10)?;
-            points.push(FrfPoint { freq_hz: f, gain_db: g, phase_deg: p, in_duty: false });
+            points.push(FrfPoint {
+                freq_hz: f,
+                gain_db: g,
+                phase_deg: p,
+                in_duty: false,
+            });
             unwrap_phase(&mut points);
             if crossing(&points).is_some() {
                 break;
@@ -539,10 +598,18 @@ fn crossing(points: &[FrfPoint]) -> Option<(f64, &'static str)> {
     }
     for w in pts.windows(2) {
         let (a, b) = (w[0], w[1]);
-        let g = (b.gain_db <= -3.0).then(|| interp(a.freq_hz, b.freq_hz, a.gain_db, b.gain_db, -3.0));
-        let p = (b.phase_deg <= -90.0).then(|| interp(a.freq_hz, b.freq_hz, a.phase_deg, b.phase_deg, -90.0));
+        let g =
+            (b.gain_db <= -3.0).then(|| interp(a.freq_hz, b.freq_hz, a.gain_db, b.gain_db, -3.0));
+        let p = (b.phase_deg <= -90.0)
+            .then(|| interp(a.freq_hz, b.freq_hz, a.phase_deg, b.phase_deg, -90.0));
         match (g, p) {
-            (Some(g), Some(p)) => return Some(if g <= p { (g, "gain -3 dB") } else { (p, "phase -90 deg") }),
+            (Some(g), Some(p)) => {
+                return Some(if g <= p {
+                    (g, "gain -3 dB")
+                } else {
+                    (p, "phase -90 deg")
+                })
+            }
             (Some(g), None) => return Some((g, "gain -3 dB")),
             (None, Some(p)) => return Some((p, "phase -90 deg")),
             _ => {}
@@ -561,17 +628,25 @@ pub fn evaluate_life(
     dt_s: f64,
 ) -> Result<(Life, Reliability), SimError> {
     let g = |n: &str| params.get(n);
-    let mut bs = BallScrewLife::from_ratings(g("screw.ca_n")?, g("screw.c0a_n")?, g("screw.lead_m")?);
+    let mut bs =
+        BallScrewLife::from_ratings(g("screw.ca_n")?, g("screw.c0a_n")?, g("screw.lead_m")?);
     let n_min = g("life.screw_sn_two_point_n_min")?;
     bs.sn = if n_min > 0.0 {
-        life::SnLine::TwoPoint { n_min_cycles: n_min }
+        life::SnLine::TwoPoint {
+            n_min_cycles: n_min,
+        }
     } else {
-        life::SnLine::Iso3408 { exponent: g("life.screw_sn_exponent")?, reference_revolutions: g("life.screw_sn_reference_revolutions")? }
+        life::SnLine::Iso3408 {
+            exponent: g("life.screw_sn_exponent")?,
+            reference_revolutions: g("life.screw_sn_reference_revolutions")?,
+        }
     };
     let duration = (force_n.len().saturating_sub(1)) as f64 * dt_s;
     let d_bs = life::ball_screw_damage(force_n, nut_position_m, &bs, ResiduePolicy::HalfCycles)?;
     let l_bs = life::life_from_damage_h(d_bs, duration);
-    let l_bs_cubic = life::try_ball_screw_life_cubic_mean_h(force_n, nut_position_m, dt_s, bs.ca_n, bs.lead_m).unwrap_or(f64::INFINITY);
+    let l_bs_cubic =
+        life::try_ball_screw_life_cubic_mean_h(force_n, nut_position_m, dt_s, bs.ca_n, bs.lead_m)
+            .unwrap_or(f64::INFINITY);
     let pw = PumpWearLife {
         alpha: g("life.pump_alpha")?,
         beta: g("life.pump_beta")?,
@@ -581,13 +656,35 @@ pub fn evaluate_life(
     };
     let d_p = life::pump_wear_damage_time_domain(dp_pa, speed_rad_s, dt_s, &pw)?;
     let l_p = life::life_from_damage_h(d_p, duration);
-    let d_pr = life::pump_wear_damage_rainflow(dp_pa, speed_rad_s, dt_s, &pw, ResiduePolicy::HalfCycles)?;
+    let d_pr =
+        life::pump_wear_damage_rainflow(dp_pa, speed_rad_s, dt_s, &pw, ResiduePolicy::HalfCycles)?;
     let l_pr = life::life_from_damage_h(d_pr, duration);
-    let (r_ref, slope, t_eval) = (g("life.reliability_reference")?, g("life.weibull_slope")?, g("life.reliability_eval_time_h")?);
-    let r = |l: f64| if l.is_infinite() { 1.0 } else { life::weibull_reliability(t_eval, l, r_ref, slope) };
+    let (r_ref, slope, t_eval) = (
+        g("life.reliability_reference")?,
+        g("life.weibull_slope")?,
+        g("life.reliability_eval_time_h")?,
+    );
+    let r = |l: f64| {
+        if l.is_infinite() {
+            1.0
+        } else {
+            life::weibull_reliability(t_eval, l, r_ref, slope)
+        }
+    };
     let (r_bs, r_p) = (r(l_bs), r(l_p));
     Ok((
-        Life { ball_screw: l_bs, pump: l_p, evdp: life::evdp_life_h(l_bs, l_p), ball_screw_cubic_mean: l_bs_cubic, pump_rainflow: l_pr },
-        Reliability { ball_screw: r_bs, pump: r_p, evdp: r_bs.min(r_p), evdp_series: life::series_reliability(&[r_bs, r_p]) },
+        Life {
+            ball_screw: l_bs,
+            pump: l_p,
+            evdp: life::evdp_life_h(l_bs, l_p),
+            ball_screw_cubic_mean: l_bs_cubic,
+            pump_rainflow: l_pr,
+        },
+        Reliability {
+            ball_screw: r_bs,
+            pump: r_p,
+            evdp: r_bs.min(r_p),
+            evdp_series: life::series_reliability(&[r_bs, r_p]),
+        },
     ))
 }

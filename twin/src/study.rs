@@ -51,7 +51,9 @@
 
 use crate::duty::DutyCycle;
 use crate::model::{Evdp, ModelError, Outputs};
-use crate::params::{config_toml, estimate, suggest, ActiveParams, Config, ModelParams, ParamError};
+use crate::params::{
+    config_toml, estimate, suggest, ActiveParams, Config, ModelParams, ParamError,
+};
 use crate::sim::{self, RunOptions, SimError, Summary};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -110,7 +112,9 @@ pub fn active_set(a: &mut ActiveParams, key: &str, v: f64) -> Result<(), StudyEr
     match key {
         "pistons" => {
             if !(v.is_finite() && v.fract() == 0.0 && v >= 0.0 && v <= u32::MAX as f64) {
-                return Err(StudyError::Input(format!("pistons = {v}: must be a whole number from 3 to 15")));
+                return Err(StudyError::Input(format!(
+                    "pistons = {v}: must be a whole number from 3 to 15"
+                )));
             }
             a.pistons = v as u32;
         }
@@ -274,7 +278,10 @@ pub fn lowest_crossing<E>(
     grid: usize,
     rtol: f64,
 ) -> Result<LowestCrossing, E> {
-    assert!(lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0, "lowest_crossing: bad bracket");
+    assert!(
+        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
+        "lowest_crossing: bad bracket"
+    );
     let (llo, lhi) = (lo.ln(), hi.ln());
     let mut evals = 0u32;
     let mut eval = |x: f64, evals: &mut u32| -> Result<f64, E> {
@@ -282,7 +289,9 @@ pub fn lowest_crossing<E>(
         let v = f(x)?;
         Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
     };
-    let xs: Vec<f64> = (0..grid).map(|k| (llo + (lhi - llo) * k as f64 / (grid - 1) as f64).exp()).collect();
+    let xs: Vec<f64> = (0..grid)
+        .map(|k| (llo + (lhi - llo) * k as f64 / (grid - 1) as f64).exp())
+        .collect();
     let mut prev: Option<(f64, f64)> = None;
     let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
     for (k, &x) in xs.iter().enumerate() {
@@ -292,7 +301,14 @@ pub fn lowest_crossing<E>(
         }
         if v >= 0.0 {
             let (mut a, mut b, mut fb) = match prev {
-                None => return Ok(LowestCrossing { x, f: v, met: true, evaluations: evals }),
+                None => {
+                    return Ok(LowestCrossing {
+                        x,
+                        f: v,
+                        met: true,
+                        evaluations: evals,
+                    })
+                }
                 Some((xp, _)) => (xp, x, v),
             };
             // invariant: f(a) < 0 <= f(b)
@@ -309,7 +325,12 @@ pub fn lowest_crossing<E>(
                     a = m;
                 }
             }
-            return Ok(LowestCrossing { x: b, f: fb, met: true, evaluations: evals });
+            return Ok(LowestCrossing {
+                x: b,
+                f: fb,
+                met: true,
+                evaluations: evals,
+            });
         }
         prev = Some((x, v));
     }
@@ -345,7 +366,12 @@ pub fn lowest_crossing<E>(
             bx = (x, v, k);
         }
     }
-    Ok(LowestCrossing { x: bx.0, f: bx.1, met: false, evaluations: evals })
+    Ok(LowestCrossing {
+        x: bx.0,
+        f: bx.1,
+        met: false,
+        evaluations: evals,
+    })
 }
 
 /// Relative tolerance to which [`size_motor`] satisfies its criterion.
@@ -392,8 +418,14 @@ pub fn size_motor(
         c.active.motor_torque_nominal_nm = t;
         c
     };
-    let value = |t: f64| -> Result<f64, StudyError> { Ok(capability(&estimate(&with(t))?, load_moment_nm)?.value(criterion)) };
-    let target = if criterion == SizingCriterion::None { f64::NAN } else { capability(&estimate(base)?, load_moment_nm)?.value(criterion) };
+    let value = |t: f64| -> Result<f64, StudyError> {
+        Ok(capability(&estimate(&with(t))?, load_moment_nm)?.value(criterion))
+    };
+    let target = if criterion == SizingCriterion::None {
+        f64::NAN
+    } else {
+        capability(&estimate(base)?, load_moment_nm)?.value(criterion)
+    };
     let mut s = Sizing {
         criterion,
         gear_ratio,
@@ -424,7 +456,13 @@ pub fn size_motor(
         return Ok((s, with(t_base)));
     }
     let guess = t_base * i_base / gear_ratio;
-    let r = lowest_crossing(|t| Ok::<f64, StudyError>(value(t)? / target - 1.0), guess / 30.0, guess * 30.0, 41, 1e-12)?;
+    let r = lowest_crossing(
+        |t| Ok::<f64, StudyError>(value(t)? / target - 1.0),
+        guess / 30.0,
+        guess * 30.0,
+        41,
+        1e-12,
+    )?;
     let achieved = value(r.x)?;
     s.motor_torque_nominal_nm = r.x;
     s.achieved = achieved;
@@ -455,8 +493,11 @@ pub fn size_motor(
 // ------------------------------------------------------------------------------------ uncertainty
 
 /// Short aliases accepted for generated-parameter names.
-pub const PARAM_ALIASES: [(&str, &str); 3] =
-    [("motor.inertia", "motor.inertia_kgm2"), ("motor.j", "motor.inertia_kgm2"), ("motor.resistance", "motor.resistance_ohm")];
+pub const PARAM_ALIASES: [(&str, &str); 3] = [
+    ("motor.inertia", "motor.inertia_kgm2"),
+    ("motor.j", "motor.inertia_kgm2"),
+    ("motor.resistance", "motor.resistance_ohm"),
+];
 
 /// Resolve a generated-parameter name: exact, an alias of [`PARAM_ALIASES`], or the unique
 /// name that extends it with a unit suffix (`name_...`). The error lists close names.
@@ -475,8 +516,14 @@ pub fn resolve_param_name(mp: &ModelParams, name: &str) -> Result<String, StudyE
     if ext.len() == 1 {
         return Ok(ext[0].to_string());
     }
-    let hint = if ext.len() > 1 { format!(" (ambiguous: {})", ext.join(", ")) } else { suggest(name, mp.names()) };
-    Err(StudyError::Input(format!("unknown parameter `{name}`{hint}")))
+    let hint = if ext.len() > 1 {
+        format!(" (ambiguous: {})", ext.join(", "))
+    } else {
+        suggest(name, mp.names())
+    };
+    Err(StudyError::Input(format!(
+        "unknown parameter `{name}`{hint}"
+    )))
 }
 
 /// All names of a parameter set grouped by their component prefix, one line per group:
@@ -490,7 +537,11 @@ pub fn names_compact(mp: &ModelParams) -> String {
             None => groups.push((g.to_string(), vec![rest.to_string()])),
         }
     }
-    groups.iter().map(|(g, v)| format!("  {g}.{{{}}}", v.join(", "))).collect::<Vec<_>>().join("\n")
+    groups
+        .iter()
+        .map(|(g, v)| format!("  {g}.{{{}}}", v.join(", ")))
+        .collect::<Vec<_>>()
+        .join("\n")
 }
 
 /// One perturbed plant: a factor per parameter.
@@ -506,18 +557,35 @@ pub struct Perturbation {
 /// and `1 + s` alone (parameter order, low first), then for `k >= 2` all `2^k` combinations
 /// (binary order, parameter 0 the most significant, low = 0). Count: `1 + 2k + (k >= 2) 2^k`.
 pub fn corner_cases(k: usize, spread: f64) -> Vec<Perturbation> {
-    let mut v = vec![Perturbation { kind: "nominal".into(), factors: vec![1.0; k] }];
+    let mut v = vec![Perturbation {
+        kind: "nominal".into(),
+        factors: vec![1.0; k],
+    }];
     for j in 0..k {
         for f in [1.0 - spread, 1.0 + spread] {
             let mut factors = vec![1.0; k];
             factors[j] = f;
-            v.push(Perturbation { kind: "one_at_a_time".into(), factors });
+            v.push(Perturbation {
+                kind: "one_at_a_time".into(),
+                factors,
+            });
         }
     }
     if k >= 2 {
         for m in 0..(1usize << k) {
-            let factors = (0..k).map(|j| if (m >> (k - 1 - j)) & 1 == 1 { 1.0 + spread } else { 1.0 - spread }).collect();
-            v.push(Perturbation { kind: "combination".into(), factors });
+            let factors = (0..k)
+                .map(|j| {
+                    if (m >> (k - 1 - j)) & 1 == 1 {
+                        1.0 + spread
+                    } else {
+                        1.0 - spread
+                    }
+                })
+                .collect();
+            v.push(Perturbation {
+                kind: "combination".into(),
+                factors,
+            });
         }
     }
     v
@@ -527,12 +595,25 @@ pub fn corner_cases(k: usize, spread: f64) -> Vec<Perturbation> {
 /// uniform in `[1 - s, 1 + s]`, drawn in sample-major order (sample 0 parameters 0..k, then
 /// sample 1, ...) from `uniform01` (values in [0, 1)). The first `m` samples are the same for
 /// any `n >= m`.
-pub fn monte_carlo_cases(k: usize, spread: f64, n: usize, uniform01: &mut dyn FnMut() -> f64) -> Vec<Perturbation> {
+pub fn monte_carlo_cases(
+    k: usize,
+    spread: f64,
+    n: usize,
+    uniform01: &mut dyn FnMut() -> f64,
+) -> Vec<Perturbation> {
     let mut v = Vec::with_capacity(n + 1);
-    v.push(Perturbation { kind: "nominal".into(), factors: vec![1.0; k] });
+    v.push(Perturbation {
+        kind: "nominal".into(),
+        factors: vec![1.0; k],
+    });
     for _ in 0..n {
-        let factors = (0..k).map(|_| 1.0 - spread + 2.0 * spread * uniform01()).collect();
-        v.push(Perturbation { kind: "sample".into(), factors });
+        let factors = (0..k)
+            .map(|_| 1.0 - spread + 2.0 * spread * uniform01())
+            .collect();
+        v.push(Perturbation {
+            kind: "sample".into(),
+            factors,
+        });
     }
     v
 }
@@ -568,18 +649,29 @@ pub fn perturbation_label(p: &Perturbation, names: &[String]) -> String {
 
 /// The nominal parameter set with each named value multiplied by its factor (nothing
 /// downstream is re-derived: the controller stays tuned to the nominal).
-pub fn perturb(nominal: &ModelParams, names: &[String], factors: &[f64]) -> Result<ModelParams, ParamError> {
+pub fn perturb(
+    nominal: &ModelParams,
+    names: &[String],
+    factors: &[f64],
+) -> Result<ModelParams, ParamError> {
     let mut mp = nominal.clone();
     for (n, f) in names.iter().zip(factors) {
         let v = nominal.get(n)?;
-        mp.set(n, v * f, &format!("uncertainty study: nominal {v:.6e} x {f:.6}"))?;
+        mp.set(
+            n,
+            v * f,
+            &format!("uncertainty study: nominal {v:.6e} x {f:.6}"),
+        )?;
     }
     Ok(mp)
 }
 
 /// True when the model built from `mp` differs from the one built from `nominal`, i.e. the
 /// perturbed names are read by the model (some names only feed parameter generation).
-pub fn perturbation_reaches_model(nominal: &ModelParams, mp: &ModelParams) -> Result<bool, ModelError> {
+pub fn perturbation_reaches_model(
+    nominal: &ModelParams,
+    mp: &ModelParams,
+) -> Result<bool, ModelError> {
     Ok(Evdp::new(nominal)? != Evdp::new(mp)?)
 }
 
@@ -623,8 +715,16 @@ pub fn stats(values: &[f64]) -> Option<Stats> {
     v.sort_by(f64::total_cmp);
     let n = v.len();
     let constant = v[0] == v[n - 1];
-    let mean = if constant { v[0] } else { v.iter().sum::<f64>() / n as f64 };
-    let var = if n > 1 && !constant { v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64 } else { 0.0 };
+    let mean = if constant {
+        v[0]
+    } else {
+        v.iter().sum::<f64>() / n as f64
+    };
+    let var = if n > 1 && !constant {
+        v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (n - 1) as f64
+    } else {
+        0.0
+    };
     Some(Stats {
         n,
         min: v[0],
@@ -658,8 +758,21 @@ pub fn deviation(reference: f64, values: &[f64]) -> Option<Deviation> {
     }
     let min = v.iter().copied().fold(f64::INFINITY, f64::min);
     let max = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-    let rel = |x: f64| if reference != 0.0 { (x - reference) / reference.abs() } else { f64::NAN };
-    Some(Deviation { reference, min, max, min_rel: rel(min), max_rel: rel(max), max_abs_rel: rel(min).abs().max(rel(max).abs()) })
+    let rel = |x: f64| {
+        if reference != 0.0 {
+            (x - reference) / reference.abs()
+        } else {
+            f64::NAN
+        }
+    };
+    Some(Deviation {
+        reference,
+        min,
+        max,
+        min_rel: rel(min),
+        max_rel: rel(max),
+        max_abs_rel: rel(min).abs().max(rel(max).abs()),
+    })
 }
 
 // ------------------------------------------------------------------------------------ case runs
@@ -728,28 +841,182 @@ const RAD2DEG: f64 = 180.0 / PI;
 
 /// Every metric of [`CaseMetrics`], in table order.
 pub const METRICS: [MetricDef; 22] = [
-    MetricDef { key: "gear_ratio", label: "gear ratio", unit_si: "-", unit: "-", scale: 1.0, decimals: 3 },
-    MetricDef { key: "motor_torque_nominal_nm", label: "motor nominal torque T_mn", unit_si: "N m", unit: "N m", scale: 1.0, decimals: 4 },
-    MetricDef { key: "motor_kt_nm_a", label: "motor Kt", unit_si: "N m/A", unit: "mN m/A", scale: 1e3, decimals: 2 },
-    MetricDef { key: "motor_inertia_kgm2", label: "motor rotor inertia", unit_si: "kg m^2", unit: "g cm^2", scale: 1e7, decimals: 1 },
-    MetricDef { key: "inertia_total_kgm2", label: "inertia at motor (total)", unit_si: "kg m^2", unit: "g cm^2", scale: 1e7, decimals: 1 },
-    MetricDef { key: "moment_peak_nm", label: "peak actuator moment at swash", unit_si: "N m", unit: "N m", scale: 1.0, decimals: 2 },
-    MetricDef { key: "accel_peak_rad_s2", label: "peak swash acceleration (nominal load)", unit_si: "rad/s^2", unit: "rad/s^2", scale: 1.0, decimals: 0 },
-    MetricDef { key: "mass_total_kg", label: "EVDP mass", unit_si: "kg", unit: "kg", scale: 1.0, decimals: 3 },
-    MetricDef { key: "mass_motor_kg", label: "motor mass", unit_si: "kg", unit: "kg", scale: 1.0, decimals: 3 },
-    MetricDef { key: "mass_gear_kg", label: "gearhead mass", unit_si: "kg", unit: "kg", scale: 1.0, decimals: 3 },
-    MetricDef { key: "mass_motor_gear_kg", label: "motor + gearhead mass", unit_si: "kg", unit: "kg", scale: 1.0, decimals: 3 },
-    MetricDef { key: "tracking_max_rad", label: "accuracy: max error, settled (ref. cycle)", unit_si: "rad", unit: "deg", scale: RAD2DEG, decimals: 4 },
-    MetricDef { key: "tracking_rms_rad", label: "accuracy: rms error, settled (ref. cycle)", unit_si: "rad", unit: "deg", scale: RAD2DEG, decimals: 4 },
-    MetricDef { key: "tracking_rms_cycle_rad", label: "rms error, whole ref. cycle (incl. steps)", unit_si: "rad", unit: "deg", scale: RAD2DEG, decimals: 4 },
-    MetricDef { key: "sweep_worst_gain_db", label: "worst gain 8-20 Hz", unit_si: "dB", unit: "dB", scale: 1.0, decimals: 3 },
-    MetricDef { key: "sweep_worst_phase_deg", label: "worst phase 8-20 Hz", unit_si: "deg", unit: "deg", scale: 1.0, decimals: 2 },
-    MetricDef { key: "bandwidth_hz", label: "bandwidth (-3 dB or -90 deg)", unit_si: "Hz", unit: "Hz", scale: 1.0, decimals: 1 },
-    MetricDef { key: "sweep_current_limited_fraction", label: "sweep time at current limit", unit_si: "-", unit: "%", scale: 100.0, decimals: 2 },
-    MetricDef { key: "efficiency_full_load", label: "total efficiency, full load", unit_si: "-", unit: "%", scale: 100.0, decimals: 2 },
-    MetricDef { key: "efficiency_part_load", label: "total efficiency, part load", unit_si: "-", unit: "%", scale: 100.0, decimals: 2 },
-    MetricDef { key: "losses_full_load_w", label: "losses, full load", unit_si: "W", unit: "kW", scale: 1e-3, decimals: 3 },
-    MetricDef { key: "losses_part_load_w", label: "losses, part load", unit_si: "W", unit: "kW", scale: 1e-3, decimals: 3 },
+    MetricDef {
+        key: "gear_ratio",
+        label: "gear ratio",
+        unit_si: "-",
+        unit: "-",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "motor_torque_nominal_nm",
+        label: "motor nominal torque T_mn",
+        unit_si: "N m",
+        unit: "N m",
+        scale: 1.0,
+        decimals: 4,
+    },
+    MetricDef {
+        key: "motor_kt_nm_a",
+        label: "motor Kt",
+        unit_si: "N m/A",
+        unit: "mN m/A",
+        scale: 1e3,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "motor_inertia_kgm2",
+        label: "motor rotor inertia",
+        unit_si: "kg m^2",
+        unit: "g cm^2",
+        scale: 1e7,
+        decimals: 1,
+    },
+    MetricDef {
+        key: "inertia_total_kgm2",
+        label: "inertia at motor (total)",
+        unit_si: "kg m^2",
+        unit: "g cm^2",
+        scale: 1e7,
+        decimals: 1,
+    },
+    MetricDef {
+        key: "moment_peak_nm",
+        label: "peak actuator moment at swash",
+        unit_si: "N m",
+        unit: "N m",
+        scale: 1.0,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "accel_peak_rad_s2",
+        label: "peak swash acceleration (nominal load)",
+        unit_si: "rad/s^2",
+        unit: "rad/s^2",
+        scale: 1.0,
+        decimals: 0,
+    },
+    MetricDef {
+        key: "mass_total_kg",
+        label: "EVDP mass",
+        unit_si: "kg",
+        unit: "kg",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "mass_motor_kg",
+        label: "motor mass",
+        unit_si: "kg",
+        unit: "kg",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "mass_gear_kg",
+        label: "gearhead mass",
+        unit_si: "kg",
+        unit: "kg",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "mass_motor_gear_kg",
+        label: "motor + gearhead mass",
+        unit_si: "kg",
+        unit: "kg",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "tracking_max_rad",
+        label: "accuracy: max error, settled (ref. cycle)",
+        unit_si: "rad",
+        unit: "deg",
+        scale: RAD2DEG,
+        decimals: 4,
+    },
+    MetricDef {
+        key: "tracking_rms_rad",
+        label: "accuracy: rms error, settled (ref. cycle)",
+        unit_si: "rad",
+        unit: "deg",
+        scale: RAD2DEG,
+        decimals: 4,
+    },
+    MetricDef {
+        key: "tracking_rms_cycle_rad",
+        label: "rms error, whole ref. cycle (incl. steps)",
+        unit_si: "rad",
+        unit: "deg",
+        scale: RAD2DEG,
+        decimals: 4,
+    },
+    MetricDef {
+        key: "sweep_worst_gain_db",
+        label: "worst gain 8-20 Hz",
+        unit_si: "dB",
+        unit: "dB",
+        scale: 1.0,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "sweep_worst_phase_deg",
+        label: "worst phase 8-20 Hz",
+        unit_si: "deg",
+        unit: "deg",
+        scale: 1.0,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "bandwidth_hz",
+        label: "bandwidth (-3 dB or -90 deg)",
+        unit_si: "Hz",
+        unit: "Hz",
+        scale: 1.0,
+        decimals: 1,
+    },
+    MetricDef {
+        key: "sweep_current_limited_fraction",
+        label: "sweep time at current limit",
+        unit_si: "-",
+        unit: "%",
+        scale: 100.0,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "efficiency_full_load",
+        label: "total efficiency, full load",
+        unit_si: "-",
+        unit: "%",
+        scale: 100.0,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "efficiency_part_load",
+        label: "total efficiency, part load",
+        unit_si: "-",
+        unit: "%",
+        scale: 100.0,
+        decimals: 2,
+    },
+    MetricDef {
+        key: "losses_full_load_w",
+        label: "losses, full load",
+        unit_si: "W",
+        unit: "kW",
+        scale: 1e-3,
+        decimals: 3,
+    },
+    MetricDef {
+        key: "losses_part_load_w",
+        label: "losses, part load",
+        unit_si: "W",
+        unit: "kW",
+        scale: 1e-3,
+        decimals: 3,
+    },
 ];
 
 impl CaseMetrics {
@@ -804,7 +1071,13 @@ impl CaseMetrics {
     }
 
     /// Fill the run figures from the two summaries.
-    pub fn add_runs(&mut self, sweep: &Summary, reference: &Summary, rms_cycle_rad: f64, limited_fraction: f64) {
+    pub fn add_runs(
+        &mut self,
+        sweep: &Summary,
+        reference: &Summary,
+        rms_cycle_rad: f64,
+        limited_fraction: f64,
+    ) {
         let frf = sweep.frf.as_ref();
         self.tracking_max_rad = reference.tracking.max_abs_error_rad;
         self.tracking_rms_rad = reference.tracking.rms_error_rad;
@@ -831,7 +1104,11 @@ pub fn check_case(mp: &ModelParams, runs: &CaseRuns) -> Result<(), StudyError> {
 
 /// Run one case: the sweep (temperatures held, bandwidth probe) and `reference_time_s` of the
 /// reference duty, both from their own initial states; no life evaluation.
-pub fn run_case(mp: &ModelParams, runs: &CaseRuns, load_moment_nm: f64) -> Result<CaseMetrics, StudyError> {
+pub fn run_case(
+    mp: &ModelParams,
+    runs: &CaseRuns,
+    load_moment_nm: f64,
+) -> Result<CaseMetrics, StudyError> {
     let mut m = CaseMetrics::static_part(mp, load_moment_nm)?;
     let model = Evdp::new(mp)?;
     let i_lim = mp.get("controller.current_limit_a")?;
@@ -842,18 +1119,52 @@ pub fn run_case(mp: &ModelParams, runs: &CaseRuns, load_moment_nm: f64) -> Resul
             n_lim += 1;
         }
     };
-    let opts_sweep = RunOptions { record_every: 1, progress_every: 0, probe_bandwidth: runs.probe_bandwidth, life: false, max_time_s: None };
-    let s_sweep = sim::simulate(&model, mp, runs.sweep, opts_sweep, &mut rec_sweep, &mut |_, _| true)?;
+    let opts_sweep = RunOptions {
+        record_every: 1,
+        progress_every: 0,
+        probe_bandwidth: runs.probe_bandwidth,
+        life: false,
+        max_time_s: None,
+    };
+    let s_sweep = sim::simulate(
+        &model,
+        mp,
+        runs.sweep,
+        opts_sweep,
+        &mut rec_sweep,
+        &mut |_, _| true,
+    )?;
     let (mut sq, mut n) = (0.0f64, 0u64);
     let mut rec_ref = |o: &Outputs| {
         let e = o.angle_cmd_rad - o.angle_rad;
         sq += e * e;
         n += 1;
     };
-    let opts_ref = RunOptions { record_every: 1, progress_every: 0, probe_bandwidth: false, life: false, max_time_s: Some(runs.reference_time_s) };
-    let s_ref = sim::simulate(&model, mp, runs.reference, opts_ref, &mut rec_ref, &mut |_, _| true)?;
-    let rms = if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN };
-    let frac = if n_sw > 0 { n_lim as f64 / n_sw as f64 } else { f64::NAN };
+    let opts_ref = RunOptions {
+        record_every: 1,
+        progress_every: 0,
+        probe_bandwidth: false,
+        life: false,
+        max_time_s: Some(runs.reference_time_s),
+    };
+    let s_ref = sim::simulate(
+        &model,
+        mp,
+        runs.reference,
+        opts_ref,
+        &mut rec_ref,
+        &mut |_, _| true,
+    )?;
+    let rms = if n > 0 {
+        (sq / n as f64).sqrt()
+    } else {
+        f64::NAN
+    };
+    let frac = if n_sw > 0 {
+        n_lim as f64 / n_sw as f64
+    } else {
+        f64::NAN
+    };
     m.add_runs(&s_sweep, &s_ref, rms, frac);
     Ok(m)
 }
@@ -867,12 +1178,17 @@ pub fn sweep_accel_demand_rad_s2(duty: &DutyCycle) -> Option<f64> {
 
 /// Aggregates of a list of cases: per metric, the statistics of `cases` and the deviation
 /// from `reference` (the baseline / nominal case).
-pub fn aggregate(reference: Option<&CaseMetrics>, cases: &[&CaseMetrics]) -> BTreeMap<String, (Option<Stats>, Option<Deviation>)> {
+pub fn aggregate(
+    reference: Option<&CaseMetrics>,
+    cases: &[&CaseMetrics],
+) -> BTreeMap<String, (Option<Stats>, Option<Deviation>)> {
     let mut out = BTreeMap::new();
     for d in METRICS.iter() {
         let vals: Vec<f64> = cases.iter().filter_map(|c| c.get(d.key)).collect();
         let st = stats(&vals);
-        let dev = reference.and_then(|r| r.get(d.key)).and_then(|r| deviation(r, &vals));
+        let dev = reference
+            .and_then(|r| r.get(d.key))
+            .and_then(|r| deviation(r, &vals));
         out.insert(d.key.to_string(), (st, dev));
     }
     out
@@ -902,10 +1218,20 @@ mod tests {
     fn sizing_returns_baseline_for_ratio_1_exactly() {
         let b = base();
         let ml = nominal_load_moment_nm(&estimate(&b).expect("e")).expect("m");
-        for c in [SizingCriterion::Moment, SizingCriterion::Acceleration, SizingCriterion::None] {
+        for c in [
+            SizingCriterion::Moment,
+            SizingCriterion::Acceleration,
+            SizingCriterion::None,
+        ] {
             let (s, cfg) = size_motor(&b, 1.0, c, ml).expect("size");
-            assert_eq!(s.motor_torque_nominal_nm, b.active.motor_torque_nominal_nm, "{c:?}");
-            assert_eq!(cfg.active.motor_torque_nominal_nm, b.active.motor_torque_nominal_nm);
+            assert_eq!(
+                s.motor_torque_nominal_nm, b.active.motor_torque_nominal_nm,
+                "{c:?}"
+            );
+            assert_eq!(
+                cfg.active.motor_torque_nominal_nm,
+                b.active.motor_torque_nominal_nm
+            );
             assert!(s.met);
         }
     }
@@ -924,12 +1250,19 @@ mod tests {
             let mp = estimate(&cfg).expect("e");
             assert_eq!(mp.get("gear.ratio").expect("r"), i);
             let got = capability(&mp, ml).expect("c").moment_peak_nm;
-            assert!(((got - target) / target).abs() <= 1e-6, "ratio {i}: {got} vs {target}");
+            assert!(
+                ((got - target) / target).abs() <= 1e-6,
+                "ratio {i}: {got} vs {target}"
+            );
             // a smaller motor for a larger ratio, roughly T_base / (i eta_g)
             assert!(s.motor_torque_nominal_nm < prev, "{s:?}");
             let eta = mp.get("gear.max_efficiency").expect("eta");
             let approx = b.active.motor_torque_nominal_nm / (i * eta);
-            assert!((s.motor_torque_nominal_nm / approx - 1.0).abs() < 0.1, "{} vs {approx}", s.motor_torque_nominal_nm);
+            assert!(
+                (s.motor_torque_nominal_nm / approx - 1.0).abs() < 0.1,
+                "{} vs {approx}",
+                s.motor_torque_nominal_nm
+            );
             prev = s.motor_torque_nominal_nm;
         }
     }
@@ -941,13 +1274,17 @@ mod tests {
         let ml = nominal_load_moment_nm(&mp0).expect("m");
         assert!(ml > 5.0 && ml < 30.0, "load moment {ml}");
         let (s, cfg) = size_motor(&b, 2.0, SizingCriterion::Acceleration, ml).expect("size");
-        let best = capability(&estimate(&cfg).expect("e"), ml).expect("c").accel_peak_rad_s2;
+        let best = capability(&estimate(&cfg).expect("e"), ml)
+            .expect("c")
+            .accel_peak_rad_s2;
         if !s.met {
             // it is a maximum: +-1 % motor torque gives less
             for k in [0.99, 1.01] {
                 let mut c = cfg.clone();
                 c.active.motor_torque_nominal_nm *= k;
-                let a = capability(&estimate(&c).expect("e"), ml).expect("c").accel_peak_rad_s2;
+                let a = capability(&estimate(&c).expect("e"), ml)
+                    .expect("c")
+                    .accel_peak_rad_s2;
                 assert!(a <= best * (1.0 + 1e-9), "{k}: {a} > {best}");
             }
             assert!(s.note.contains("unreachable"), "{}", s.note);
@@ -974,11 +1311,28 @@ mod tests {
         let r = lowest_crossing(|x| Ok::<f64, ()>(x * x - 2.0), 0.1, 10.0, 11, 1e-13).expect("ok");
         assert!(r.met && (r.x - 2f64.sqrt()).abs() < 1e-12, "{r:?}");
         // two roots: -(x-1)^2 + 0.25 (roots 0.5 and 1.5): the lower one
-        let r = lowest_crossing(|x| Ok::<f64, ()>(0.25 - (x - 1.0) * (x - 1.0)), 0.01, 100.0, 41, 1e-13).expect("ok");
+        let r = lowest_crossing(
+            |x| Ok::<f64, ()>(0.25 - (x - 1.0) * (x - 1.0)),
+            0.01,
+            100.0,
+            41,
+            1e-13,
+        )
+        .expect("ok");
         assert!(r.met && (r.x - 0.5).abs() < 1e-12, "{r:?}");
         // unreachable: max of -(x-3)^2 - 1 at x = 3
-        let r = lowest_crossing(|x| Ok::<f64, ()>(-(x - 3.0) * (x - 3.0) - 1.0), 0.01, 100.0, 41, 1e-10).expect("ok");
-        assert!(!r.met && (r.x - 3.0).abs() < 1e-4 && (r.f + 1.0).abs() < 1e-8, "{r:?}");
+        let r = lowest_crossing(
+            |x| Ok::<f64, ()>(-(x - 3.0) * (x - 3.0) - 1.0),
+            0.01,
+            100.0,
+            41,
+            1e-10,
+        )
+        .expect("ok");
+        assert!(
+            !r.met && (r.x - 3.0).abs() < 1e-4 && (r.f + 1.0).abs() < 1e-8,
+            "{r:?}"
+        );
         // errors propagate
         assert!(lowest_crossing(|_| Err::<f64, &str>("boom"), 1.0, 2.0, 3, 1e-6).is_err());
     }
@@ -996,7 +1350,12 @@ mod tests {
         w.push(f64::NAN);
         let s = stats(&w).expect("stats");
         assert_eq!(s.n, 100);
-        assert!((s.p5 - 5.95).abs() < 1e-12 && (s.p50 - 50.5).abs() < 1e-12 && (s.p95 - 95.05).abs() < 1e-12, "{s:?}");
+        assert!(
+            (s.p5 - 5.95).abs() < 1e-12
+                && (s.p50 - 50.5).abs() < 1e-12
+                && (s.p95 - 95.05).abs() < 1e-12,
+            "{s:?}"
+        );
         assert_eq!((s.min, s.max, s.mean), (1.0, 100.0, 50.5));
         assert!((s.std - 29.011491975882016).abs() < 1e-9, "{}", s.std);
         assert!(stats(&[f64::NAN]).is_none());
@@ -1019,8 +1378,15 @@ mod tests {
         assert_eq!(c[5].factors, vec![0.8, 0.8]);
         assert_eq!(c[6].factors, vec![0.8, 1.2]);
         assert_eq!(c[8].factors, vec![1.2, 1.2]);
-        let heads: Vec<String> = c.iter().enumerate().map(|(i, p)| perturbation_header(p, i)).collect();
-        assert_eq!(heads, ["nom", "P1-", "P1+", "P2-", "P2+", "P1-P2-", "P1-P2+", "P1+P2-", "P1+P2+"]);
+        let heads: Vec<String> = c
+            .iter()
+            .enumerate()
+            .map(|(i, p)| perturbation_header(p, i))
+            .collect();
+        assert_eq!(
+            heads,
+            ["nom", "P1-", "P1+", "P2-", "P2+", "P1-P2-", "P1-P2+", "P1+P2-", "P1+P2+"]
+        );
         let names = vec!["motor.kt".to_string(), "motor.inertia_kgm2".to_string()];
         assert_eq!(perturbation_label(&c[2], &names), "motor.kt x1.200");
     }
@@ -1050,12 +1416,23 @@ mod tests {
     fn names_resolve_with_aliases_and_unknown_names_list_close_ones() {
         let mp = estimate(&base()).expect("e");
         assert_eq!(resolve_param_name(&mp, "motor.kt").expect("kt"), "motor.kt");
-        assert_eq!(resolve_param_name(&mp, "motor.inertia").expect("j"), "motor.inertia_kgm2");
-        assert_eq!(resolve_param_name(&mp, "motor.inertia_kgm2").expect("j"), "motor.inertia_kgm2");
-        let e = resolve_param_name(&mp, "motor.ktt").expect_err("unknown").to_string();
+        assert_eq!(
+            resolve_param_name(&mp, "motor.inertia").expect("j"),
+            "motor.inertia_kgm2"
+        );
+        assert_eq!(
+            resolve_param_name(&mp, "motor.inertia_kgm2").expect("j"),
+            "motor.inertia_kgm2"
+        );
+        let e = resolve_param_name(&mp, "motor.ktt")
+            .expect_err("unknown")
+            .to_string();
         assert!(e.contains("motor.ktt") && e.contains("motor.kt"), "{e}");
         let listing = names_compact(&mp);
-        assert!(listing.contains("motor.{") && listing.contains("inertia_kgm2"), "{listing}");
+        assert!(
+            listing.contains("motor.{") && listing.contains("inertia_kgm2"),
+            "{listing}"
+        );
     }
 
     #[test]
@@ -1063,8 +1440,13 @@ mod tests {
         let mp = estimate(&base()).expect("e");
         let names = vec!["motor.kt".to_string(), "motor.inertia_kgm2".to_string()];
         let p = perturb(&mp, &names, &[0.8, 1.2]).expect("p");
-        assert!((p.get("motor.kt").expect("kt") / mp.get("motor.kt").expect("kt") - 0.8).abs() < 1e-12);
-        assert_eq!(p.get("controller.kp_speed_a_s_rad").expect("k"), mp.get("controller.kp_speed_a_s_rad").expect("k"));
+        assert!(
+            (p.get("motor.kt").expect("kt") / mp.get("motor.kt").expect("kt") - 0.8).abs() < 1e-12
+        );
+        assert_eq!(
+            p.get("controller.kp_speed_a_s_rad").expect("k"),
+            mp.get("controller.kp_speed_a_s_rad").expect("k")
+        );
         assert!(perturbation_reaches_model(&mp, &p).expect("m"));
         let q = perturb(&mp, &["motor.length_ratio".to_string()], &[1.2]).expect("q");
         assert!(!perturbation_reaches_model(&mp, &q).expect("m"));
@@ -1083,7 +1465,9 @@ mod tests {
         }
         let mut c = b.clone();
         active_set(&mut c.active, "gear_ratio", 0.5).expect("set");
-        let e = validate_config(&c, &mp, "--values 0.5").expect_err("bad").to_string();
+        let e = validate_config(&c, &mp, "--values 0.5")
+            .expect_err("bad")
+            .to_string();
         assert!(e.contains("gear_ratio") && e.contains("0.5"), "{e}");
         assert!(validate_config(&b, &mp, "ok").is_ok());
         assert!(active_set(&mut c.active, "pistons", 7.5).is_err());
@@ -1092,24 +1476,38 @@ mod tests {
 
     #[test]
     fn aggregate_and_deviation() {
-        let mk = |x: f64| CaseMetrics { mass_total_kg: Some(x), ..Default::default() };
+        let mk = |x: f64| CaseMetrics {
+            mass_total_kg: Some(x),
+            ..Default::default()
+        };
         let (a, b, c) = (mk(10.0), mk(9.0), mk(11.5));
         let agg = aggregate(Some(&a), &[&a, &b, &c]);
         let (st, dev) = agg["mass_total_kg"];
         let dev = dev.expect("dev");
         assert_eq!(st.expect("st").n, 3);
-        assert!((dev.min_rel + 0.1).abs() < 1e-12 && (dev.max_rel - 0.15).abs() < 1e-12 && (dev.max_abs_rel - 0.15).abs() < 1e-12);
+        assert!(
+            (dev.min_rel + 0.1).abs() < 1e-12
+                && (dev.max_rel - 0.15).abs() < 1e-12
+                && (dev.max_abs_rel - 0.15).abs() < 1e-12
+        );
         assert!(agg["bandwidth_hz"].0.is_none());
         // METRICS lists every field of CaseMetrics, in field order, and get() knows each key
         let v = serde_json::to_value(CaseMetrics::default()).expect("json");
-        let keys: Vec<&str> = v.as_object().expect("obj").keys().map(|k| k.as_str()).collect();
+        let keys: Vec<&str> = v
+            .as_object()
+            .expect("obj")
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
         let mut want: Vec<&str> = METRICS.iter().map(|d| d.key).collect();
         want.sort_unstable();
         let mut got = keys.clone();
         got.sort_unstable();
         assert_eq!(got, want);
         let full: CaseMetrics = serde_json::from_value(serde_json::Value::Object(
-            keys.iter().map(|k| (k.to_string(), serde_json::json!(1.0))).collect(),
+            keys.iter()
+                .map(|k| (k.to_string(), serde_json::json!(1.0)))
+                .collect(),
         ))
         .expect("full");
         for d in METRICS {

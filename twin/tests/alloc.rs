@@ -28,7 +28,10 @@ fn step_and_duty_sampling_allocate_nothing() {
     use twin::duty::DutyCycle;
     use twin::model::Evdp;
     use twin::params::{estimate, Config, LoadMomentModel, MotorModel};
-    for (motor, moment) in [(MotorModel::Dc, LoadMomentModel::Averaged), (MotorModel::Dq, LoadMomentModel::PerPiston)] {
+    for (motor, moment) in [
+        (MotorModel::Dc, LoadMomentModel::Averaged),
+        (MotorModel::Dq, LoadMomentModel::PerPiston),
+    ] {
         let mut cfg = Config::preset("evdp37kw").expect("preset");
         cfg.options.motor_model = motor;
         cfg.options.load_moment = moment;
@@ -38,18 +41,26 @@ fn step_and_duty_sampling_allocate_nothing() {
         let mut st = m.initial_state(&twin::sim::inputs_at(&duty, 0.0), 343.15);
         // warm up (nothing lazy should remain), then count
         for k in 0..1000 {
-            m.step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), &mut st).expect("step");
+            m.step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), &mut st)
+                .expect("step");
         }
         let before = ALLOCS.load(Ordering::SeqCst);
         let mut sink = 0.0;
         for k in 1000..201_000 {
             // 20 s of the reference duty: every segment, thermal updates included
-            let o = m.step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), &mut st).expect("step");
+            let o = m
+                .step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), &mut st)
+                .expect("step");
             sink += o.angle_rad;
         }
         let after = ALLOCS.load(Ordering::SeqCst);
         assert!(sink.is_finite());
-        assert_eq!(after - before, 0, "{motor:?}/{moment:?}: {} allocations in 200000 steps", after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "{motor:?}/{moment:?}: {} allocations in 200000 steps",
+            after - before
+        );
         // the counter itself works
         let v: Vec<u8> = Vec::with_capacity(16);
         assert!(ALLOCS.load(Ordering::SeqCst) > after);

@@ -37,15 +37,57 @@ fn steady(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outp
         if k >= n - n_avg {
             k_avg += 1.0;
             macro_rules! add { ($($f:ident),*) => { $( acc.$f += o.$f; )* } }
-            add!(angle_rad, current_a, p_a_pa, p_b_pa, p_drain_pa, flow_a_m3_s, flow_b_m3_s, flow_load_m3_s, flow_leak_m3_s,
-                 power_shaft_w, power_electric_w, power_hydraulic_w, loss_copper_w, loss_rotor_w, loss_volumetric_w,
-                 loss_mechanical_w, loss_gear_w, loss_screw_w, loss_swash_w, loss_compression_w, shaft_torque_nm, load_moment_nm);
+            add!(
+                angle_rad,
+                current_a,
+                p_a_pa,
+                p_b_pa,
+                p_drain_pa,
+                flow_a_m3_s,
+                flow_b_m3_s,
+                flow_load_m3_s,
+                flow_leak_m3_s,
+                power_shaft_w,
+                power_electric_w,
+                power_hydraulic_w,
+                loss_copper_w,
+                loss_rotor_w,
+                loss_volumetric_w,
+                loss_mechanical_w,
+                loss_gear_w,
+                loss_screw_w,
+                loss_swash_w,
+                loss_compression_w,
+                shaft_torque_nm,
+                load_moment_nm
+            );
         }
     }
     macro_rules! div { ($($f:ident),*) => { $( acc.$f /= k_avg; )* } }
-    div!(angle_rad, current_a, p_a_pa, p_b_pa, p_drain_pa, flow_a_m3_s, flow_b_m3_s, flow_load_m3_s, flow_leak_m3_s,
-         power_shaft_w, power_electric_w, power_hydraulic_w, loss_copper_w, loss_rotor_w, loss_volumetric_w,
-         loss_mechanical_w, loss_gear_w, loss_screw_w, loss_swash_w, loss_compression_w, shaft_torque_nm, load_moment_nm);
+    div!(
+        angle_rad,
+        current_a,
+        p_a_pa,
+        p_b_pa,
+        p_drain_pa,
+        flow_a_m3_s,
+        flow_b_m3_s,
+        flow_load_m3_s,
+        flow_leak_m3_s,
+        power_shaft_w,
+        power_electric_w,
+        power_hydraulic_w,
+        loss_copper_w,
+        loss_rotor_w,
+        loss_volumetric_w,
+        loss_mechanical_w,
+        loss_gear_w,
+        loss_screw_w,
+        loss_swash_w,
+        loss_compression_w,
+        shaft_torque_nm,
+        load_moment_nm
+    );
     acc
 }
 
@@ -56,42 +98,92 @@ fn nominal_point_efficiencies_are_reproduced_exactly() {
         let p = params(preset, &[]);
         let m = Evdp::new(&p).expect("model");
         let g = |n: &str| p.get(n).expect(n);
-        let pt = m.pump_point(g("pump.displacement_max_m3_per_rev"), g("pump.speed_nominal_rad_s"), g("pump.pressure_nominal_pa"), g("pump.fit_viscosity_pa_s"));
-        assert!((pt.eta_v() - 0.95).abs() < 1e-12, "{preset} eta_v {}", pt.eta_v());
-        assert!((pt.eta_m() - 0.90).abs() < 1e-12, "{preset} eta_m {}", pt.eta_m());
+        let pt = m.pump_point(
+            g("pump.displacement_max_m3_per_rev"),
+            g("pump.speed_nominal_rad_s"),
+            g("pump.pressure_nominal_pa"),
+            g("pump.fit_viscosity_pa_s"),
+        );
+        assert!(
+            (pt.eta_v() - 0.95).abs() < 1e-12,
+            "{preset} eta_v {}",
+            pt.eta_v()
+        );
+        assert!(
+            (pt.eta_m() - 0.90).abs() < 1e-12,
+            "{preset} eta_m {}",
+            pt.eta_m()
+        );
     }
 }
 
 #[test]
 fn steady_state_power_balance_within_1_percent() {
     // shaft + electrical power in = fluid power out + sum of the Eq. 10 losses
-    for (preset, angle, load) in [("evdp37kw", 18.0, 28e6), ("evdp37kw", 8.0, 15e6), ("prototype", 12.0, 21e6), ("prototype", -15.0, 10e6)] {
+    for (preset, angle, load) in [
+        ("evdp37kw", 18.0, 28e6),
+        ("evdp37kw", 8.0, 15e6),
+        ("prototype", 12.0, 21e6),
+        ("prototype", -15.0, 10e6),
+    ] {
         let p = params(preset, &[]);
         let m = Evdp::new(&p).expect("model");
         let inp = inputs(angle, load, 343.15, true);
         let mut st = m.initial_state(&inp, 343.15);
         let o = steady(&m, &mut st, &inp, 0.6, 0.2);
         let p_in = o.power_shaft_w + o.power_electric_w;
-        let losses = o.loss_copper_w + o.loss_rotor_w + o.loss_volumetric_w + o.loss_mechanical_w + o.loss_gear_w + o.loss_screw_w + o.loss_swash_w + o.loss_compression_w;
+        let losses = o.loss_copper_w
+            + o.loss_rotor_w
+            + o.loss_volumetric_w
+            + o.loss_mechanical_w
+            + o.loss_gear_w
+            + o.loss_screw_w
+            + o.loss_swash_w
+            + o.loss_compression_w;
         let p_out = o.power_hydraulic_w + losses;
         let err = (p_in - p_out).abs() / p_in;
-        assert!(err < 0.01, "{preset} {angle} deg: in {p_in} W, out+losses {p_out} W ({:.3} %)", err * 100.0);
-        assert!(o.power_hydraulic_w > 0.5 * p_in, "{preset}: implausible fluid power {}", o.power_hydraulic_w);
+        assert!(
+            err < 0.01,
+            "{preset} {angle} deg: in {p_in} W, out+losses {p_out} W ({:.3} %)",
+            err * 100.0
+        );
+        assert!(
+            o.power_hydraulic_w > 0.5 * p_in,
+            "{preset}: implausible fluid power {}",
+            o.power_hydraulic_w
+        );
     }
 }
 
 #[test]
 fn thermal_network_conserves_energy_without_ambient_exchange() {
     // all power put in (shaft + servo) must end up stored in the thermal nodes
-    let p = params("evdp37kw", &[("thermal.h_shell_ambient_w_m2_k", 0.0), ("thermal.h_sink_ambient_w_m2_k", 0.0)]);
+    let p = params(
+        "evdp37kw",
+        &[
+            ("thermal.h_shell_ambient_w_m2_k", 0.0),
+            ("thermal.h_sink_ambient_w_m2_k", 0.0),
+        ],
+    );
     let m = Evdp::new(&p).expect("model");
     let duty = DutyCycle::builtin("evdp37kw-reference").expect("duty");
     let t0 = 343.15;
     let mut st = m.initial_state(&twin::sim::inputs_at(&duty, 0.0), t0);
     let e0 = m.stored_thermal_energy_j(&st, t0);
     let vol = |n: &str| p.get(n).expect(n);
-    let vols = [vol("hyd.volume_port_a_m3"), vol("hyd.volume_port_b_m3"), vol("hyd.volume_drain_m3"), vol("hyd.volume_transmission_m3"), vol("hyd.volume_motor_m3"), vol("hyd.volume_sink_m3")];
-    let caps_solid = [vol("motor.winding_capacity_j_k"), vol("motor.shell_capacity_j_k"), vol("thermal.housing_capacity_j_k")];
+    let vols = [
+        vol("hyd.volume_port_a_m3"),
+        vol("hyd.volume_port_b_m3"),
+        vol("hyd.volume_drain_m3"),
+        vol("hyd.volume_transmission_m3"),
+        vol("hyd.volume_motor_m3"),
+        vol("hyd.volume_sink_m3"),
+    ];
+    let caps_solid = [
+        vol("motor.winding_capacity_j_k"),
+        vol("motor.shell_capacity_j_k"),
+        vol("thermal.housing_capacity_j_k"),
+    ];
     let mut e_in = 0.0;
     let mut e_stored = 0.0; // sum of C dT, C at the interval midpoint temperature
     let n = (10.0 / m.dt) as usize;
@@ -112,10 +204,17 @@ fn thermal_network_conserves_energy_without_ambient_exchange() {
         }
     }
     let err = (e_in - e_stored).abs() / e_in;
-    assert!(err < 0.01, "energy in {e_in:.0} J, stored {e_stored:.0} J ({:.3} %)", 100.0 * err);
+    assert!(
+        err < 0.01,
+        "energy in {e_in:.0} J, stored {e_stored:.0} J ({:.3} %)",
+        100.0 * err
+    );
     // the state-function estimate agrees too (looser: density changes move mass to the boundary)
     let e1 = m.stored_thermal_energy_j(&st, t0) - e0;
-    assert!(((e_in - e1) / e_in).abs() < 0.03, "state-function energy {e1:.0} J vs in {e_in:.0} J");
+    assert!(
+        ((e_in - e1) / e_in).abs() < 0.03,
+        "state-function energy {e1:.0} J vs in {e_in:.0} J"
+    );
 }
 
 #[test]
@@ -135,17 +234,29 @@ fn leakage_slope_equals_e_pv_over_mu() {
     let inp2 = inputs(8.0, p2, t, true);
     let o2 = steady(&m, &mut st, &inp2, 0.5, 0.2);
     // leakage volume flow vs the gap pressure difference, and the delivered flow slope
-    let slope = (o2.flow_leak_m3_s - o1.flow_leak_m3_s) / ((o2.p_a_pa - o2.p_drain_pa) - (o1.p_a_pa - o1.p_drain_pa));
-    let mu = m.fluid.viscosity(0.5 * (0.5 * (o1.p_a_pa + o2.p_a_pa) + o1.p_drain_pa), t);
+    let slope = (o2.flow_leak_m3_s - o1.flow_leak_m3_s)
+        / ((o2.p_a_pa - o2.p_drain_pa) - (o1.p_a_pa - o1.p_drain_pa));
+    let mu = m
+        .fluid
+        .viscosity(0.5 * (0.5 * (o1.p_a_pa + o2.p_a_pa) + o1.p_drain_pa), t);
     let expected = e_pv / mu;
-    assert!(((slope - expected) / expected).abs() < 0.01, "slope {slope:e} vs E_pv/mu {expected:e}");
+    assert!(
+        ((slope - expected) / expected).abs() < 0.01,
+        "slope {slope:e} vs E_pv/mu {expected:e}"
+    );
     // the delivered flow falls by the same slope plus the compressibility of the delivered volume
     let dq = (o1.flow_load_m3_s - o2.flow_load_m3_s) / (o2.p_a_pa - o1.p_a_pa);
-    assert!(dq > expected && dq < 1.5 * expected, "delivered-flow slope {dq:e}");
+    assert!(
+        dq > expected && dq < 1.5 * expected,
+        "delivered-flow slope {dq:e}"
+    );
     // and the pure characteristic is exactly linear in dp at fixed viscosity
     let a = m.pump_point(3e-6, 733.0, 10e6, 0.01);
     let b = m.pump_point(3e-6, 733.0, 11e6, 0.01);
-    assert!(((b.flow_leak_m3_s - a.flow_leak_m3_s) / 1e6 - e_pv / 0.01).abs() < 1e-12 * e_pv / 0.01 * 1e3);
+    assert!(
+        ((b.flow_leak_m3_s - a.flow_leak_m3_s) / 1e6 - e_pv / 0.01).abs()
+            < 1e-12 * e_pv / 0.01 * 1e3
+    );
 }
 
 #[test]
@@ -160,13 +271,26 @@ fn over_centre_operation_is_symmetric() {
     }
     let (pos, neg) = (&res[0], &res[1]);
     let rel = |x: f64, y: f64| (x - y).abs() / y.abs().max(1e-30);
-    assert!(pos.flow_a_m3_s > 0.0 && neg.flow_b_m3_s > 0.0, "ports swap roles");
-    assert!(rel(pos.flow_a_m3_s, neg.flow_b_m3_s) < 1e-6, "{} vs {}", pos.flow_a_m3_s, neg.flow_b_m3_s);
+    assert!(
+        pos.flow_a_m3_s > 0.0 && neg.flow_b_m3_s > 0.0,
+        "ports swap roles"
+    );
+    assert!(
+        rel(pos.flow_a_m3_s, neg.flow_b_m3_s) < 1e-6,
+        "{} vs {}",
+        pos.flow_a_m3_s,
+        neg.flow_b_m3_s
+    );
     assert!(rel(pos.flow_b_m3_s, neg.flow_a_m3_s) < 1e-6);
     assert!(rel(pos.p_a_pa, neg.p_b_pa) < 1e-9 && rel(pos.p_b_pa, neg.p_a_pa) < 1e-9);
     assert!(rel(pos.shaft_torque_nm, neg.shaft_torque_nm) < 1e-6);
     assert!(rel(pos.load_moment_nm, -neg.load_moment_nm) < 1e-6);
-    assert!(rel(pos.current_a, -neg.current_a) < 1e-3, "{} vs {}", pos.current_a, neg.current_a);
+    assert!(
+        rel(pos.current_a, -neg.current_a) < 1e-3,
+        "{} vs {}",
+        pos.current_a,
+        neg.current_a
+    );
     assert!(rel(pos.angle_rad, -neg.angle_rad) < 1e-6);
 }
 
@@ -184,7 +308,10 @@ fn closed_loop_angle_step_follows_the_designed_position_loop() {
     steady(&m, &mut st, &inp0, 0.2, 0.01);
     let a0 = st.angle_rad;
     let step = 0.5f64.to_radians();
-    let inp1 = Inputs { angle_cmd_rad: inp0.angle_cmd_rad + step, ..inp0 };
+    let inp1 = Inputs {
+        angle_cmd_rad: inp0.angle_cmd_rad + step,
+        ..inp0
+    };
     // closed form of the second-order reference by exact discretisation (RK4 at 1 us)
     let (mut x1, mut x2) = (0.0f64, 0.0f64); // x1 = alpha, x2 = integral of error
     let f = |x1: f64, x2: f64| (wc * (1.0 - x1) + wc * wc / 8.0 * x2, 1.0 - x1);
@@ -208,18 +335,29 @@ fn closed_loop_angle_step_follows_the_designed_position_loop() {
         worst = worst.max((y - x1).abs());
         peak = peak.max(y);
     }
-    assert!(worst < 0.15, "max deviation from the designed loop {worst:.3} of the step");
+    assert!(
+        worst < 0.15,
+        "max deviation from the designed loop {worst:.3} of the step"
+    );
     assert!(peak < 1.25, "overshoot {peak:.3}");
     // the slow closed-loop pole of the PI position loop (-0.146 wc) leaves ~1.6 % at 150 ms in
     // the closed form itself; the model must be as settled
     let e = (st.angle_rad - inp1.angle_cmd_rad).abs();
-    assert!(e < 0.02 * step && e < (1.0 - x1).abs() + 0.01 * step, "settled error {e:e} rad, closed form {:e}", (1.0 - x1).abs() * step);
+    assert!(
+        e < 0.02 * step && e < (1.0 - x1).abs() + 0.01 * step,
+        "settled error {e:e} rad, closed form {:e}",
+        (1.0 - x1).abs() * step
+    );
 }
 
 fn run_summary(p: &ModelParams, duty: &str, secs: Option<f64>) -> twin::sim::Summary {
     let m = Evdp::new(p).expect("model");
     let d = DutyCycle::builtin(duty).expect("duty");
-    let opts = RunOptions { max_time_s: secs, probe_bandwidth: false, ..Default::default() };
+    let opts = RunOptions {
+        max_time_s: secs,
+        probe_bandwidth: false,
+        ..Default::default()
+    };
     simulate(&m, p, &d, opts, &mut |_| {}, &mut |_, _| true).expect("run")
 }
 
@@ -228,25 +366,71 @@ fn converged_at_the_real_time_step() {
     // key outputs at dt and dt/2 differ by less than 0.5 %
     let p1 = params("evdp37kw", &[]);
     let p2 = params("evdp37kw", &[("numerics.step_s", 50e-6)]);
-    let (s1, s2) = (run_summary(&p1, "evdp37kw-reference", Some(60.0)), run_summary(&p2, "evdp37kw-reference", Some(60.0)));
+    let (s1, s2) = (
+        run_summary(&p1, "evdp37kw-reference", Some(60.0)),
+        run_summary(&p2, "evdp37kw-reference", Some(60.0)),
+    );
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
     let pairs = [
-        ("full-load efficiency", s1.efficiency_total.full_load.expect("f"), s2.efficiency_total.full_load.expect("f")),
-        ("part-load efficiency", s1.efficiency_total.part_load.expect("f"), s2.efficiency_total.part_load.expect("f")),
-        ("full-load losses", s1.losses_w.full_load.expect("f"), s2.losses_w.full_load.expect("f")),
-        ("part-load losses", s1.losses_w.part_load.expect("f"), s2.losses_w.part_load.expect("f")),
-        ("drain temperature rise", s1.temperature_peak_k["drain"] - 343.15, s2.temperature_peak_k["drain"] - 343.15),
-        ("winding temperature rise", s1.temperature_peak_k["winding"] - 343.15, s2.temperature_peak_k["winding"] - 343.15),
+        (
+            "full-load efficiency",
+            s1.efficiency_total.full_load.expect("f"),
+            s2.efficiency_total.full_load.expect("f"),
+        ),
+        (
+            "part-load efficiency",
+            s1.efficiency_total.part_load.expect("f"),
+            s2.efficiency_total.part_load.expect("f"),
+        ),
+        (
+            "full-load losses",
+            s1.losses_w.full_load.expect("f"),
+            s2.losses_w.full_load.expect("f"),
+        ),
+        (
+            "part-load losses",
+            s1.losses_w.part_load.expect("f"),
+            s2.losses_w.part_load.expect("f"),
+        ),
+        (
+            "drain temperature rise",
+            s1.temperature_peak_k["drain"] - 343.15,
+            s2.temperature_peak_k["drain"] - 343.15,
+        ),
+        (
+            "winding temperature rise",
+            s1.temperature_peak_k["winding"] - 343.15,
+            s2.temperature_peak_k["winding"] - 343.15,
+        ),
     ];
     for (what, a, b) in pairs {
-        assert!(rel(a, b) < 0.005, "{what}: {a} at dt vs {b} at dt/2 ({:.3} %)", 100.0 * rel(a, b));
+        assert!(
+            rel(a, b) < 0.005,
+            "{what}: {a} at dt vs {b} at dt/2 ({:.3} %)",
+            100.0 * rel(a, b)
+        );
     }
-    let (f1, f2) = (run_summary(&p1, "sweep-8-20hz", None), run_summary(&p2, "sweep-8-20hz", None));
+    let (f1, f2) = (
+        run_summary(&p1, "sweep-8-20hz", None),
+        run_summary(&p2, "sweep-8-20hz", None),
+    );
     let (a, b) = (f1.frf.expect("frf"), f2.frf.expect("frf"));
     for (x, y) in a.points.iter().zip(&b.points) {
         // gain within 0.5 % (0.043 dB), phase within 0.5 % of the phase
-        assert!((x.gain_db - y.gain_db).abs() < 0.043, "{} Hz gain {} vs {}", x.freq_hz, x.gain_db, y.gain_db);
-        assert!(rel(x.phase_deg, y.phase_deg) < 0.005, "{} Hz phase {} vs {}", x.freq_hz, x.phase_deg, y.phase_deg);
+        assert!(
+            (x.gain_db - y.gain_db).abs() < 0.043,
+            "{} Hz gain {} vs {}",
+            x.freq_hz,
+            x.gain_db,
+            y.gain_db
+        );
+        assert!(
+            rel(x.phase_deg, y.phase_deg) < 0.005,
+            "{} Hz phase {} vs {}",
+            x.freq_hz,
+            x.phase_deg,
+            y.phase_deg
+        );
     }
 }
 
@@ -264,7 +448,17 @@ fn seed_targets_on_the_reference_duty_and_sweep() {
     assert!(s.tracking.max_abs_error_rad.expect("trk") <= 0.1f64.to_radians());
     let m = Evdp::new(&p).expect("model");
     let d = DutyCycle::builtin("sweep-8-20hz").expect("duty");
-    let f = simulate(&m, &p, &d, RunOptions::default(), &mut |_| {}, &mut |_, _| true).expect("run").frf.expect("frf");
+    let f = simulate(
+        &m,
+        &p,
+        &d,
+        RunOptions::default(),
+        &mut |_| {},
+        &mut |_, _| true,
+    )
+    .expect("run")
+    .frf
+    .expect("frf");
     assert!(f.bandwidth_hz.expect("bw") > 20.0);
     assert!(f.worst_gain_db > -3.0 && f.worst_phase_deg > -90.0);
 }
@@ -280,7 +474,10 @@ fn stable_over_full_duty_cycles_on_both_presets() {
     let p = params("prototype", &[]);
     for duty in ["flow-angle", "flow-pressure", "frequency-sweep"] {
         let s = run_summary(&p, duty, None);
-        assert!(s.tracking.max_abs_error_rad.expect("trk") < 0.1f64.to_radians(), "{duty}");
+        assert!(
+            s.tracking.max_abs_error_rad.expect("trk") < 0.1f64.to_radians(),
+            "{duty}"
+        );
     }
 }
 
@@ -292,8 +489,15 @@ fn bitwise_deterministic_and_snapshot_resumable() {
     let run = |n: usize, st: &mut State, k0: usize| -> Vec<u64> {
         let mut bits = Vec::new();
         for k in k0..k0 + n {
-            let o = m.step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), st).expect("step");
-            bits.push(o.angle_rad.to_bits() ^ o.p_a_pa.to_bits() ^ o.t_fluid_k[2].to_bits() ^ o.current_a.to_bits());
+            let o = m
+                .step(&twin::sim::inputs_at(&duty, k as f64 * m.dt), st)
+                .expect("step");
+            bits.push(
+                o.angle_rad.to_bits()
+                    ^ o.p_a_pa.to_bits()
+                    ^ o.t_fluid_k[2].to_bits()
+                    ^ o.current_a.to_bits(),
+            );
         }
         bits
     };
@@ -318,7 +522,10 @@ fn non_finite_state_and_inputs_are_named_errors() {
     let m = Evdp::new(&p).expect("model");
     let inp = inputs(10.0, 20e6, 343.15, false);
     let mut st = m.initial_state(&inp, 343.15);
-    let bad = Inputs { load_pressure_pa: f64::NAN, ..inp };
+    let bad = Inputs {
+        load_pressure_pa: f64::NAN,
+        ..inp
+    };
     let e = m.step(&bad, &mut st).expect_err("nan input").to_string();
     assert!(e.contains("load_pressure_pa") && e.contains("NaN"), "{e}");
     st.t_fluid_k[3] = f64::INFINITY;
@@ -342,10 +549,23 @@ fn dq_motor_and_per_piston_options_agree_with_defaults_on_average() {
     let alt = estimate(&cfg).expect("e");
     let inp = inputs(12.0, 20e6, 343.15, true);
     let (m0, m1) = (Evdp::new(&base).expect("m"), Evdp::new(&alt).expect("m"));
-    let (mut s0, mut s1) = (m0.initial_state(&inp, 343.15), m1.initial_state(&inp, 343.15));
+    let (mut s0, mut s1) = (
+        m0.initial_state(&inp, 343.15),
+        m1.initial_state(&inp, 343.15),
+    );
     let o0 = steady(&m0, &mut s0, &inp, 0.6, 0.3);
     let o1 = steady(&m1, &mut s1, &inp, 0.6, 0.3);
-    assert!((o0.angle_rad - o1.angle_rad).abs() < 1e-3f64.to_radians() * 20.0, "{} vs {}", o0.angle_rad, o1.angle_rad);
-    assert!(((o0.load_moment_nm - o1.load_moment_nm) / o0.load_moment_nm).abs() < 0.03, "{} vs {}", o0.load_moment_nm, o1.load_moment_nm);
+    assert!(
+        (o0.angle_rad - o1.angle_rad).abs() < 1e-3f64.to_radians() * 20.0,
+        "{} vs {}",
+        o0.angle_rad,
+        o1.angle_rad
+    );
+    assert!(
+        ((o0.load_moment_nm - o1.load_moment_nm) / o0.load_moment_nm).abs() < 0.03,
+        "{} vs {}",
+        o0.load_moment_nm,
+        o1.load_moment_nm
+    );
     assert!(((o0.flow_a_m3_s - o1.flow_a_m3_s) / o0.flow_a_m3_s).abs() < 1e-3);
 }

@@ -15,17 +15,34 @@ pub fn prototype() -> (Config, ModelParams) {
 
 /// Emulate `duty` (a built-in name or TOML text) on the plant `truth` applied to the
 /// prototype, sampled at `rate_hz`; the recording carries the generated `params.toml`.
-pub fn emulate(name: &str, duty: &str, truth: &Truth, rate_hz: f64, seed: u64) -> (RigData, ModelParams) {
+pub fn emulate(
+    name: &str,
+    duty: &str,
+    truth: &Truth,
+    rate_hz: f64,
+    seed: u64,
+) -> (RigData, ModelParams) {
     let (cfg, mp) = prototype();
     let tp = truth.apply(&mp, "test truth").expect("truth");
-    let d = if duty.contains('=') { DutyCycle::from_toml_str(duty, name).expect("duty") } else { DutyCycle::builtin(duty).expect("builtin") };
-    let sensors = SensorModels { rate_hz, seed, ..truth.sensors };
+    let d = if duty.contains('=') {
+        DutyCycle::from_toml_str(duty, name).expect("duty")
+    } else {
+        DutyCycle::builtin(duty).expect("builtin")
+    };
+    let sensors = SensorModels {
+        rate_hz,
+        seed,
+        ..truth.sensors
+    };
     let mut em = Emulator::new(&tp, vec![d], sensors, DEFAULT_EPOCH_NS).expect("emulator");
     let mut samples = Vec::new();
     while let Some(e) = em.next_sample().expect("sample") {
         samples.push(e.sample);
     }
-    (RigData::from_samples(name, samples, Some(config_toml(&cfg, &mp))), tp)
+    (
+        RigData::from_samples(name, samples, Some(config_toml(&cfg, &mp))),
+        tp,
+    )
 }
 
 /// A short stepped sine like the upper part of the seed's sweep (2.83-20.5 Hz, 3 + 10 periods,
@@ -72,15 +89,27 @@ pub fn rel(a: f64, b: f64) -> f64 {
 /// Write a recording to an MCAP file (RigSamples + `params.toml`), as `evdp rig emulate` does.
 pub fn write_mcap(d: &RigData, path: &std::path::Path) {
     use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
-    let meta = EvdpMetadata { program_version: "test".into(), parameter_hash: "test".into(), step_size_s: 5e-5, integrator: "test".into(), synthetic: true, extra: Default::default() };
-    let opts = RecorderOptions { flush_wall_interval: None, ..Default::default() };
+    let meta = EvdpMetadata {
+        program_version: "test".into(),
+        parameter_hash: "test".into(),
+        step_size_s: 5e-5,
+        integrator: "test".into(),
+        synthetic: true,
+        extra: Default::default(),
+    };
+    let opts = RecorderOptions {
+        flush_wall_interval: None,
+        ..Default::default()
+    };
     let mut rec = Recorder::create(path, &meta, opts).expect("create");
     if let Some(p) = &d.params_toml {
-        rec.attach("params.toml", "application/toml", p.as_bytes()).expect("attach");
+        rec.attach("params.toml", "application/toml", p.as_bytes())
+            .expect("attach");
     }
     for s in &d.samples {
         let t = s.header.stamp.to_nanos();
-        rec.write(recordings::msgs::topics::RIG_SAMPLE, t, t, s).expect("write");
+        rec.write(recordings::msgs::topics::RIG_SAMPLE, t, t, s)
+            .expect("write");
     }
     rec.finish().expect("finish");
 }

@@ -16,13 +16,16 @@
 //!   count.
 
 use super::rig::RawFrame;
-use socketcan::{CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Frame, Id, Socket, SocketOptions, StandardId};
+use socketcan::{
+    CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Frame, Id, Socket, SocketOptions, StandardId,
+};
 use std::io;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 /// Nanoseconds since the Unix epoch of a system time (0 before the epoch).
 pub fn unix_ns(t: SystemTime) -> u64 {
-    t.duration_since(UNIX_EPOCH).map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
+    t.duration_since(UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
 }
 
 /// Now, in ns since the Unix epoch.
@@ -87,7 +90,11 @@ impl ErrorClass {
             (Self::BUS_ERROR, "bus-error"),
             (Self::RESTARTED, "restarted"),
         ];
-        let v: Vec<&str> = names.iter().filter(|(b, _)| self.bits & b != 0).map(|(_, n)| *n).collect();
+        let v: Vec<&str> = names
+            .iter()
+            .filter(|(b, _)| self.bits & b != 0)
+            .map(|(_, n)| *n)
+            .collect();
         if v.is_empty() {
             format!("error class {:#x}", self.bits)
         } else {
@@ -104,14 +111,20 @@ pub enum BusEvent {
     /// A remote (RTR) frame.
     Remote { frame: RawFrame, rx_ns: u64 },
     /// An error frame.
-    Error { class: ErrorClass, frame: RawFrame, rx_ns: u64 },
+    Error {
+        class: ErrorClass,
+        frame: RawFrame,
+        rx_ns: u64,
+    },
 }
 
 impl BusEvent {
     /// Receive time, ns since the Unix epoch.
     pub fn rx_ns(&self) -> u64 {
         match self {
-            BusEvent::Data { rx_ns, .. } | BusEvent::Remote { rx_ns, .. } | BusEvent::Error { rx_ns, .. } => *rx_ns,
+            BusEvent::Data { rx_ns, .. }
+            | BusEvent::Remote { rx_ns, .. }
+            | BusEvent::Error { rx_ns, .. } => *rx_ns,
         }
     }
 }
@@ -132,9 +145,9 @@ pub enum LinkProblem {
 /// Sorts an I/O error from the socket.
 pub fn link_problem(e: &io::Error) -> LinkProblem {
     match e.raw_os_error() {
-        Some(100) => LinkProblem::Down,                 // ENETDOWN
+        Some(100) => LinkProblem::Down,                    // ENETDOWN
         Some(19) | Some(6) | Some(9) => LinkProblem::Gone, // ENODEV, ENXIO, EBADF
-        Some(105) | Some(11) => LinkProblem::QueueFull, // ENOBUFS, EAGAIN
+        Some(105) | Some(11) => LinkProblem::QueueFull,    // ENOBUFS, EAGAIN
         _ if e.kind() == io::ErrorKind::WouldBlock => LinkProblem::QueueFull,
         _ => LinkProblem::Other,
     }
@@ -145,30 +158,59 @@ fn raw_of(f: &CanFrame) -> RawFrame {
     let data = f.data();
     let n = data.len().min(8);
     d[..n].copy_from_slice(&data[..n]);
-    RawFrame { id: f.raw_id(), extended: f.is_extended(), len: f.dlc().min(8) as u8, data: d }
+    RawFrame {
+        id: f.raw_id(),
+        extended: f.is_extended(),
+        len: f.dlc().min(8) as u8,
+        data: d,
+    }
 }
 
 fn event_of(f: CanFrame, rx_ns: u64) -> BusEvent {
     match &f {
-        CanFrame::Data(_) => BusEvent::Data { frame: raw_of(&f), rx_ns },
-        CanFrame::Remote(_) => BusEvent::Remote { frame: raw_of(&f), rx_ns },
+        CanFrame::Data(_) => BusEvent::Data {
+            frame: raw_of(&f),
+            rx_ns,
+        },
+        CanFrame::Remote(_) => BusEvent::Remote {
+            frame: raw_of(&f),
+            rx_ns,
+        },
         CanFrame::Error(e) => {
             let mut d = [0u8; 8];
             let n = e.data().len().min(8);
             d[..n].copy_from_slice(&e.data()[..n]);
-            BusEvent::Error { class: ErrorClass { bits: e.error_bits() }, frame: RawFrame { id: e.error_bits(), extended: true, len: 8, data: d }, rx_ns }
+            BusEvent::Error {
+                class: ErrorClass {
+                    bits: e.error_bits(),
+                },
+                frame: RawFrame {
+                    id: e.error_bits(),
+                    extended: true,
+                    len: 8,
+                    data: d,
+                },
+                rx_ns,
+            }
         }
     }
 }
 
 /// A socketcan frame for a raw frame (None for an identifier out of range).
 pub fn to_socketcan(f: &RawFrame) -> Option<CanFrame> {
-    let id: Id = if f.extended { ExtendedId::new(f.id)?.into() } else { StandardId::new(u16::try_from(f.id).ok()?)?.into() };
+    let id: Id = if f.extended {
+        ExtendedId::new(f.id)?.into()
+    } else {
+        StandardId::new(u16::try_from(f.id).ok()?)?.into()
+    };
     CanFrame::new(id, f.bytes())
 }
 
 fn invalid(f: &RawFrame) -> io::Error {
-    io::Error::new(io::ErrorKind::InvalidInput, format!("identifier {:#x} out of range", f.id))
+    io::Error::new(
+        io::ErrorKind::InvalidInput,
+        format!("identifier {:#x} out of range", f.id),
+    )
 }
 
 /// Receive buffer asked for, bytes: about 5,000 classic frames (a quarter of a second of a
@@ -181,7 +223,9 @@ fn configure<S: SocketOptions>(s: &S) -> io::Result<TimestampSource> {
     const SOL_SOCKET: i32 = 1;
     const SO_RCVBUF: i32 = 8;
     const SO_RCVBUFFORCE: i32 = 33;
-    if s.set_socket_option_int(SOL_SOCKET, SO_RCVBUFFORCE, RECEIVE_BUFFER_BYTES).is_err() {
+    if s.set_socket_option_int(SOL_SOCKET, SO_RCVBUFFORCE, RECEIVE_BUFFER_BYTES)
+        .is_err()
+    {
         let _ = s.set_socket_option_int(SOL_SOCKET, SO_RCVBUF, RECEIVE_BUFFER_BYTES);
     }
     Ok(match s.set_recv_timestamp(true) {
@@ -202,7 +246,11 @@ impl AsyncBus {
     pub fn open(iface: &str) -> io::Result<Self> {
         let sock = socketcan::tokio::CanSocket::open(iface)?;
         let ts = configure(&sock)?;
-        Ok(AsyncBus { iface: iface.to_string(), sock, ts })
+        Ok(AsyncBus {
+            iface: iface.to_string(),
+            sock,
+            ts,
+        })
     }
 
     /// The interface name.
@@ -256,7 +304,11 @@ impl SyncBus {
         sock.set_read_timeout(timeout)?;
         // a full send queue fails the write (counted by the caller) instead of stalling reads
         sock.set_write_timeout(Duration::from_micros(100))?;
-        Ok(SyncBus { iface: iface.to_string(), sock, ts })
+        Ok(SyncBus {
+            iface: iface.to_string(),
+            sock,
+            ts,
+        })
     }
 
     /// Opens `iface` for sending only (receives nothing, so no queue fills up unread).
@@ -265,7 +317,11 @@ impl SyncBus {
         sock.set_filter_drop_all()?;
         sock.set_error_filter_drop_all()?;
         sock.set_write_timeout(Duration::from_millis(1))?;
-        Ok(SyncBus { iface: iface.to_string(), sock, ts: TimestampSource::UserSpace })
+        Ok(SyncBus {
+            iface: iface.to_string(),
+            sock,
+            ts: TimestampSource::UserSpace,
+        })
     }
 
     /// The interface name.
@@ -280,7 +336,10 @@ impl SyncBus {
 
     /// Receive only these identifiers (11-bit data frames, exact match).
     pub fn only(&self, ids: &[u32]) -> io::Result<()> {
-        let f: Vec<CanFilter> = ids.iter().map(|&id| CanFilter::new(id, 0x7ff | 0x8000_0000 | 0x4000_0000)).collect();
+        let f: Vec<CanFilter> = ids
+            .iter()
+            .map(|&id| CanFilter::new(id, 0x7ff | 0x8000_0000 | 0x4000_0000))
+            .collect();
         self.sock.set_filters(&f)
     }
 
@@ -294,12 +353,22 @@ impl SyncBus {
     /// The next frame with its receive time, or `Ok(None)` after the read timeout.
     pub fn recv(&self) -> io::Result<Option<BusEvent>> {
         let r = match self.ts {
-            TimestampSource::Kernel => self.sock.read_frame_with_timestamp().map(|(f, t)| event_of(f, unix_ns(t))),
+            TimestampSource::Kernel => self
+                .sock
+                .read_frame_with_timestamp()
+                .map(|(f, t)| event_of(f, unix_ns(t))),
             TimestampSource::UserSpace => self.sock.read_frame().map(|f| event_of(f, now_ns())),
         };
         match r {
             Ok(ev) => Ok(Some(ev)),
-            Err(e) if matches!(e.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => Ok(None),
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut
+                ) =>
+            {
+                Ok(None)
+            }
             Err(e) => Err(e),
         }
     }
@@ -319,7 +388,9 @@ mod tests {
 
     #[test]
     fn error_classes_describe_themselves() {
-        let c = ErrorClass { bits: 0x040 | 0x004 };
+        let c = ErrorClass {
+            bits: 0x040 | 0x004,
+        };
         assert!(c.bus_off() && !c.restarted());
         assert_eq!(c.describe(), "controller-problem+bus-off");
         assert_eq!(ErrorClass { bits: 0x100 }.describe(), "restarted");
@@ -332,15 +403,30 @@ mod tests {
         assert_eq!(raw_of(&s), f);
         let x = RawFrame::new(0x18FF_0001, true, &[9; 8]);
         assert_eq!(raw_of(&to_socketcan(&x).expect("ext")), x);
-        assert!(to_socketcan(&RawFrame::new(0x800, false, &[])).is_none(), "11-bit id out of range");
+        assert!(
+            to_socketcan(&RawFrame::new(0x800, false, &[])).is_none(),
+            "11-bit id out of range"
+        );
     }
 
     #[test]
     fn link_problems_are_sorted() {
-        assert_eq!(link_problem(&io::Error::from_raw_os_error(100)), LinkProblem::Down);
-        assert_eq!(link_problem(&io::Error::from_raw_os_error(19)), LinkProblem::Gone);
-        assert_eq!(link_problem(&io::Error::from_raw_os_error(105)), LinkProblem::QueueFull);
-        assert_eq!(link_problem(&io::Error::from_raw_os_error(1)), LinkProblem::Other);
+        assert_eq!(
+            link_problem(&io::Error::from_raw_os_error(100)),
+            LinkProblem::Down
+        );
+        assert_eq!(
+            link_problem(&io::Error::from_raw_os_error(19)),
+            LinkProblem::Gone
+        );
+        assert_eq!(
+            link_problem(&io::Error::from_raw_os_error(105)),
+            LinkProblem::QueueFull
+        );
+        assert_eq!(
+            link_problem(&io::Error::from_raw_os_error(1)),
+            LinkProblem::Other
+        );
     }
 
     #[test]

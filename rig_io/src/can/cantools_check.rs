@@ -65,12 +65,18 @@ fn hex(b: &[u8]) -> String {
 }
 
 fn unhex(s: &str) -> Vec<u8> {
-    (0..s.len() / 2).map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex")).collect()
+    (0..s.len() / 2)
+        .map(|i| u8::from_str_radix(&s[2 * i..2 * i + 2], 16).expect("hex"))
+        .collect()
 }
 
 #[test]
 fn cantools_loads_the_dbc_and_agrees_with_our_codec() {
-    assert_eq!(std::fs::read_to_string(DBC_PATH).expect("dbc file"), DBC_TEXT, "embedded text = repository file");
+    assert_eq!(
+        std::fs::read_to_string(DBC_PATH).expect("dbc file"),
+        DBC_TEXT,
+        "embedded text = repository file"
+    );
     check(DBC_TEXT, std::path::Path::new(DBC_PATH), DBC_FILE_NAME);
 }
 
@@ -119,19 +125,33 @@ fn check(text: &str, dbc_path: &std::path::Path, origin: &str) {
         }
     }
     let python = std::env::var("EVDP_PYTHON").unwrap_or_else(|_| "python3".into());
-    let child = Command::new(&python).arg("-c").arg(SCRIPT).arg(dbc_path).stdin(std::process::Stdio::piped()).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn();
+    let child = Command::new(&python)
+        .arg("-c")
+        .arg(SCRIPT)
+        .arg(dbc_path)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn();
     let mut child = match child {
         Ok(c) => c,
         Err(e) => {
-            assert!(!require(), "EVDP_REQUIRE_PYTHON=1 but {python} cannot run: {e}");
-            println!("skipped: cannot run {python}: {e} (set EVDP_PYTHON to a python with cantools)");
+            assert!(
+                !require(),
+                "EVDP_REQUIRE_PYTHON=1 but {python} cannot run: {e}"
+            );
+            println!(
+                "skipped: cannot run {python}: {e} (set EVDP_PYTHON to a python with cantools)"
+            );
             return;
         }
     };
     {
         use std::io::Write;
         let mut stdin = child.stdin.take().expect("stdin");
-        stdin.write_all(serde_json::to_string(&payloads).expect("json").as_bytes()).expect("write");
+        stdin
+            .write_all(serde_json::to_string(&payloads).expect("json").as_bytes())
+            .expect("write");
     }
     let out = child.wait_with_output().expect("python");
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -150,7 +170,12 @@ fn check(text: &str, dbc_path: &std::path::Path, origin: &str) {
         let m = find(&db, pm["id"].as_u64().expect("id"));
         assert_eq!(pm["name"], m.name.as_str());
         assert_eq!(pm["length"].as_u64(), Some(m.size as u64), "{}", m.name);
-        for (ps, s) in pm["signals"].as_array().expect("signals").iter().zip(&m.signals) {
+        for (ps, s) in pm["signals"]
+            .as_array()
+            .expect("signals")
+            .iter()
+            .zip(&m.signals)
+        {
             assert_eq!(ps[0], s.name.as_str());
             assert_eq!(ps[2].as_u64(), Some(u64::from(s.size)), "{}", s.name);
             assert_eq!(ps[4].as_bool(), Some(s.signed), "{}", s.name);
@@ -165,16 +190,38 @@ fn check(text: &str, dbc_path: &std::path::Path, origin: &str) {
     for d in decoded {
         let m = find(&db, d["id"].as_u64().expect("id"));
         let data = unhex(d["data"].as_str().expect("data"));
-        let na: Vec<&str> = d["na"].as_array().expect("na").iter().filter_map(|x| x.as_str()).collect();
+        let na: Vec<&str> = d["na"]
+            .as_array()
+            .expect("na")
+            .iter()
+            .filter_map(|x| x.as_str())
+            .collect();
         for s in &m.signals {
             let raw = d["raw"][&s.name].as_i64().expect("raw");
-            assert_eq!(s.raw(&data), raw, "{}.{} raw of {}", m.name, s.name, hex(&data));
+            assert_eq!(
+                s.raw(&data),
+                raw,
+                "{}.{} raw of {}",
+                m.name,
+                s.name,
+                hex(&data)
+            );
             let ours = s.decode(&data);
             if na.contains(&s.name.as_str()) {
-                assert!(ours.is_nan(), "{}.{}: cantools says NotAvailable, we say {ours}", m.name, s.name);
+                assert!(
+                    ours.is_nan(),
+                    "{}.{}: cantools says NotAvailable, we say {ours}",
+                    m.name,
+                    s.name
+                );
             } else {
                 let theirs = d["scaled"][&s.name].as_f64().expect("scaled");
-                assert!((ours - theirs).abs() <= 1e-9 * theirs.abs().max(1.0), "{}.{}: {ours} vs cantools {theirs}", m.name, s.name);
+                assert!(
+                    (ours - theirs).abs() <= 1e-9 * theirs.abs().max(1.0),
+                    "{}.{}: {ours} vs cantools {theirs}",
+                    m.name,
+                    s.name
+                );
             }
             checked += 1;
         }
@@ -198,11 +245,19 @@ fn check(text: &str, dbc_path: &std::path::Path, origin: &str) {
                 s.encode(&mut ours, x);
             }
         }
-        assert_eq!(hex(&ours), hex(&theirs), "{}: values {}", m.name, e["values"]);
+        assert_eq!(
+            hex(&ours),
+            hex(&theirs),
+            "{}: values {}",
+            m.name,
+            e["values"]
+        );
     }
 }
 
 /// The message for a cantools frame id (cantools gives extended ids without the flag bit).
 fn find(db: &Database, id: u64) -> &super::dbc::MessageDef {
-    db.message(id as u32, false).or_else(|| db.message(id as u32, true)).unwrap_or_else(|| panic!("id {id:#x} unknown to our codec"))
+    db.message(id as u32, false)
+        .or_else(|| db.message(id as u32, true))
+        .unwrap_or_else(|| panic!("id {id:#x} unknown to our codec"))
 }

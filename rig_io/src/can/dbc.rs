@@ -26,9 +26,20 @@ pub enum DbcError {
     #[error("{origin}: cannot parse the DBC: {message}")]
     Parse { origin: String, message: String },
     #[error("{origin}: message {message} (id {id:#x}): signal {signal}: {problem}")]
-    BadSignal { origin: String, message: String, id: u32, signal: String, problem: String },
+    BadSignal {
+        origin: String,
+        message: String,
+        id: u32,
+        signal: String,
+        problem: String,
+    },
     #[error("{origin}: message {message} (id {id:#x}): {problem}")]
-    BadMessage { origin: String, message: String, id: u32, problem: String },
+    BadMessage {
+        origin: String,
+        message: String,
+        id: u32,
+        problem: String,
+    },
 }
 
 /// Byte order of a signal.
@@ -149,7 +160,11 @@ impl SignalDef {
 
     /// Writes the raw value `raw` (two's complement for signed signals).
     pub fn put_raw(&self, data: &mut [u8], raw: i64) {
-        let mask = if self.size >= 64 { !0u64 } else { (1u64 << self.size) - 1 };
+        let mask = if self.size >= 64 {
+            !0u64
+        } else {
+            (1u64 << self.size) - 1
+        };
         self.put_bits(data, (raw as u64) & mask);
     }
 
@@ -194,12 +209,18 @@ impl SignalDef {
 
     /// The raw value of the choice named `name` (`VAL_`).
     pub fn choice(&self, name: &str) -> Option<i64> {
-        self.choices.iter().find(|(_, n)| n == name).map(|(v, _)| *v)
+        self.choices
+            .iter()
+            .find(|(_, n)| n == name)
+            .map(|(v, _)| *v)
     }
 
     /// The name of the raw value `raw` (`VAL_`).
     pub fn choice_name(&self, raw: i64) -> Option<&str> {
-        self.choices.iter().find(|(v, _)| *v == raw).map(|(_, n)| n.as_str())
+        self.choices
+            .iter()
+            .find(|(v, _)| *v == raw)
+            .map(|(_, n)| n.as_str())
     }
 }
 
@@ -250,16 +271,27 @@ fn numeric(v: &NumericValue) -> f64 {
 impl Database {
     /// Parses and checks a DBC text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Self, DbcError> {
-        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse { origin: origin.into(), message: format!("{e:?}") })?;
+        let dbc = Dbc::try_from(text).map_err(|e| DbcError::Parse {
+            origin: origin.into(),
+            message: format!("{e:?}"),
+        })?;
         let mut messages = Vec::new();
         for m in &dbc.messages {
             let (id, extended) = match m.id {
                 MessageId::Standard(i) => (u32::from(i), false),
                 MessageId::Extended(i) => (i, true),
             };
-            let bad_msg = |problem: String| DbcError::BadMessage { origin: origin.into(), message: m.name.clone(), id, problem };
+            let bad_msg = |problem: String| DbcError::BadMessage {
+                origin: origin.into(),
+                message: m.name.clone(),
+                id,
+                problem,
+            };
             if m.size > 8 {
-                return Err(bad_msg(format!("length {} bytes: only classic CAN frames (at most 8 bytes) are supported", m.size)));
+                return Err(bad_msg(format!(
+                    "length {} bytes: only classic CAN frames (at most 8 bytes) are supported",
+                    m.size
+                )));
             }
             let cycle_time_ms = match dbc.resolved_message_attribute(m.id, "GenMsgCycleTime") {
                 Some(can_dbc::AttributeValue::Uint(v)) if *v > 0 => Some(*v as u32),
@@ -269,18 +301,28 @@ impl Database {
             };
             let mut signals = Vec::new();
             for s in &m.signals {
-                let bad = |problem: String| DbcError::BadSignal { origin: origin.into(), message: m.name.clone(), id, signal: s.name.clone(), problem };
+                let bad = |problem: String| DbcError::BadSignal {
+                    origin: origin.into(),
+                    message: m.name.clone(),
+                    id,
+                    signal: s.name.clone(),
+                    problem,
+                };
                 if !matches!(s.multiplexer_indicator, MultiplexIndicator::Plain) {
                     return Err(bad("multiplexed signals are not supported".into()));
                 }
-                if matches!(dbc.extended_value_type_for_signal(m.id, &s.name), Some(t) if !matches!(t, can_dbc::SignalExtendedValueType::SignedOrUnsignedInteger)) {
+                if matches!(dbc.extended_value_type_for_signal(m.id, &s.name), Some(t) if !matches!(t, can_dbc::SignalExtendedValueType::SignedOrUnsignedInteger))
+                {
                     return Err(bad("float signals (SIG_VALTYPE_) are not supported".into()));
                 }
                 if s.size == 0 || s.size > 64 {
                     return Err(bad(format!("length {} bits: expected 1..=64", s.size)));
                 }
                 if !(s.factor.is_finite() && s.factor != 0.0 && s.offset.is_finite()) {
-                    return Err(bad(format!("factor {} / offset {}: expected a finite, non-zero factor", s.factor, s.offset)));
+                    return Err(bad(format!(
+                        "factor {} / offset {}: expected a finite, non-zero factor",
+                        s.factor, s.offset
+                    )));
                 }
                 let order = match s.byte_order {
                     ByteOrder::LittleEndian => Order::Intel,
@@ -299,16 +341,30 @@ impl Database {
                     }
                 };
                 if !inside {
-                    return Err(bad(format!("bits {start_bit}|{size} do not fit in the {}-byte frame", m.size)));
+                    return Err(bad(format!(
+                        "bits {start_bit}|{size} do not fit in the {}-byte frame",
+                        m.size
+                    )));
                 }
                 let (lo, hi) = (numeric(&s.min), numeric(&s.max));
-                let range = if lo == 0.0 && hi == 0.0 { None } else { Some((lo.min(hi), lo.max(hi))) };
+                let range = if lo == 0.0 && hi == 0.0 {
+                    None
+                } else {
+                    Some((lo.min(hi), lo.max(hi)))
+                };
                 let choices: Vec<(i64, String)> = dbc
                     .value_descriptions_for_signal(m.id, &s.name)
                     .map(|v| v.iter().map(|d| (d.id, d.description.clone())).collect())
                     .unwrap_or_default();
-                let not_available = choices.iter().find(|(_, n)| NA_NAMES.contains(&n.as_str())).map(|(v, _)| *v);
-                let intel_mask = if size >= 64 { !0u64 } else { (1u64 << size) - 1 };
+                let not_available = choices
+                    .iter()
+                    .find(|(_, n)| NA_NAMES.contains(&n.as_str()))
+                    .map(|(v, _)| *v);
+                let intel_mask = if size >= 64 {
+                    !0u64
+                } else {
+                    (1u64 << size) - 1
+                };
                 signals.push(SignalDef {
                     name: s.name.clone(),
                     start_bit,
@@ -324,16 +380,33 @@ impl Database {
                     intel_mask,
                 });
             }
-            messages.push(MessageDef { name: m.name.clone(), id, extended, size: m.size as usize, transmitter: m.transmitter.clone(), cycle_time_ms, signals });
+            messages.push(MessageDef {
+                name: m.name.clone(),
+                id,
+                extended,
+                size: m.size as usize,
+                transmitter: m.transmitter.clone(),
+                cycle_time_ms,
+                signals,
+            });
         }
         let mut by_id = HashMap::new();
         for (i, m) in messages.iter().enumerate() {
             if by_id.insert((m.id, m.extended), i).is_some() {
-                return Err(DbcError::BadMessage { origin: origin.into(), message: m.name.clone(), id: m.id, problem: "duplicate identifier".into() });
+                return Err(DbcError::BadMessage {
+                    origin: origin.into(),
+                    message: m.name.clone(),
+                    id: m.id,
+                    problem: "duplicate identifier".into(),
+                });
             }
         }
         let nodes = dbc.nodes.iter().map(|n| n.0.clone()).collect();
-        Ok(Database { messages, by_id, nodes })
+        Ok(Database {
+            messages,
+            by_id,
+            nodes,
+        })
     }
 
     /// Index of the message with this identifier.
@@ -343,7 +416,8 @@ impl Database {
 
     /// The message with this identifier.
     pub fn message(&self, id: u32, extended: bool) -> Option<&MessageDef> {
-        self.index_of(id, extended).and_then(|i| self.messages.get(i))
+        self.index_of(id, extended)
+            .and_then(|i| self.messages.get(i))
     }
 
     /// The message named `name`.
@@ -379,9 +453,15 @@ VAL_ 100 Moto10 1023 "SNA" ;
         let m = db.message(100, false).expect("msg");
         assert_eq!(m.size, 8);
         let s = m.signal("Moto10").expect("sig");
-        assert_eq!((s.start_bit, s.size, s.order, s.signed), (23, 10, Order::Motorola, false));
+        assert_eq!(
+            (s.start_bit, s.size, s.order, s.signed),
+            (23, 10, Order::Motorola, false)
+        );
         assert_eq!(s.not_available, Some(1023));
-        assert!(s.decode(&[0, 0, 0xff, 0xc0, 0, 0, 0, 0]).is_nan(), "all ones = SNA");
+        assert!(
+            s.decode(&[0, 0, 0xff, 0xc0, 0, 0, 0, 0]).is_nan(),
+            "all ones = SNA"
+        );
         let i = m.signal("Intel12").expect("sig");
         assert_eq!(i.raw_bounds(), (-2048, 2047));
         assert_eq!(i.range, Some((-1034.0, 1013.5)));
@@ -410,7 +490,11 @@ VAL_ 100 Moto10 1023 "SNA" ;
                 let x = lo + (hi - lo) * k as f64 / 20.0;
                 s.encode(&mut d, x);
                 let y = s.decode(&d);
-                assert!((y - x).abs() <= 0.5 * s.factor.abs() + 1e-9, "{} {x} -> {y}", s.name);
+                assert!(
+                    (y - x).abs() <= 0.5 * s.factor.abs() + 1e-9,
+                    "{} {x} -> {y}",
+                    s.name
+                );
             }
             s.encode(&mut d, hi * 10.0 + 1.0);
             assert!(s.decode(&d) <= hi + 1e-9, "clamped high");
@@ -428,10 +512,17 @@ VAL_ 100 Moto10 1023 "SNA" ;
 
     #[test]
     fn bad_dbc_errors_name_the_input() {
-        let e = Database::parse("BO_ what", "x.dbc").expect_err("garbage").to_string();
+        let e = Database::parse("BO_ what", "x.dbc")
+            .expect_err("garbage")
+            .to_string();
         assert!(e.contains("x.dbc"), "{e}");
         let too_long = SMALL.replace("SG_ Bit : 63|1@1+", "SG_ Bit : 63|2@1+");
-        let e = Database::parse(&too_long, "y.dbc").expect_err("outside").to_string();
-        assert!(e.contains("y.dbc") && e.contains("Bit") && e.contains("do not fit"), "{e}");
+        let e = Database::parse(&too_long, "y.dbc")
+            .expect_err("outside")
+            .to_string();
+        assert!(
+            e.contains("y.dbc") && e.contains("Bit") && e.contains("do not fit"),
+            "{e}"
+        );
     }
 }

@@ -37,7 +37,12 @@ impl RawFrame {
         let mut d = [0u8; 8];
         let n = data.len().min(8);
         d[..n].copy_from_slice(&data[..n]);
-        RawFrame { id, extended, len: n as u8, data: d }
+        RawFrame {
+            id,
+            extended,
+            len: n as u8,
+            data: d,
+        }
     }
     /// The payload bytes.
     pub fn bytes(&self) -> &[u8] {
@@ -361,11 +366,22 @@ impl RigCodec {
 
     /// Builds the codec from a loaded DBC.
     pub fn new(db: Database, origin: &str) -> Result<Self, RigCodecError> {
-        let layout = |problem: String| RigCodecError::Layout { origin: origin.into(), problem };
+        let layout = |problem: String| RigCodecError::Layout {
+            origin: origin.into(),
+            problem,
+        };
         let mut order: Vec<usize> = (0..db.messages.len()).collect();
         order.sort_by_key(|&i| (db.messages[i].extended, db.messages[i].id));
-        let mut plans: Vec<Plan> = db.messages.iter().map(|_| Plan { role: Role::Other, slots: Vec::new() }).collect();
-        let (mut group, mut latest, mut twin_sample, mut twin_slow) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let mut plans: Vec<Plan> = db
+            .messages
+            .iter()
+            .map(|_| Plan {
+                role: Role::Other,
+                slots: Vec::new(),
+            })
+            .collect();
+        let (mut group, mut latest, mut twin_sample, mut twin_slow) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let (mut twin_status, mut command) = (None, None);
         let mut counter_modulus = 0u32;
         let mut sequence_bits = 0u32;
@@ -405,16 +421,28 @@ impl RigCodec {
                         (_, "SampleCounter") => Slot::SampleCounter,
                         (Role::RigGroup(_), "SampleSequence") => Slot::SampleSequence,
                         (Role::RigGroup(_) | Role::RigLatest(_), "RigState") => Slot::RigState,
-                        (Role::RigGroup(_) | Role::RigLatest(_), "ProtocolSegment") => Slot::ProtocolSegment,
-                        (Role::RigGroup(_) | Role::RigLatest(_), _) => q.map_or(Slot::Unused, Slot::Rig),
+                        (Role::RigGroup(_) | Role::RigLatest(_), "ProtocolSegment") => {
+                            Slot::ProtocolSegment
+                        }
+                        (Role::RigGroup(_) | Role::RigLatest(_), _) => {
+                            q.map_or(Slot::Unused, Slot::Rig)
+                        }
                         (Role::TwinStatus, "TwinState") => Slot::TwinState,
                         (Role::TwinStatus, "AlarmCount") => Slot::AlarmCount,
                         (Role::TwinStatus, "Overruns") => Slot::Overruns,
                         (Role::TwinStatus, "SamplesDropped") => Slot::SamplesDropped,
                         (Role::TwinStatus, "StepTimeMax") => Slot::StepTimeMax,
-                        (Role::TwinSample | Role::TwinSlow, n) if Alarm::from_signal(n).is_some() => Alarm::from_signal(n).map_or(Slot::Unused, Slot::Alarm),
-                        (Role::TwinSample | Role::TwinSlow, _) if residual => q.map_or(Slot::Unused, Slot::Residual),
-                        (Role::TwinSample | Role::TwinSlow, _) => q.map_or(Slot::Unused, Slot::Predicted),
+                        (Role::TwinSample | Role::TwinSlow, n)
+                            if Alarm::from_signal(n).is_some() =>
+                        {
+                            Alarm::from_signal(n).map_or(Slot::Unused, Slot::Alarm)
+                        }
+                        (Role::TwinSample | Role::TwinSlow, _) if residual => {
+                            q.map_or(Slot::Unused, Slot::Residual)
+                        }
+                        (Role::TwinSample | Role::TwinSlow, _) => {
+                            q.map_or(Slot::Unused, Slot::Predicted)
+                        }
                         (Role::Command, "CommandCounter") => Slot::CommandCounter,
                         (Role::Command, "Command") => Slot::Command,
                         (Role::Command, "Protocol") => Slot::Protocol,
@@ -441,7 +469,9 @@ impl RigCodec {
             plans[i] = Plan { role, slots };
         }
         if group.is_empty() {
-            return Err(layout("no sample-group message (transmitter Rig with a SampleCounter signal)".into()));
+            return Err(layout(
+                "no sample-group message (transmitter Rig with a SampleCounter signal)".into(),
+            ));
         }
         if group.len() > 32 || latest.len() > 32 {
             return Err(layout("more than 32 rig messages in a role".into()));
@@ -455,7 +485,19 @@ impl RigCodec {
                 )));
             }
         }
-        Ok(RigCodec { db, plans, group, latest, twin_sample, twin_slow, twin_status, command, counter_modulus, sequence_bits, origin: origin.into() })
+        Ok(RigCodec {
+            db,
+            plans,
+            group,
+            latest,
+            twin_sample,
+            twin_slow,
+            twin_status,
+            command,
+            counter_modulus,
+            sequence_bits,
+            origin: origin.into(),
+        })
     }
 
     /// The loaded DBC.
@@ -475,33 +517,52 @@ impl RigCodec {
 
     /// The rig's nominal sample period, s (`GenMsgCycleTime` of the group's first message).
     pub fn nominal_period_s(&self) -> Option<f64> {
-        self.group.first().and_then(|&i| self.db.messages[i].cycle_time_ms).map(|ms| ms as f64 * 1e-3)
+        self.group
+            .first()
+            .and_then(|&i| self.db.messages[i].cycle_time_ms)
+            .map(|ms| ms as f64 * 1e-3)
     }
 
     /// Longest cycle time of the latest-value messages, s.
     pub fn latest_period_s(&self) -> Option<f64> {
-        self.latest.iter().filter_map(|&i| self.db.messages[i].cycle_time_ms).max().map(|ms| ms as f64 * 1e-3)
+        self.latest
+            .iter()
+            .filter_map(|&i| self.db.messages[i].cycle_time_ms)
+            .max()
+            .map(|ms| ms as f64 * 1e-3)
     }
 
     /// Cycle time of the twin's slow frames, s (shortest of them; default 10 ms).
     pub fn twin_slow_period_s(&self) -> f64 {
-        self.twin_slow.iter().filter_map(|&i| self.db.messages[i].cycle_time_ms).min().map_or(0.01, |ms| ms as f64 * 1e-3)
+        self.twin_slow
+            .iter()
+            .filter_map(|&i| self.db.messages[i].cycle_time_ms)
+            .min()
+            .map_or(0.01, |ms| ms as f64 * 1e-3)
     }
 
     /// Cycle time of the twin's status frame, s (default 100 ms).
     pub fn twin_status_period_s(&self) -> f64 {
-        self.twin_status.and_then(|i| self.db.messages[i].cycle_time_ms).map_or(0.1, |ms| ms as f64 * 1e-3)
+        self.twin_status
+            .and_then(|i| self.db.messages[i].cycle_time_ms)
+            .map_or(0.1, |ms| ms as f64 * 1e-3)
     }
 
     /// The identifiers the twin may send when passive (its own prediction, residual and status
     /// frames), as (id, extended).
     pub fn twin_ids(&self) -> Vec<(u32, bool)> {
-        self.twin_sample.iter().chain(&self.twin_slow).chain(self.twin_status.iter()).map(|&i| (self.db.messages[i].id, self.db.messages[i].extended)).collect()
+        self.twin_sample
+            .iter()
+            .chain(&self.twin_slow)
+            .chain(self.twin_status.iter())
+            .map(|&i| (self.db.messages[i].id, self.db.messages[i].extended))
+            .collect()
     }
 
     /// The command message's identifier.
     pub fn command_id(&self) -> Option<(u32, bool)> {
-        self.command.map(|i| (self.db.messages[i].id, self.db.messages[i].extended))
+        self.command
+            .map(|i| (self.db.messages[i].id, self.db.messages[i].extended))
     }
 
     /// Classifies a received frame.
@@ -511,9 +572,15 @@ impl RigCodec {
             Some(i) => {
                 let m = &self.db.messages[i];
                 if usize::from(f.len) != m.size {
-                    FrameClass::WrongLength { message: i, expected: m.size }
+                    FrameClass::WrongLength {
+                        message: i,
+                        expected: m.size,
+                    }
                 } else {
-                    FrameClass::Known { message: i, role: self.plans[i].role }
+                    FrameClass::Known {
+                        message: i,
+                        role: self.plans[i].role,
+                    }
                 }
             }
         }
@@ -522,13 +589,22 @@ impl RigCodec {
     /// Every signal of a known frame, decoded (name, SI value; NaN = NotAvailable).
     pub fn decode_signals(&self, f: &RawFrame) -> Option<(&MessageDef, Vec<(&str, f64)>)> {
         let m = self.db.message(f.id, f.extended)?;
-        let v = m.signals.iter().map(|s| (s.name.as_str(), s.decode(f.bytes()))).collect();
+        let v = m
+            .signals
+            .iter()
+            .map(|s| (s.name.as_str(), s.decode(f.bytes())))
+            .collect();
         Some((m, v))
     }
 
     fn blank(&self, i: usize) -> RawFrame {
         let m = &self.db.messages[i];
-        let mut f = RawFrame { id: m.id, extended: m.extended, len: m.size as u8, data: [0; 8] };
+        let mut f = RawFrame {
+            id: m.id,
+            extended: m.extended,
+            len: m.size as u8,
+            data: [0; 8],
+        };
         // every signal starts as NotAvailable (unused signals stay so)
         for s in &m.signals {
             s.encode(&mut f.data, f64::NAN);
@@ -548,12 +624,21 @@ impl RigCodec {
     }
 
     fn choice(&self, i: usize, signal: &str, name: &str) -> f64 {
-        self.db.messages[i].signal(signal).and_then(|s| s.choice(name)).map_or(f64::NAN, |raw| raw as f64)
+        self.db.messages[i]
+            .signal(signal)
+            .and_then(|s| s.choice(name))
+            .map_or(f64::NAN, |raw| raw as f64)
     }
 
     /// The twin's per-sample frames (prediction and residual with alarms) for the rig sample
     /// with counter `counter`.
-    pub fn twin_sample_frames(&self, counter: u8, p: &TwinPrediction, r: &Residual, out: &mut Vec<RawFrame>) {
+    pub fn twin_sample_frames(
+        &self,
+        counter: u8,
+        p: &TwinPrediction,
+        r: &Residual,
+        out: &mut Vec<RawFrame>,
+    ) {
         for &i in &self.twin_sample {
             out.push(self.fill(i, &|slot| twin_value(slot, counter, p, r)));
         }
@@ -583,7 +668,14 @@ impl RigCodec {
     /// The rig's sample-group frames for `s`, the `index`-th sample of the run (what the rig
     /// sends every sample), in order. `state` is a `RigState` choice name (`Idle`, `Running`,
     /// `Fault`).
-    pub fn rig_group_frames(&self, s: &RigSample, index: u64, state: &str, segment: Option<u8>, out: &mut Vec<RawFrame>) {
+    pub fn rig_group_frames(
+        &self,
+        s: &RigSample,
+        index: u64,
+        state: &str,
+        segment: Option<u8>,
+        out: &mut Vec<RawFrame>,
+    ) {
         let counter = (index % u64::from(self.counter_modulus.max(1))) as f64;
         let sequence = (index % (1 << self.sequence_bits.min(52))) as f64;
         for &i in &self.group {
@@ -611,8 +703,13 @@ impl RigCodec {
 
     /// Encodes a protocol command. Errors name the value the DBC does not know.
     pub fn command_frame(&self, c: &Command) -> Result<RawFrame, RigCodecError> {
-        let enc = |what: String| RigCodecError::Encode { origin: self.origin.clone(), what };
-        let i = self.command.ok_or_else(|| enc("the DBC has no RigCommand message".into()))?;
+        let enc = |what: String| RigCodecError::Encode {
+            origin: self.origin.clone(),
+            what,
+        };
+        let i = self
+            .command
+            .ok_or_else(|| enc("the DBC has no RigCommand message".into()))?;
         let kind = match c.kind {
             CommandKind::None => "None",
             CommandKind::Start => "Start",
@@ -627,10 +724,24 @@ impl RigCodec {
             None => f64::NAN,
             Some(p) => {
                 let m = &self.db.messages[i];
-                let s = m.signal("Protocol").ok_or_else(|| enc("RigCommand has no Protocol signal".into()))?;
-                let raw = s.choices.iter().find(|(_, n)| camel_to_kebab(n) == *p).map(|(v, _)| *v).ok_or_else(|| {
-                    enc(format!("protocol `{p}`: the DBC's RigCommand.Protocol knows {}", s.choices.iter().map(|(_, n)| camel_to_kebab(n)).collect::<Vec<_>>().join(", ")))
-                })?;
+                let s = m
+                    .signal("Protocol")
+                    .ok_or_else(|| enc("RigCommand has no Protocol signal".into()))?;
+                let raw = s
+                    .choices
+                    .iter()
+                    .find(|(_, n)| camel_to_kebab(n) == *p)
+                    .map(|(v, _)| *v)
+                    .ok_or_else(|| {
+                        enc(format!(
+                            "protocol `{p}`: the DBC's RigCommand.Protocol knows {}",
+                            s.choices
+                                .iter()
+                                .map(|(_, n)| camel_to_kebab(n))
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ))
+                    })?;
                 raw as f64
             }
         };
@@ -645,9 +756,20 @@ impl RigCodec {
 
     /// Decodes a protocol command frame (None for other frames or a wrong length).
     pub fn decode_command(&self, f: &RawFrame) -> Option<Command> {
-        let FrameClass::Known { message, role: Role::Command } = self.classify(f) else { return None };
+        let FrameClass::Known {
+            message,
+            role: Role::Command,
+        } = self.classify(f)
+        else {
+            return None;
+        };
         let m = &self.db.messages[message];
-        let mut c = Command { counter: 0, kind: CommandKind::None, protocol: None, duration_s: None };
+        let mut c = Command {
+            counter: 0,
+            kind: CommandKind::None,
+            protocol: None,
+            duration_s: None,
+        };
         for (s, slot) in m.signals.iter().zip(&self.plans[message].slots) {
             let raw = s.raw(f.bytes());
             match slot {
@@ -663,7 +785,11 @@ impl RigCodec {
                 Slot::Protocol => c.protocol = s.choice_name(raw).map(camel_to_kebab),
                 Slot::Duration => {
                     let d = s.physical(raw);
-                    c.duration_s = if d.is_finite() && d > 0.0 { Some(d) } else { None };
+                    c.duration_s = if d.is_finite() && d > 0.0 {
+                        Some(d)
+                    } else {
+                        None
+                    };
                 }
                 _ => {}
             }
@@ -673,7 +799,13 @@ impl RigCodec {
 
     /// The rig's state and protocol segment in a group frame, if it carries them.
     pub fn rig_state(&self, f: &RawFrame) -> Option<(Option<String>, Option<u8>)> {
-        let FrameClass::Known { message, role: Role::RigGroup(_) } = self.classify(f) else { return None };
+        let FrameClass::Known {
+            message,
+            role: Role::RigGroup(_),
+        } = self.classify(f)
+        else {
+            return None;
+        };
         let m = &self.db.messages[message];
         let mut state = None;
         let mut seg = None;
@@ -792,8 +924,16 @@ impl SampleAssembler {
     /// message has been seen once, for at most 10 of their cycle times (default 1 s) after the
     /// first group.
     pub fn new(codec: &RigCodec) -> Self {
-        let full_mask = if codec.group.len() >= 32 { u32::MAX } else { (1u32 << codec.group.len()) - 1 };
-        let latest_mask = if codec.latest.len() >= 32 { u32::MAX } else { (1u32 << codec.latest.len()) - 1 };
+        let full_mask = if codec.group.len() >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << codec.group.len()) - 1
+        };
+        let latest_mask = if codec.latest.len() >= 32 {
+            u32::MAX
+        } else {
+            (1u32 << codec.latest.len()) - 1
+        };
         let hold_s = codec.latest_period_s().map_or(1.0, |p| 10.0 * p);
         SampleAssembler {
             full_mask,
@@ -803,7 +943,11 @@ impl SampleAssembler {
             current: None,
             last_counter: None,
             last_sequence: None,
-            sequence_modulus: if codec.sequence_bits > 0 { 1u64 << codec.sequence_bits.min(52) } else { 0 },
+            sequence_modulus: if codec.sequence_bits > 0 {
+                1u64 << codec.sequence_bits.min(52)
+            } else {
+                0
+            },
             last_stamp_ns: 0,
             period_est_s: codec.nominal_period_s(),
             run_sum_s: 0.0,
@@ -850,7 +994,13 @@ impl SampleAssembler {
 
     /// Feeds one known rig frame (`message` and `role` from [`RigCodec::classify`]) received at
     /// `rx_ns`; returns a sample when the frame completes a group.
-    pub fn feed(&mut self, codec: &RigCodec, message: usize, f: &RawFrame, rx_ns: u64) -> Option<Assembled> {
+    pub fn feed(
+        &mut self,
+        codec: &RigCodec,
+        message: usize,
+        f: &RawFrame,
+        rx_ns: u64,
+    ) -> Option<Assembled> {
         let plan = codec.plans.get(message)?;
         let m = codec.db.messages.get(message)?;
         match plan.role {
@@ -876,7 +1026,14 @@ impl SampleAssembler {
                         self.current = None;
                     }
                 }
-                let g = self.current.get_or_insert_with(|| Group { counter, sequence: None, mask: 0, sample: nan_sample(), first_rx_ns: rx_ns, have_first: false });
+                let g = self.current.get_or_insert_with(|| Group {
+                    counter,
+                    sequence: None,
+                    mask: 0,
+                    sample: nan_sample(),
+                    first_rx_ns: rx_ns,
+                    have_first: false,
+                });
                 if g.mask & (1 << n) != 0 {
                     self.stats.duplicates += 1;
                 }
@@ -904,7 +1061,9 @@ impl SampleAssembler {
 
     fn complete(&mut self, g: Group, rx_ns: u64, codec: &RigCodec) -> Option<Assembled> {
         let first = *self.first_group_rx_ns.get_or_insert(g.first_rx_ns);
-        if self.latest_seen != self.latest_mask && g.first_rx_ns.saturating_sub(first) < self.hold_ns {
+        if self.latest_seen != self.latest_mask
+            && g.first_rx_ns.saturating_sub(first) < self.hold_ns
+        {
             self.stats.waiting += 1;
             return None;
         }
@@ -916,9 +1075,15 @@ impl SampleAssembler {
                 }
             }
         }
-        let stamp = if self.last_stamp_ns == 0 { g.first_rx_ns } else { g.first_rx_ns.max(self.last_stamp_ns + 1) };
+        let stamp = if self.last_stamp_ns == 0 {
+            g.first_rx_ns
+        } else {
+            g.first_rx_ns.max(self.last_stamp_ns + 1)
+        };
         let mut missing = 0u64;
-        if let (Some(seq), Some(last_seq), true) = (g.sequence, self.last_sequence, self.sequence_modulus > 0) {
+        if let (Some(seq), Some(last_seq), true) =
+            (g.sequence, self.last_sequence, self.sequence_modulus > 0)
+        {
             // exact: the 16-bit sequence number
             let m = self.sequence_modulus;
             missing = (seq + m - last_seq - 1) % m;
@@ -956,7 +1121,12 @@ impl SampleAssembler {
         self.last_sequence = g.sequence;
         self.last_stamp_ns = stamp;
         sample.header = Header::new(stamp, self.frame_id.clone());
-        Some(Assembled { sample, counter: g.counter, completed_rx_ns: rx_ns, missing_before: missing })
+        Some(Assembled {
+            sample,
+            counter: g.counter,
+            completed_rx_ns: rx_ns,
+            missing_before: missing,
+        })
     }
 }
 
@@ -1012,7 +1182,9 @@ mod tests {
         c.rig_group_frames(&s, 5, "Running", Some(2), &mut frames);
         let mut out = None;
         for (k, f) in frames.iter().enumerate() {
-            let FrameClass::Known { message, .. } = c.classify(f) else { panic!("known") };
+            let FrameClass::Known { message, .. } = c.classify(f) else {
+                panic!("known")
+            };
             let r = a.feed(&c, message, f, 1_000_000_000 + 100 * k as u64);
             if k + 1 < frames.len() {
                 assert!(r.is_none());
@@ -1022,13 +1194,31 @@ mod tests {
         }
         let got = out.expect("complete group");
         assert_eq!(got.counter, 5);
-        assert_eq!(got.sample.header.stamp.to_nanos(), 1_000_000_100, "stamped by the first group frame");
+        assert_eq!(
+            got.sample.header.stamp.to_nanos(),
+            1_000_000_100,
+            "stamped by the first group frame"
+        );
         for q in Quantity::ALL {
-            let m = c.database().messages.iter().flat_map(|m| m.signals.iter()).find(|x| x.name == q.signal_name()).expect("signal");
-            assert!(close(q.get(&got.sample), q.get(&s), 0.5 * m.factor + 1e-12), "{q:?}: {} vs {}", q.get(&got.sample), q.get(&s));
+            let m = c
+                .database()
+                .messages
+                .iter()
+                .flat_map(|m| m.signals.iter())
+                .find(|x| x.name == q.signal_name())
+                .expect("signal");
+            assert!(
+                close(q.get(&got.sample), q.get(&s), 0.5 * m.factor + 1e-12),
+                "{q:?}: {} vs {}",
+                q.get(&got.sample),
+                q.get(&s)
+            );
         }
         assert!(got.sample.shaft_torque.is_nan(), "NotAvailable -> NaN");
-        assert_eq!(c.rig_state(&frames[3]), Some((Some("Running".into()), Some(2))));
+        assert_eq!(
+            c.rig_state(&frames[3]),
+            Some((Some("Running".into()), Some(2)))
+        );
     }
 
     #[test]
@@ -1037,7 +1227,9 @@ mod tests {
         let mut a = SampleAssembler::new(&c);
         let mut lat = Vec::new();
         c.rig_latest_frames(&sample(0), &mut lat);
-        let FrameClass::Known { message, .. } = c.classify(&lat[0]) else { panic!() };
+        let FrameClass::Known { message, .. } = c.classify(&lat[0]) else {
+            panic!()
+        };
         a.feed(&c, message, &lat[0], 1);
         let mut emitted = 0;
         let period = 1_000_000u64;
@@ -1053,8 +1245,12 @@ mod tests {
                 if k == 10 && j == 1 {
                     continue;
                 }
-                let FrameClass::Known { message, .. } = c.classify(f) else { panic!() };
-                if a.feed(&c, message, f, 10 + k * period + j as u64 * 100).is_some() {
+                let FrameClass::Known { message, .. } = c.classify(f) else {
+                    panic!()
+                };
+                if a.feed(&c, message, f, 10 + k * period + j as u64 * 100)
+                    .is_some()
+                {
                     emitted += 1;
                 }
             }
@@ -1069,17 +1265,24 @@ mod tests {
     #[test]
     fn the_period_follows_the_rig_rate_and_ignores_bunching() {
         // with the DBC's SampleSequence, and without it (counter + time between samples)
-        let without = crate::can::DBC_TEXT.replace(" SG_ SampleSequence : 48|16@1+ (1,0) [0|65535] \"\" Twin\n", "");
+        let without = crate::can::DBC_TEXT.replace(
+            " SG_ SampleSequence : 48|16@1+ (1,0) [0|65535] \"\" Twin\n",
+            "",
+        );
         assert_ne!(without, crate::can::DBC_TEXT);
         period_and_loss(codec());
-        period_and_loss(RigCodec::from_dbc(&without, "no-sequence.dbc").expect("codec without SampleSequence"));
+        period_and_loss(
+            RigCodec::from_dbc(&without, "no-sequence.dbc").expect("codec without SampleSequence"),
+        );
     }
 
     fn period_and_loss(c: RigCodec) {
         let mut a = SampleAssembler::new(&c);
         let mut lat = Vec::new();
         c.rig_latest_frames(&sample(0), &mut lat);
-        let FrameClass::Known { message, .. } = c.classify(&lat[0]) else { panic!() };
+        let FrameClass::Known { message, .. } = c.classify(&lat[0]) else {
+            panic!()
+        };
         a.feed(&c, message, &lat[0], 1);
         // 4 ms rig (250 Hz), frames arriving in bunches of 8 samples 50 us apart
         let mut t = 1_000u64;
@@ -1088,7 +1291,9 @@ mod tests {
             let mut fr = Vec::new();
             c.rig_group_frames(&sample(0), k, "Running", None, &mut fr);
             for f in &fr {
-                let FrameClass::Known { message, .. } = c.classify(f) else { panic!() };
+                let FrameClass::Known { message, .. } = c.classify(f) else {
+                    panic!()
+                };
                 a.feed(&c, message, f, t);
             }
         };
@@ -1118,7 +1323,9 @@ mod tests {
             let mut fr = Vec::new();
             c.rig_group_frames(&sample(0), k, "Running", None, &mut fr);
             for f in &fr {
-                let FrameClass::Known { message, .. } = c.classify(f) else { panic!() };
+                let FrameClass::Known { message, .. } = c.classify(f) else {
+                    panic!()
+                };
                 if let Some(s) = a.feed(&c, message, f, 1 + k * 1_000_000) {
                     assert!(s.sample.case_temperature.is_nan());
                     n += 1;
@@ -1132,16 +1339,42 @@ mod tests {
     #[test]
     fn wrong_length_and_unknown_frames_are_classified() {
         let c = codec();
-        assert_eq!(c.classify(&RawFrame::new(0x7ff, false, &[1, 2])), FrameClass::Unknown);
-        assert_eq!(c.classify(&RawFrame::new(0x100, true, &[0; 8])), FrameClass::Unknown, "extended id 0x100 is another frame");
-        assert!(matches!(c.classify(&RawFrame::new(0x100, false, &[0; 4])), FrameClass::WrongLength { expected: 8, .. }));
+        assert_eq!(
+            c.classify(&RawFrame::new(0x7ff, false, &[1, 2])),
+            FrameClass::Unknown
+        );
+        assert_eq!(
+            c.classify(&RawFrame::new(0x100, true, &[0; 8])),
+            FrameClass::Unknown,
+            "extended id 0x100 is another frame"
+        );
+        assert!(matches!(
+            c.classify(&RawFrame::new(0x100, false, &[0; 4])),
+            FrameClass::WrongLength { expected: 8, .. }
+        ));
     }
 
     #[test]
     fn twin_frames_carry_prediction_residual_and_alarms() {
         let c = codec();
-        let p = TwinPrediction { swash_angle: 0.1, flow_a: 1e-4, flow_b: -1e-4, servo_current: 2.0, pressure_a: 3.5e6, pressure_b: 0.5e6, shaft_torque: 5.0, case_temperature: 320.0, ..Default::default() };
-        let r = Residual { swash_angle: 1e-3, flow_a: 2e-6, alarm_flow: true, servo_current: f64::NAN, ..Default::default() };
+        let p = TwinPrediction {
+            swash_angle: 0.1,
+            flow_a: 1e-4,
+            flow_b: -1e-4,
+            servo_current: 2.0,
+            pressure_a: 3.5e6,
+            pressure_b: 0.5e6,
+            shaft_torque: 5.0,
+            case_temperature: 320.0,
+            ..Default::default()
+        };
+        let r = Residual {
+            swash_angle: 1e-3,
+            flow_a: 2e-6,
+            alarm_flow: true,
+            servo_current: f64::NAN,
+            ..Default::default()
+        };
         let mut out = Vec::new();
         c.twin_sample_frames(9, &p, &r, &mut out);
         assert_eq!(out.len(), 2);
@@ -1158,7 +1391,15 @@ mod tests {
         out.clear();
         c.twin_slow_frames(&p, &r, &mut out);
         assert_eq!(out.len(), 2);
-        let st = c.twin_status_frame(&TwinStatusValues { state: "Gap", alarm_count: 3, overruns: 70_000, samples_dropped: 12, step_time_max_s: 4.2e-5 }).expect("status"); // 10 us resolution
+        let st = c
+            .twin_status_frame(&TwinStatusValues {
+                state: "Gap",
+                alarm_count: 3,
+                overruns: 70_000,
+                samples_dropped: 12,
+                step_time_max_s: 4.2e-5,
+            })
+            .expect("status"); // 10 us resolution
         let (_, v) = c.decode_signals(&st).expect("known");
         assert_eq!(get(&v, "TwinState"), 2.0);
         assert_eq!(get(&v, "Overruns"), 65535.0, "saturates");
@@ -1168,12 +1409,32 @@ mod tests {
     #[test]
     fn commands_round_trip_and_unknown_protocols_are_named() {
         let c = codec();
-        let cmd = Command { counter: 7, kind: CommandKind::Start, protocol: Some("frequency-sweep".into()), duration_s: Some(12.5) };
+        let cmd = Command {
+            counter: 7,
+            kind: CommandKind::Start,
+            protocol: Some("frequency-sweep".into()),
+            duration_s: Some(12.5),
+        };
         let f = c.command_frame(&cmd).expect("encode");
         assert_eq!(c.decode_command(&f), Some(cmd));
-        let stop = Command { counter: 8, kind: CommandKind::Stop, protocol: None, duration_s: None };
-        assert_eq!(c.decode_command(&c.command_frame(&stop).expect("encode")).map(|x| x.kind), Some(CommandKind::Stop));
-        let e = c.command_frame(&Command { protocol: Some("warp".into()), ..stop }).expect_err("unknown").to_string();
+        let stop = Command {
+            counter: 8,
+            kind: CommandKind::Stop,
+            protocol: None,
+            duration_s: None,
+        };
+        assert_eq!(
+            c.decode_command(&c.command_frame(&stop).expect("encode"))
+                .map(|x| x.kind),
+            Some(CommandKind::Stop)
+        );
+        let e = c
+            .command_frame(&Command {
+                protocol: Some("warp".into()),
+                ..stop
+            })
+            .expect_err("unknown")
+            .to_string();
         assert!(e.contains("warp") && e.contains("flow-angle"), "{e}");
     }
 }
