@@ -539,16 +539,17 @@ pub fn replay_through(
 }
 
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
-    let speed =
-        match a.speed.as_str() {
-            "max" => None,
-            s => match s.parse::<f64>() {
-                Ok(x) if x.is_finite() && x > 0.0 => Some(x),
-                _ => return Err(bad_input(anyhow!(
+    let speed = match a.speed.as_str() {
+        "max" => None,
+        s => match s.parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Some(x),
+            _ => {
+                return Err(bad_input(anyhow!(
                     "--speed {s}: expected a positive factor of real time (e.g. 1, 10) or `max`"
-                ))),
-            },
-        };
+                )))
+            }
+        },
+    };
     let (cfg, mp, synthetic) = model_of_recording(&a.input, &a.model)?;
     let input_name = a
         .input
