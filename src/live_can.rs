@@ -48,7 +48,7 @@
 //! are counted, never fatal. SIGINT/SIGTERM end the run; exit 0.
 
 use crate::cli_live::LiveArgs;
-use crate::cli_rig::{finish_recorder, load_truth, open_recorder, run_info, EmulateArgs};
+use crate::cli_rig::{finish_recorder, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
 use recordings::msgs::{
@@ -1311,41 +1311,23 @@ enum EmuCommand {
 
 /// `evdp rig emulate --bus can:IFACE`.
 pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
-    let (cfg, mp) = a.model.params()?;
-    let (mut truth, truth_origin) = load_truth(a.truth.as_deref())?;
-    if let Some(s) = a.seed {
-        truth.sensors.seed = s;
-    }
-    if let Some(r) = a.rate_hz {
-        if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
-            return Err(bad_input(anyhow!(
-                "--rate-hz {r}: expected > 0 and <= 10000 Hz"
-            )));
-        }
-        truth.sensors.rate_hz = r;
-    }
-    if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
-        }
-    }
-    let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
+    let crate::cli_rig::EmulationSetup {
+        cfg,
+        mp,
+        truth,
+        truth_params,
+        duties,
+        what,
+    } = crate::cli_rig::prepare_emulation(a)?;
     let duties_for = |protocol: &str| -> CliResult<Vec<twin::duty::DutyCycle>> {
         match &a.duty {
             Some(d) if protocol == a.protocol => Ok(vec![crate::cli_sim::load_duty(d)?]),
             _ => protocol_duties(protocol).map_err(bad_input),
         }
     };
-    let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
     let codec = codec()?;
     let epoch = a.epoch_ns.unwrap_or_else(now_ns);
-    let mut em = Emulator::new(
-        &truth_params,
-        duties_for(&a.protocol)?,
-        truth.sensors,
-        epoch,
-    )
-    .map_err(bad_input)?;
+    let mut em = Emulator::new(&truth_params, duties, truth.sensors, epoch).map_err(bad_input)?;
     let mut total = a
         .duration
         .map_or(em.duration_s(), |d| d.min(em.duration_s()));
