@@ -578,7 +578,7 @@ impl Emulator {
             let mut k = 0;
             while k < self.steps_per_sample && self.step_in_duty < n_duty {
                 let inp = inputs_at(duty, self.step_in_duty as f64 * self.model.dt);
-                self.last = self.model.step(&inp, &mut self.state)?;
+                self.model.step_into(&inp, &mut self.state, &mut self.last)?;
                 self.step_in_duty += 1;
                 k += 1;
             }

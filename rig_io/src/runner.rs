@@ -270,7 +270,7 @@ impl Runner {
         let prev = self.prev_inputs.unwrap_or(inp);
         while st.step < target {
             let u = if st.step < mid { &prev } else { &inp };
-            self.last = self.model.step(u, st)?;
+            self.model.step_into(u, st, &mut self.last)?;
             self.stats.steps += 1;
         }
         self.prev_inputs = Some(inp);

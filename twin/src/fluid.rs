@@ -172,26 +172,37 @@ impl Fluid {
 
     /// Dynamic viscosity, Pa s.
     pub fn viscosity(&self, p_pa: f64, t_k: f64) -> f64 {
+        self.viscosity_at_p0(t_k) * self.viscosity_pressure_factor(p_pa)
+    }
+
+    /// Dynamic viscosity at the reference pressure `p0`, Pa s: the temperature part of
+    /// [`Fluid::viscosity`], which is `viscosity_at_p0(T) * viscosity_pressure_factor(p)` exactly
+    /// (both laws separate), so callers that need several pressures at one temperature compute
+    /// the expensive part once.
+    pub fn viscosity_at_p0(&self, t_k: f64) -> f64 {
         let c = &self.c;
-        let dp = p_pa.max(P_FLOOR_PA) - c.p0_pa;
-        let dt = t_k - c.t0_k;
         match c.viscosity_model {
             ViscosityModel::Walther => {
-                // ASTM D341: log10(log10(nu + 0.7)) = A - B log10(T)
+                // ASTM D341: log10(log10(nu + 0.7)) = A - B log10(T); 10^x as exp(x ln 10)
                 let z = c.walther_a - c.walther_b * t_k.max(150.0).log10();
-                let nu_cst = 10f64.powf(10f64.powf(z)) - 0.7;
+                let ln10 = std::f64::consts::LN_10;
+                let nu_cst = (ln10 * (ln10 * z).exp()).exp() - 0.7;
                 let rho0 = self.density(c.p0_pa, t_k);
-                nu_cst.max(0.05) * 1e-6 * rho0 * (c.c10_per_pa * dp).exp()
+                nu_cst.max(0.05) * 1e-6 * rho0
             }
             ViscosityModel::Eq11Polynomial => {
+                let dt = t_k - c.t0_k;
                 c.mu0_pa_s
-                    * (c.c10_per_pa * dp
-                        + c.c01_per_k * dt
-                        + c.c02_per_k2 * dt * dt
-                        + c.c03_per_k3 * dt * dt * dt)
+                    * (c.c01_per_k * dt + c.c02_per_k2 * dt * dt + c.c03_per_k3 * dt * dt * dt)
                         .exp()
             }
         }
+    }
+
+    /// Pressure factor of the viscosity (Barus, `exp(c10 (p - p0))`), -.
+    pub fn viscosity_pressure_factor(&self, p_pa: f64) -> f64 {
+        let c = &self.c;
+        (c.c10_per_pa * (p_pa.max(P_FLOOR_PA) - c.p0_pa)).exp()
     }
 
     /// Thermal conductivity, W/(m K) (Eq. 11, `lambda/lambda0` polynomial).
@@ -294,6 +305,22 @@ mod tests {
         for row in TABLE {
             let mu = f.viscosity(101_325.0, row[0] + 273.15);
             assert!(rel(mu, row[3]) < 0.0135, "poly mu at {}: {mu}", row[0]);
+        }
+    }
+
+    #[test]
+    fn walther_viscosity_matches_the_astm_d341_formula() {
+        // the textbook form with powf, against the exp(x ln 10) form used in the model
+        let f = Fluid::default();
+        let c = f.c;
+        for t in [253.15, 293.15, 313.15, 343.15, 373.15, 423.15] {
+            for p in [1e5, 5e6, 28e6] {
+                let z = c.walther_a - c.walther_b * f64::log10(t);
+                let nu = 10f64.powf(10f64.powf(z)) - 0.7;
+                let mu = nu.max(0.05) * 1e-6 * f.density(c.p0_pa, t)
+                    * (c.c10_per_pa * (p - c.p0_pa)).exp();
+                assert!(rel(f.viscosity(p, t), mu) < 1e-13, "T {t} p {p}");
+            }
         }
     }
 

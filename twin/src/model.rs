@@ -308,6 +308,10 @@ pub struct Evdp {
     pub d_max: f64,
     pub alpha_max: f64,
     tan_alpha_max: f64,
+    /// d_max / tan(alpha_max): displacement per unit tan(alpha), m^3/rev.
+    d_per_tan: f64,
+    /// 1 / dt, 1/s.
+    inv_dt: f64,
     zapr: f64,
     piston_area: f64,
     piston_mass: f64,
@@ -330,7 +334,7 @@ pub struct Evdp {
     alpha_cu: f64,
     t_r_ref: f64,
     t0: f64,
-    w_smooth: f64,
+    inv_w_smooth: f64,
     pole_pairs: f64,
     // drivetrain
     j_fixed: f64,
@@ -341,7 +345,7 @@ pub struct Evdp {
     f_s: f64,
     c_sw: f64,
     m_c: f64,
-    sw_smooth: f64,
+    inv_sw_smooth: f64,
     theta_stop: f64,
     // controller
     kp_i: f64,
@@ -550,6 +554,8 @@ impl Evdp {
             d_max,
             alpha_max,
             tan_alpha_max: alpha_max.tan(),
+            d_per_tan: d_max / alpha_max.tan(),
+            inv_dt: 1.0 / dt,
             zapr: d_max / (2.0 * alpha_max.tan()),
             piston_area: g("pump.piston_area_m2")?,
             piston_mass: g("pump.piston_mass_kg")?,
@@ -571,7 +577,7 @@ impl Evdp {
             alpha_cu: g("motor.copper_temp_coeff_per_k")?,
             t_r_ref: g("motor.resistance_ref_temperature_k")?,
             t0: g("motor.friction_torque_nm")?,
-            w_smooth: g("motor.rotor_smoothing_speed_rad_s")?.max(1e-9),
+            inv_w_smooth: 1.0 / g("motor.rotor_smoothing_speed_rad_s")?.max(1e-9),
             pole_pairs: g("motor.pole_pairs")?.max(1.0),
             j_fixed,
             k_lin,
@@ -581,7 +587,7 @@ impl Evdp {
             f_s: g("screw.viscous_ns_m")?,
             c_sw: g("swash.viscous_nms_rad")?,
             m_c: g("swash.coulomb_nm")?,
-            sw_smooth: g("swash.coulomb_smoothing_rad_s")?.max(1e-12),
+            inv_sw_smooth: 1.0 / g("swash.coulomb_smoothing_rad_s")?.max(1e-12),
             theta_stop: l_arm * stop.tan() / k_lin,
             kp_i: g("controller.kp_current_v_a")?,
             ki_i: g("controller.ki_current_v_as")?,
@@ -783,17 +789,22 @@ impl Evdp {
 
     fn refresh_cache(&self, st: &mut State) {
         let f = &self.fluid;
+        let mut mu_p0 = [0.0; 6];
         for n in 0..6 {
             let (p, t) = (st.p_pa[n], st.t_fluid_k[n]);
             st.cache.bulk_pa[n] = f.bulk_modulus(p, t);
             st.cache.rho[n] = f.density(p, t);
-            st.cache.mu[n] = f.viscosity(p, t);
+            mu_p0[n] = f.viscosity_at_p0(t);
+            st.cache.mu[n] = mu_p0[n] * f.viscosity_pressure_factor(p);
             st.cache.lambda[n] = f.conductivity(t);
             st.cache.cp[n] = f.specific_heat(t);
         }
-        let t_dr = st.t_fluid_k[DR];
-        st.cache.mu_gap[0] = f.viscosity(0.5 * (st.p_pa[A] + st.p_pa[DR]), t_dr);
-        st.cache.mu_gap[1] = f.viscosity(0.5 * (st.p_pa[B] + st.p_pa[DR]), t_dr);
+        // the gaps are at the case temperature: reuse the drain node's temperature part
+        let mu_dr_p0 = mu_p0[DR];
+        st.cache.mu_gap[0] =
+            mu_dr_p0 * f.viscosity_pressure_factor(0.5 * (st.p_pa[A] + st.p_pa[DR]));
+        st.cache.mu_gap[1] =
+            mu_dr_p0 * f.viscosity_pressure_factor(0.5 * (st.p_pa[B] + st.p_pa[DR]));
         let c = &mut st.cache;
         for n in 0..5 {
             c.c_mass[n] = self.vol[n] * c.rho[n] / (c.bulk_pa[n] * self.dt);
@@ -814,6 +825,20 @@ impl Evdp {
 
     /// Advance the state by one fixed step `self.dt`. Allocation-free.
     pub fn step(&self, inp: &Inputs, st: &mut State) -> Result<Outputs, ModelError> {
+        let mut out = Outputs::default();
+        self.step_into(inp, st, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`Evdp::step`] writing the outputs into `out` (saves moving the large [`Outputs`]
+    /// through a `Result` on every step in tight loops such as replay). On error `out` is left
+    /// as it was.
+    pub fn step_into(
+        &self,
+        inp: &Inputs,
+        st: &mut State,
+        out: &mut Outputs,
+    ) -> Result<(), ModelError> {
         if !(inp.angle_cmd_rad.is_finite()
             && inp.shaft_speed_rad_s.is_finite()
             && inp.load_pressure_pa.is_finite()
@@ -982,8 +1007,8 @@ impl Evdp {
         };
         let j_eff = self.j_fixed + self.j_sw * k_a * k_a;
         let b_lin = self.f_g + self.f_s * self.k_lin * self.k_lin + self.c_sw * k_a * k_a;
-        let t_rotor = self.t0 * smooth_sign(w_m / self.w_smooth);
-        let t_coul = self.m_c * k_a * smooth_sign(k_a * w_m / self.sw_smooth);
+        let t_rotor = self.t0 * smooth_sign(w_m * self.inv_w_smooth);
+        let t_coul = self.m_c * k_a * smooth_sign(k_a * w_m * self.inv_sw_smooth);
         let drive = torque_e - t_rotor - t_coul + m_sw * k_a;
         let mut w_new = (j_eff * w_m + dt * drive) / (j_eff + dt * b_lin);
         let mut th_new = st.motor_angle_rad + dt * w_new;
@@ -1002,7 +1027,7 @@ impl Evdp {
         let q_g = self.f_g * w_new * w_new;
         let q_s = self.f_s * v_nut * v_nut;
         let q_sw =
-            self.c_sw * a_dot * a_dot + self.m_c * smooth_sign(a_dot / self.sw_smooth) * a_dot;
+            self.c_sw * a_dot * a_dot + self.m_c * smooth_sign(a_dot * self.inv_sw_smooth) * a_dot;
         let q_mr = t_rotor * w_new;
 
         // ------------------------------------------------ pump node (MODEL.md 3.2.3)
@@ -1011,7 +1036,7 @@ impl Evdp {
             phi = phi.rem_euclid(2.0 * PI);
         }
         st.shaft_angle_rad = phi;
-        let d_p = self.d_max * tan_a / self.tan_alpha_max;
+        let d_p = self.d_per_tan * tan_a;
         let q_th = d_p * w_p / (2.0 * PI);
         let x = (d_p / self.d_max).abs();
         let gv = 1.0 + self.k_v * (x - 1.0);
@@ -1020,7 +1045,7 @@ impl Evdp {
         let t_pm = self.e_pm * mu_pm * w_p.abs() * hm
             + self.c_f * d_p.abs() * (p_a - p_b).abs() / (2.0 * PI)
             + self.t_c;
-        let dwp = (w_p - st.shaft_speed_prev_rad_s) / dt;
+        let dwp = (w_p - st.shaft_speed_prev_rad_s) * self.inv_dt;
         st.shaft_speed_prev_rad_s = w_p;
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
         let q_pm = t_pm * w_p.abs();
@@ -1093,17 +1118,18 @@ impl Evdp {
         let m_tm = g_tm * (pt1 - pm1);
         let m_ms = g_ms * (pm1 - p_s);
         // volume flows at the conditions of the node they leave
-        let (q_la, q_lb) = (m_la / ka, m_lb / kb);
-        let (q_cva, q_cvb) = (m_cva / ka, m_cvb / kb); // as measured in the port
-        let (q_lva, q_lvb) = (m_lva / ka, m_lvb / kb);
+        let (inv_ka, inv_kb) = (1.0 / ka, 1.0 / kb);
+        let (q_la, q_lb) = (m_la * inv_ka, m_lb * inv_kb);
+        let (q_cva, q_cvb) = (m_cva * inv_ka, m_cvb * inv_kb); // as measured in the port
+        let (q_lva, q_lvb) = (m_lva * inv_ka, m_lvb * inv_kb);
         let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
         // compression loss: ideal work m dp / rho_suction minus delivered volume x dp
-        let (rho_suc, rho_del) = if q_th >= 0.0 {
-            (rho[B], rho[A])
+        let (inv_suc, inv_del) = if q_th >= 0.0 {
+            (inv_kb, inv_ka)
         } else {
-            (rho[A], rho[B])
+            (inv_ka, inv_kb)
         };
-        let q_comp = m_th.abs() * (pa1 - pb1).abs() * (1.0 / rho_suc - 1.0 / rho_del);
+        let q_comp = m_th.abs() * (pa1 - pb1).abs() * (inv_suc - inv_del);
 
         // ------------------------------------------------ accumulate for the thermal clock (kg, J)
         let ac = &mut st.acc;
@@ -1141,7 +1167,7 @@ impl Evdp {
             (pb1, pa1)
         };
         let q_load = q_lva + q_lvb;
-        Ok(Outputs {
+        *out = Outputs {
             t_s: st.t_s,
             angle_cmd_rad: inp.angle_cmd_rad,
             angle_rad: st.angle_rad,
@@ -1177,7 +1203,8 @@ impl Evdp {
             loss_compression_w: q_comp,
             t_fluid_k: st.t_fluid_k,
             t_solid_k: st.t_solid_k,
-        })
+        };
+        Ok(())
     }
 
     #[cold]
