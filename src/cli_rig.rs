@@ -7,7 +7,7 @@ use clap::Args;
 use recordings::msgs::{topics, Diagnostics, Header, RigSample};
 use recordings::reader::{inspect, ReadOptions, Reader};
 use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
-use rig_io::emulator::{protocol_duties, Emulator, Truth, DEFAULT_EPOCH_NS, PROTOCOLS};
+use rig_io::emulator::{protocol_duties, Emulator, Truth, DEFAULT_EPOCH_NS};
 use rig_io::runner::{Runner, RunnerOptions};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -91,13 +91,9 @@ pub fn finish_recorder<W: Write + Seek>(
     let file = rec.file().to_string();
     let s = rec.finish().with_context(|| format!("finishing {file}"))?;
     if !quiet {
-        eprintln!("wrote {} ({} messages)", path.display(), s_messages(&s));
+        eprintln!("wrote {} ({} messages)", path.display(), s.messages);
     }
     Ok(())
-}
-
-fn s_messages(s: &recordings::writer::RecordingSummary) -> String {
-    format!("{:?}", s.messages)
 }
 
 // ------------------------------------------------------------------------------ rig emulate
@@ -287,7 +283,6 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;
     }
-    let _ = PROTOCOLS;
     Ok(())
 }
 
@@ -538,6 +533,107 @@ pub fn replay_through(
     Ok(stats)
 }
 
+/// One message for the replay's writer thread.
+enum ReplayOut {
+    /// The recorded RigSample, copied through unchanged.
+    Sample {
+        topic: std::sync::Arc<str>,
+        log_ns: u64,
+        publish_ns: u64,
+        data: Vec<u8>,
+    },
+    Prediction(u64, u64, recordings::msgs::TwinPrediction),
+    Residual(u64, u64, recordings::msgs::Residual),
+    Diagnostics(u64, u64, Diagnostics),
+}
+
+type FileRec = Recorder<BufWriter<std::fs::File>>;
+
+/// The replay's recorder on a thread of its own, fed in batches.
+struct ReplayWriter {
+    batch: Vec<ReplayOut>,
+    tx: Option<std::sync::mpsc::SyncSender<Vec<ReplayOut>>>,
+    handle: Option<std::thread::JoinHandle<Result<FileRec, recordings::Error>>>,
+}
+
+impl ReplayWriter {
+    const BATCH: usize = 768;
+
+    fn start(rec: FileRec) -> ReplayWriter {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<ReplayOut>>(8);
+        let handle = std::thread::spawn(move || {
+            let mut rec = rec;
+            let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
+            for batch in rx {
+                for o in batch {
+                    match o {
+                        ReplayOut::Sample {
+                            topic,
+                            log_ns,
+                            publish_ns,
+                            data,
+                        } => rec.write_serialized(
+                            &topic,
+                            "evdp_msgs/msg/RigSample",
+                            &rig_schema,
+                            log_ns,
+                            publish_ns,
+                            &data,
+                        )?,
+                        ReplayOut::Prediction(l, p, m) => {
+                            rec.write(topics::TWIN_PREDICTION, l, p, &m)?
+                        }
+                        ReplayOut::Residual(l, p, m) => rec.write(topics::TWIN_RESIDUAL, l, p, &m)?,
+                        ReplayOut::Diagnostics(l, p, m) => {
+                            rec.write(topics::TWIN_DIAGNOSTICS, l, p, &m)?
+                        }
+                    }
+                }
+            }
+            Ok(rec)
+        });
+        ReplayWriter {
+            batch: Vec::with_capacity(Self::BATCH),
+            tx: Some(tx),
+            handle: Some(handle),
+        }
+    }
+
+    fn push(&mut self, o: ReplayOut) -> CliResult<()> {
+        self.batch.push(o);
+        if self.batch.len() >= Self::BATCH {
+            let b = std::mem::replace(&mut self.batch, Vec::with_capacity(Self::BATCH));
+            let sent = self.tx.as_ref().map(|tx| tx.send(b).is_ok());
+            if sent != Some(true) {
+                // the writer stopped on an error: `finish` reports it
+                return Err(Failure::from(anyhow!("the recording writer stopped")));
+            }
+        }
+        Ok(())
+    }
+
+    /// Flush the last batch, stop the thread and hand back the recorder (or the writer's
+    /// error).
+    fn finish(mut self) -> CliResult<FileRec> {
+        if let Some(tx) = self.tx.take() {
+            if !self.batch.is_empty() {
+                let _ = tx.send(std::mem::take(&mut self.batch));
+            }
+        }
+        let h = self
+            .handle
+            .take()
+            .ok_or_else(|| Failure::from(anyhow!("internal: writer already finished")))?;
+        match h.join() {
+            Ok(Ok(rec)) => Ok(rec),
+            Ok(Err(e)) => Err(Failure::from(
+                anyhow::Error::from(e).context("writing the replay recording"),
+            )),
+            Err(_) => Err(Failure::from(anyhow!("the recording writer thread failed"))),
+        }
+    }
+}
+
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let speed = match a.speed.as_str() {
         "max" => None,
@@ -565,17 +661,20 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             ("replay_input", input_name.clone()),
         ],
     )?;
-    let mut rec = match &a.record {
-        Some(p) => Some(open_recorder(p, &info, !a.timing)?),
+    // the recorder (CDR encoding, chunking, zstd) runs on its own thread, fed in batches
+    // through a bounded queue (memory stays bounded; order is preserved, so the file is the
+    // same byte for byte as a single-threaded write)
+    let writer = match &a.record {
+        Some(p) => Some(ReplayWriter::start(open_recorder(p, &info, !a.timing)?)),
         None => None,
     };
+    let mut writer = writer;
     let mut last_diag_ns: Option<u64> = None;
     let mut n = 0u64;
     let mut step_wall = Duration::ZERO;
     let mut step_max = Duration::ZERO;
     let mut t_prev = Instant::now();
     let timing = a.timing;
-    let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
     let mut sink = |m: &recordings::reader::RecordedMessage,
                     _s: &RigSample,
                     pred: &recordings::msgs::TwinPrediction,
@@ -589,22 +688,16 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             step_wall += d;
             step_max = step_max.max(d);
         }
-        if let Some(r) = rec.as_mut() {
+        if let Some(w) = writer.as_mut() {
             let stamp = pred.header.stamp.to_nanos();
-            let w = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
-            r.write_serialized(
-                &m.topic,
-                "evdp_msgs/msg/RigSample",
-                &rig_schema,
-                m.log_time,
-                m.publish_time,
-                &m.data,
-            )
-            .map_err(w)?;
-            r.write(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
-                .map_err(w)?;
-            r.write(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
-                .map_err(w)?;
+            w.push(ReplayOut::Sample {
+                topic: m.topic.clone(),
+                log_ns: m.log_time,
+                publish_ns: m.publish_time,
+                data: m.data.clone(),
+            })?;
+            w.push(ReplayOut::Prediction(m.log_time, stamp, pred.clone()))?;
+            w.push(ReplayOut::Residual(m.log_time, stamp, res.clone()))?;
             if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
                 last_diag_ns = Some(m.log_time);
                 let d = Diagnostics {
@@ -632,14 +725,13 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                     real_time_factor: f64::NAN,
                     status: "replay".into(),
                 };
-                r.write(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
-                    .map_err(w)?;
+                w.push(ReplayOut::Diagnostics(m.log_time, stamp, d))?;
             }
         }
         Ok(())
     };
     let t0 = Instant::now();
-    let stats = replay_through(
+    let result = replay_through(
         &a.input,
         &a.topic,
         &mp,
@@ -647,7 +739,13 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         speed,
         a.quiet,
         &mut sink,
-    )?;
+    );
+    // the writer's own error (disk full, ...) comes first: it is why a push failed
+    let rec = match writer {
+        Some(w) => Some(w.finish()?),
+        None => None,
+    };
+    let stats = result?;
     let wall = t0.elapsed().as_secs_f64();
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;

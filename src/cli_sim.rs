@@ -193,26 +193,14 @@ pub fn run_duty_recorded(
         ),
         None => (None, 1, None),
     };
-    if recorder.is_some() || writer.is_some() {
-        let csv_n = if writer.is_some() {
-            csv_every
-        } else {
-            u64::MAX
-        };
-        let mcap_n = if recorder.is_some() {
-            mcap_every
-        } else {
-            u64::MAX
-        };
-        opts.record_every = gcd(
-            csv_n.min(mcap_n),
-            if csv_n == u64::MAX || mcap_n == u64::MAX {
-                csv_n.min(mcap_n)
-            } else {
-                csv_n.max(mcap_n)
-            },
-        );
-    }
+    // one record callback serves both outputs: it runs every `gcd` steps and each output
+    // keeps the rows that fall on its own period
+    opts.record_every = match (writer.is_some(), recorder.is_some()) {
+        (true, true) => gcd(csv_every, mcap_every),
+        (true, false) => csv_every,
+        (false, true) => mcap_every,
+        (false, false) => opts.record_every,
+    };
     let rec_every = opts.record_every.max(1);
     let mut mcap_err: Option<recordings::Error> = None;
     let epoch_ns = rig_io::emulator::DEFAULT_EPOCH_NS;

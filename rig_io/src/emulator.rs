@@ -584,7 +584,7 @@ impl Emulator {
             }
             self.t_local_s = self.step_in_duty as f64 * self.model.dt;
             let t_meas = self.t_offset_s + self.t_local_s;
-            let sample = self.read(t_meas);
+            let sample = self.read();
             if self.sensors.dropout_probability > 0.0
                 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability
             {
@@ -604,7 +604,7 @@ impl Emulator {
         }
     }
 
-    fn read(&mut self, _t: f64) -> RigSample {
+    fn read(&mut self) -> RigSample {
         let o = self.last;
         let s = self.sensors;
         let r = &mut self.rng;

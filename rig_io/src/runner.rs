@@ -137,6 +137,24 @@ impl AlarmState {
     }
 }
 
+/// Longest interval between two samples over which the runner interpolates the inputs, s.
+pub const MAX_INTERPOLATION_S: f64 = 0.02;
+
+/// Inputs a fraction `f` (0..=1) of the way from `a` to `b` (the measured boundary conditions;
+/// ambient and the thermal hold flag are `b`'s).
+#[inline]
+fn lerp_inputs(a: &Inputs, b: &Inputs, f: f64) -> Inputs {
+    let l = |x: f64, y: f64| x + (y - x) * f;
+    Inputs {
+        angle_cmd_rad: l(a.angle_cmd_rad, b.angle_cmd_rad),
+        shaft_speed_rad_s: l(a.shaft_speed_rad_s, b.shaft_speed_rad_s),
+        load_pressure_pa: l(a.load_pressure_pa, b.load_pressure_pa),
+        boost_pressure_pa: l(a.boost_pressure_pa, b.boost_pressure_pa),
+        ambient_k: b.ambient_k,
+        hold_temperatures: b.hold_temperatures,
+    }
+}
+
 /// Counters of a run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct RunnerStats {
@@ -260,18 +278,31 @@ impl Runner {
         let Some(st) = self.state.as_mut() else {
             return Err(RunnerError::NotInitialised);
         };
-        // advance until the twin's time reaches the sample's: the previous sample's inputs hold
-        // over the first half of the interval and this sample's over the second (centred
-        // zero-order hold, so a command change between samples is neither early nor late on
-        // average)
+        // advance until the twin's time reaches the sample's. Between two samples the inputs
+        // are interpolated linearly (first-order hold from the previous sample's values to this
+        // one's, each step taking the values at its end), so a 250 Hz recording of a 12.5 Hz
+        // sweep drives the twin as smoothly as the rig's own command did. Across a gap longer
+        // than `MAX_INTERPOLATION_S` (dropouts, a link down) nothing is known of the path:
+        // the previous values hold over the first half and this sample's over the second.
         let target = (t_s / dt).round() as u64;
         let start = st.step;
-        let mid = start + (target.saturating_sub(start)) / 2;
+        let n = target.saturating_sub(start);
         let prev = self.prev_inputs.unwrap_or(inp);
-        while st.step < target {
-            let u = if st.step < mid { &prev } else { &inp };
-            self.model.step_into(u, st, &mut self.last)?;
-            self.stats.steps += 1;
+        if n as f64 * dt <= MAX_INTERPOLATION_S {
+            let inv_n = 1.0 / n.max(1) as f64;
+            while st.step < target {
+                let f = (st.step + 1 - start) as f64 * inv_n;
+                let u = lerp_inputs(&prev, &inp, f);
+                self.model.step_into(&u, st, &mut self.last)?;
+                self.stats.steps += 1;
+            }
+        } else {
+            let mid = start + n / 2;
+            while st.step < target {
+                let u = if st.step < mid { &prev } else { &inp };
+                self.model.step_into(u, st, &mut self.last)?;
+                self.stats.steps += 1;
+            }
         }
         self.prev_inputs = Some(inp);
         self.stats.samples += 1;
@@ -421,6 +452,64 @@ mod tests {
             rms_f * 60_000.0
         );
         assert_eq!(r.stats().alarms_raised, 0);
+    }
+
+    /// Angle residual RMS after the first second of a 9 +- 2.5 deg sine at `freq_hz`, rig
+    /// sampled at `rate_hz`, true parameters = nominal, ideal sensors.
+    fn sine_angle_residual_rms_deg(freq_hz: f64, rate_hz: f64) -> f64 {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let duty = twin::duty::DutyCycle::from_toml_str(
+            &format!(
+                "name = \"sine\"\nlabel = \"test\"\ndescription = \"test\"\n\
+                 initial_temperature_degc = 40.0\nhold_temperatures = true\n\
+                 load_pressure_mpa = 3.5\nshaft_speed_rpm = 7000.0\nboost_pressure_mpa = 0.5\n\
+                 ambient_temperature_degc = 40.0\nangle = [{{ kind = \"stepped_sine\", \
+                 mean_deg = 9.0, amplitude_deg = 2.5, freq_hz = [{freq_hz}], \
+                 settle_periods = 0, estimate_periods = {} }}]\n",
+                (2.0 * freq_hz).ceil()
+            ),
+            "test",
+        )
+        .expect("duty");
+        let truth = Truth::nominal().apply(&p, "t").expect("t");
+        let sensors = SensorModels {
+            rate_hz,
+            latency_s: 0.0,
+            ..SensorModels::default()
+        }
+        .ideal();
+        let mut em = Emulator::new(&truth, vec![duty], sensors, DEFAULT_EPOCH_NS).expect("em");
+        let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+        let (mut n, mut s2) = (0.0, 0.0);
+        while let Some(e) = em.next_sample().expect("s") {
+            let (_, res) = r.on_sample(&e.sample).expect("runner");
+            if em.time_s() > 1.0 {
+                n += 1.0;
+                s2 += res.swash_angle * res.swash_angle;
+            }
+        }
+        assert!(n > 10.0, "only {n} samples after 1 s");
+        (s2 / n).sqrt().to_degrees()
+    }
+
+    #[test]
+    fn slow_sample_rates_are_interpolated_not_held() {
+        // A command held between samples (even with the hold centred) is a staircase: at
+        // 250 Hz a 12.5 Hz, 2.5 deg sine moves up to 0.8 deg between two samples. The linear
+        // interpolation follows the rig's own (10 kHz) command closely.
+        // Measured: 12.5 Hz 0.0006 / 0.015 deg RMS at 1 kHz / 250 Hz (held: 0.061 / 0.26);
+        // 20.5 Hz 0.024 / 0.036 (the twin's controller samples at other instants than the
+        // rig's, which shows at the top of the band).
+        let (a, b) = (
+            sine_angle_residual_rms_deg(12.5, 1000.0),
+            sine_angle_residual_rms_deg(12.5, 250.0),
+        );
+        assert!(a < 0.005 && b < 0.03, "12.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+        let (a, b) = (
+            sine_angle_residual_rms_deg(20.5, 1000.0),
+            sine_angle_residual_rms_deg(20.5, 250.0),
+        );
+        assert!(a < 0.05 && b < 0.05, "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
     }
 
     #[test]
