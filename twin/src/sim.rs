@@ -341,12 +341,14 @@ pub fn simulate(
     let mut h_pos = Vec::with_capacity(hist_cap);
     let mut h_dp = Vec::with_capacity(hist_cap);
     let mut h_speed = Vec::with_capacity(hist_cap);
-    let mut last_o = Outputs::default();
+    // the outputs are written in place each step (no copy of the large struct)
+    let mut o = Outputs::default();
+    let (mut rec_countdown, mut prog_countdown) = (0u64, 0u64);
 
     for k in 0..n_steps {
         let t = k as f64 * dt;
         let inp = inputs_at(duty, t);
-        let o = model.step(&inp, &mut st)?;
+        model.step_into(&inp, &mut st, &mut o)?;
         let t1 = o.t_s;
         // peaks (temperatures change only on thermal updates, which leave the accumulator empty)
         if st.acc.n == 0 || k == 0 {
@@ -408,13 +410,23 @@ pub fn simulate(
                 }
             }
         }
-        if opts.record_every > 0 && k % opts.record_every == 0 {
-            on_record(&o);
+        // countdown counters instead of a modulo per step (k % n == 0 exactly)
+        if opts.record_every > 0 {
+            if rec_countdown == 0 {
+                on_record(&o);
+                rec_countdown = opts.record_every;
+            }
+            rec_countdown -= 1;
         }
-        if opts.progress_every > 0 && k % opts.progress_every == 0 && !on_progress(t1, duration) {
-            return Err(SimError::Cancelled { t_s: t1 });
+        if opts.progress_every > 0 {
+            if prog_countdown == 0 {
+                if !on_progress(t1, duration) {
+                    return Err(SimError::Cancelled { t_s: t1 });
+                }
+                prog_countdown = opts.progress_every;
+            }
+            prog_countdown -= 1;
         }
-        last_o = o;
     }
     on_progress(duration, duration);
 
@@ -430,9 +442,9 @@ pub fn simulate(
         temperature_peak_k.insert(n.to_string(), peak_t[j]);
         temperature_peak_time_s.insert(n.to_string(), peak_time[j]);
         let fin = if j < 6 {
-            last_o.t_fluid_k[j]
+            o.t_fluid_k[j]
         } else {
-            last_o.t_solid_k[j - 6]
+            o.t_solid_k[j - 6]
         };
         temperature_final_k.insert(n.to_string(), fin);
     }
