@@ -249,9 +249,15 @@ impl Runner {
     pub fn on_sample(&mut self, s: &RigSample) -> Result<(TwinPrediction, Residual), RunnerError> {
         let stamp_ns = s.header.stamp.to_nanos();
         if self.state.is_none() {
-            // the twin starts one step before the first sample, so every sample (the first
-            // included) is answered by a stepped state
-            self.t0_ns = stamp_ns.saturating_sub((self.model.dt * 1e9).round() as u64);
+            // the twin starts before the first sample, so every sample (the first included) is
+            // answered by a stepped state, and on a whole multiple of its loop schedule period
+            // in Unix time, so that its controller samples at the same instants as a rig
+            // controller clocked from a round epoch (the emulator's is); for another rig the
+            // phase is unknown and this choice is as good as any
+            let dt_ns = (self.model.dt * 1e9).round().max(1.0) as u64;
+            let period_ns = dt_ns.saturating_mul(self.model.schedule_period_steps());
+            let t0 = stamp_ns.saturating_sub(dt_ns);
+            self.t0_ns = t0 - t0 % period_ns.max(1);
             self.last_ns = stamp_ns;
             let t_case = if s.case_temperature.is_finite() {
                 s.case_temperature
@@ -497,9 +503,9 @@ mod tests {
         // A command held between samples (even with the hold centred) is a staircase: at
         // 250 Hz a 12.5 Hz, 2.5 deg sine moves up to 0.8 deg between two samples. The linear
         // interpolation follows the rig's own (10 kHz) command closely.
-        // Measured: 12.5 Hz 0.0006 / 0.015 deg RMS at 1 kHz / 250 Hz (held: 0.061 / 0.26);
-        // 20.5 Hz 0.024 / 0.036 (the twin's controller samples at other instants than the
-        // rig's, which shows at the top of the band).
+        // Measured: 12.5 Hz 0.0009 / 0.015 deg RMS at 1 kHz / 250 Hz (held: 0.061 / 0.26);
+        // 20.5 Hz 0.014 / 0.036 (0.024 at 1 kHz when the twin's controller sampled at other
+        // instants than the rig's; see `controller_clock_is_aligned_to_unix_time`).
         let (a, b) = (
             sine_angle_residual_rms_deg(12.5, 1000.0),
             sine_angle_residual_rms_deg(12.5, 250.0),
@@ -509,7 +515,37 @@ mod tests {
             sine_angle_residual_rms_deg(20.5, 1000.0),
             sine_angle_residual_rms_deg(20.5, 250.0),
         );
-        assert!(a < 0.05 && b < 0.05, "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+        assert!(a < 0.02 && b < 0.05, "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+    }
+
+    #[test]
+    fn controller_clock_is_aligned_to_unix_time() {
+        // the twin's loops sample on whole multiples of their schedule period (1 ms at the
+        // default 10/5/2 kHz and 1 kHz thermal clock) in Unix time, wherever the first sample
+        // falls
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        for first_ns in [DEFAULT_EPOCH_NS, DEFAULT_EPOCH_NS + 4_000_000, 1_000_000_123_456_789] {
+            let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+            let s = RigSample {
+                header: Header::new(first_ns, "rig"),
+                swash_angle_cmd: 0.1,
+                swash_angle: 0.1,
+                shaft_speed: 733.0,
+                pressure_a: 3.5e6,
+                pressure_b: 0.5e6,
+                case_temperature: 313.0,
+                ..Default::default()
+            };
+            r.on_sample(&s).expect("sample");
+            let st = r.state().expect("state");
+            // the sample's time is rounded to whole steps from the start
+            let off = (first_ns - st.step * 100_000) % 1_000_000;
+            assert!(
+                off <= 50_000 || off >= 950_000,
+                "first sample {first_ns}: twin started {off} ns after a whole ms"
+            );
+            assert!(st.step >= 1 && st.step <= 10, "{} steps", st.step);
+        }
     }
 
     #[test]

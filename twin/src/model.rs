@@ -639,6 +639,25 @@ impl Evdp {
         self.n_th
     }
 
+    /// Steps after which the sampling pattern of the three control loops and the thermal
+    /// clock repeats (their least common multiple; 10 at the default rates). A twin started
+    /// from [`Evdp::initial_state`] samples every loop on its first step.
+    pub fn schedule_period_steps(&self) -> u64 {
+        fn gcd(a: u64, b: u64) -> u64 {
+            if b == 0 {
+                a
+            } else {
+                gcd(b, a % b)
+            }
+        }
+        [self.n_spd, self.n_pos, self.n_th as u64]
+            .iter()
+            .fold(self.n_cur.max(1), |l, &n| {
+                let n = n.max(1);
+                (l / gcd(l, n)).saturating_mul(n)
+            })
+    }
+
     /// Swash angle from the motor angle (MODEL.md 3.2.2: tan alpha = x_nut / L_arm).
     #[inline]
     pub fn angle_of(&self, motor_angle_rad: f64) -> f64 {
