@@ -8,7 +8,7 @@ use recordings::msgs::{topics, Diagnostics, Header, RigSample};
 use recordings::reader::{inspect, ReadOptions, Reader};
 use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
 use rig_io::emulator::{protocol_duties, Emulator, Truth, DEFAULT_EPOCH_NS};
-use rig_io::runner::{Runner, RunnerOptions};
+use rig_io::runner::{Resampler, Runner, RunnerOptions};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
@@ -361,8 +361,12 @@ pub struct ResidualStats {
     pub alarms_raised: u32,
 }
 
-/// Replay `input` through a runner on `mp`, calling `sink` for every (sample, prediction,
-/// residual). Shared by `replay`, `calibrate` and `report`.
+/// `evdp replay` resamples recordings slower than this (Hz) before the runner, as the
+/// calibration does.
+pub const RESAMPLE_MIN_RATE_HZ: f64 = 1000.0;
+
+/// Replay `input` through a runner on `mp`, calling `sink` for every recorded (sample,
+/// prediction, residual). Shared by `replay`, `calibrate` and `report`.
 pub fn replay_through(
     input: &Path,
     topic: &str,
@@ -434,8 +438,38 @@ pub fn replay_through(
                 None
             }
         });
-        for item in rx.into_iter().flatten() {
-            let (m, s) = item.map_err(bad_input)?;
+        // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
+        // as the calibration does; at 1 kHz and faster the samples pass through unchanged
+        let mut resampler = Resampler::new(RESAMPLE_MIN_RATE_HZ);
+        let mut ready: Vec<(RigSample, Option<recordings::reader::RecordedMessage>)> =
+            Vec::with_capacity(16);
+        let mut items = rx.into_iter().flatten();
+        let mut exhausted = false;
+        while !exhausted {
+            ready.clear();
+            match items.next() {
+                Some(item) => {
+                    let (m, s) = item.map_err(bad_input)?;
+                    resampler.push(s, m, &mut ready);
+                }
+                None => {
+                    resampler.finish(&mut ready);
+                    exhausted = true;
+                }
+            }
+            for (s, tag) in ready.drain(..) {
+                let Some(m) = tag else {
+                    runner.advance(&s).map_err(|e| {
+                        bad_input(anyhow!(
+                            "{}: between messages {} and {} of channel {topic} (stamp {} ns, interpolated): {e}",
+                            input.display(),
+                            idx.saturating_sub(1),
+                            idx,
+                            s.header.stamp.to_nanos()
+                        ))
+                    })?;
+                    continue;
+                };
             let (pred, res) = runner.on_sample(&s).map_err(|e| {
                 bad_input(anyhow!(
                     "{}: channel {}, message {} (log time {} ns): {e}",
@@ -475,6 +509,7 @@ pub fn replay_through(
             idx += 1;
             if idx % 2000 == 0 {
                 pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
+            }
             }
         }
         handle

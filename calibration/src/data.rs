@@ -285,43 +285,15 @@ pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<us
     for k in 0..n {
         if k > 0 {
             let (a, b) = (&samples[k - 1], &samples[k]);
-            let (ta, tb) = (a.header.stamp.to_nanos(), b.header.stamp.to_nanos());
-            let (p0, p1, p2, p3) = (
-                cmd(k as isize - 2),
-                cmd(k as isize - 1),
-                cmd(k as isize),
-                cmd(k as isize + 1),
-            );
+            let (p0, p3) = (cmd(k as isize - 2), cmd(k as isize + 1));
             for j in 1..factor {
-                let u = j as f64 / factor as f64;
-                let lin = |x: f64, y: f64| x + (y - x) * u;
-                // Catmull-Rom through p1 (u = 0) and p2 (u = 1)
-                let u2 = u * u;
-                let u3 = u2 * u;
-                let c = 0.5
-                    * (2.0 * p1
-                        + (-p0 + p2) * u
-                        + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u2
-                        + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * u3);
-                let stamp = ta + ((tb - ta) as f64 * u).round() as u64;
-                out.push(RigSample {
-                    header: recordings::msgs::Header::new(stamp, b.header.frame_id.clone()),
-                    swash_angle_cmd: if c.is_finite() {
-                        c
-                    } else {
-                        lin(a.swash_angle_cmd, b.swash_angle_cmd)
-                    },
-                    swash_angle: lin(a.swash_angle, b.swash_angle),
-                    shaft_speed: lin(a.shaft_speed, b.shaft_speed),
-                    shaft_torque: lin(a.shaft_torque, b.shaft_torque),
-                    pressure_a: lin(a.pressure_a, b.pressure_a),
-                    pressure_b: lin(a.pressure_b, b.pressure_b),
-                    flow_a: lin(a.flow_a, b.flow_a),
-                    flow_b: lin(a.flow_b, b.flow_b),
-                    servo_current: lin(a.servo_current, b.servo_current),
-                    servo_speed: lin(a.servo_speed, b.servo_speed),
-                    case_temperature: lin(a.case_temperature, b.case_temperature),
-                });
+                out.push(rig_io::runner::interpolate_sample(
+                    p0,
+                    a,
+                    b,
+                    p3,
+                    j as f64 / factor as f64,
+                ));
             }
         }
         idx.push(out.len());

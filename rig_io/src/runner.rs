@@ -247,6 +247,15 @@ impl Runner {
 
     /// Feed one sample; returns the prediction at the sample's time and the residual.
     pub fn on_sample(&mut self, s: &RigSample) -> Result<(TwinPrediction, Residual), RunnerError> {
+        self.advance(s)?;
+        self.stats.samples += 1;
+        Ok(self.answer(s))
+    }
+
+    /// Advance the twin to the sample's time with its boundary conditions, without a
+    /// prediction, a residual or an alarm update (for samples interpolated between recorded
+    /// ones, see [`Resampler`]).
+    pub fn advance(&mut self, s: &RigSample) -> Result<(), RunnerError> {
         let stamp_ns = s.header.stamp.to_nanos();
         if self.state.is_none() {
             // the twin starts before the first sample, so every sample (the first included) is
@@ -311,7 +320,11 @@ impl Runner {
             }
         }
         self.prev_inputs = Some(inp);
-        self.stats.samples += 1;
+        Ok(())
+    }
+
+    /// Prediction and residual (with alarms) at the twin's current state for sample `s`.
+    fn answer(&mut self, s: &RigSample) -> (TwinPrediction, Residual) {
         let o = self.last;
         let header = Header {
             stamp: s.header.stamp,
@@ -350,7 +363,114 @@ impl Runner {
         res.alarm_temperature =
             self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
         res.alarm_count = *c;
-        Ok((pred, res))
+        (pred, res)
+    }
+}
+
+/// The rig sample a fraction `u` (0..1) of the way from `a` to `b`: the angle command by
+/// Catmull-Rom interpolation through the commands `p0` (before `a`), `a`, `b` and `p3` (after
+/// `b`), every other field linearly. A recorded command is a sampled smooth signal; between
+/// slow samples (250 Hz, say) a linear path cuts the peaks of a 20 Hz sine by 2 % and a held
+/// one is a staircase, while the cubic follows it within 0.1 %.
+pub fn interpolate_sample(p0: f64, a: &RigSample, b: &RigSample, p3: f64, u: f64) -> RigSample {
+    let lin = |x: f64, y: f64| x + (y - x) * u;
+    let (p1, p2) = (a.swash_angle_cmd, b.swash_angle_cmd);
+    let (u2, u3) = (u * u, u * u * u);
+    let c = 0.5
+        * (2.0 * p1
+            + (-p0 + p2) * u
+            + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u2
+            + (-p0 + 3.0 * p1 - 3.0 * p2 + p3) * u3);
+    let (ta, tb) = (a.header.stamp.to_nanos(), b.header.stamp.to_nanos());
+    let stamp = ta + (tb.saturating_sub(ta) as f64 * u).round() as u64;
+    RigSample {
+        header: Header::new(stamp, b.header.frame_id.clone()),
+        swash_angle_cmd: if c.is_finite() { c } else { lin(p1, p2) },
+        swash_angle: lin(a.swash_angle, b.swash_angle),
+        shaft_speed: lin(a.shaft_speed, b.shaft_speed),
+        shaft_torque: lin(a.shaft_torque, b.shaft_torque),
+        pressure_a: lin(a.pressure_a, b.pressure_a),
+        pressure_b: lin(a.pressure_b, b.pressure_b),
+        flow_a: lin(a.flow_a, b.flow_a),
+        flow_b: lin(a.flow_b, b.flow_b),
+        servo_current: lin(a.servo_current, b.servo_current),
+        servo_speed: lin(a.servo_speed, b.servo_speed),
+        case_temperature: lin(a.case_temperature, b.case_temperature),
+    }
+}
+
+/// Replay-side resampling of slow recordings (needs one sample of look-ahead, so it is for
+/// replay, not live): recorded samples go in in order with a tag each (the recorded message,
+/// say); out come, in order, the samples interpolated between recorded ones (tag `None`, to be
+/// fed to [`Runner::advance`]) and the recorded ones (tag `Some`, for [`Runner::on_sample`]).
+/// Intervals are split into steps of at most `1 / min_rate_hz`; intervals longer than
+/// [`MAX_INTERPOLATION_S`] (gaps) are not filled. At `min_rate_hz` or faster nothing is added.
+pub struct Resampler<T> {
+    min_rate_hz: f64,
+    /// the last three recorded samples: k-2, k-1 (already emitted) and k (pending)
+    win: std::collections::VecDeque<(RigSample, Option<T>)>,
+}
+
+impl<T> Resampler<T> {
+    pub fn new(min_rate_hz: f64) -> Self {
+        Resampler {
+            min_rate_hz,
+            win: std::collections::VecDeque::with_capacity(4),
+        }
+    }
+
+    /// Feed the next recorded sample; `out` receives what can be emitted now.
+    pub fn push(&mut self, s: RigSample, tag: T, out: &mut Vec<(RigSample, Option<T>)>) {
+        let next_cmd = s.swash_angle_cmd;
+        self.win.push_back((s, Some(tag)));
+        if self.win.len() >= 2 {
+            self.emit_pending(Some(next_cmd), out);
+        }
+    }
+
+    /// No more samples: emit the pending one.
+    pub fn finish(&mut self, out: &mut Vec<(RigSample, Option<T>)>) {
+        if !self.win.is_empty() {
+            // the newest sample is the pending one: pretend a copy follows it
+            let last_cmd = self.win.back().map(|x| x.0.swash_angle_cmd);
+            self.win.push_back((
+                self.win.back().map(|x| x.0.clone()).unwrap_or_default(),
+                None,
+            ));
+            self.emit_pending(last_cmd, out);
+            self.win.clear();
+        }
+    }
+
+    /// Emit the interpolated samples up to the pending recorded sample (second newest in the
+    /// window, whose successor's command is `p3`) and then that sample.
+    fn emit_pending(&mut self, p3: Option<f64>, out: &mut Vec<(RigSample, Option<T>)>) {
+        let n = self.win.len();
+        let k = n - 2; // the pending sample
+        if k >= 1 {
+            let (a, b) = (&self.win[k - 1].0, &self.win[k].0);
+            let dt_s = b.header.stamp.to_nanos().saturating_sub(a.header.stamp.to_nanos()) as f64
+                * 1e-9;
+            let factor = (dt_s * self.min_rate_hz * (1.0 - 1e-9)).ceil();
+            if factor > 1.0 && dt_s <= MAX_INTERPOLATION_S {
+                let p0 = if k >= 2 {
+                    self.win[k - 2].0.swash_angle_cmd
+                } else {
+                    a.swash_angle_cmd
+                };
+                let p3 = p3.unwrap_or(b.swash_angle_cmd);
+                let m = factor as usize;
+                for j in 1..m {
+                    out.push((interpolate_sample(p0, a, b, p3, j as f64 / m as f64), None));
+                }
+            }
+        }
+        // hand out the pending sample's tag, keep its values for the next interval
+        let tag = self.win[k].1.take();
+        out.push((self.win[k].0.clone(), tag));
+        while self.win.len() > 3 {
+            self.win.pop_front();
+        }
     }
 }
 
@@ -463,6 +583,14 @@ mod tests {
     /// Angle residual RMS after the first second of a 9 +- 2.5 deg sine at `freq_hz`, rig
     /// sampled at `rate_hz`, true parameters = nominal, ideal sensors.
     fn sine_angle_residual_rms_deg(freq_hz: f64, rate_hz: f64) -> f64 {
+        sine_angle_residual_rms_deg_with(freq_hz, rate_hz, None)
+    }
+
+    fn sine_angle_residual_rms_deg_with(
+        freq_hz: f64,
+        rate_hz: f64,
+        resample_hz: Option<f64>,
+    ) -> f64 {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         let duty = twin::duty::DutyCycle::from_toml_str(
             &format!(
@@ -487,11 +615,28 @@ mod tests {
         let mut em = Emulator::new(&truth, vec![duty], sensors, DEFAULT_EPOCH_NS).expect("em");
         let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
         let (mut n, mut s2) = (0.0, 0.0);
-        while let Some(e) = em.next_sample().expect("s") {
-            let (_, res) = r.on_sample(&e.sample).expect("runner");
-            if em.time_s() > 1.0 {
-                n += 1.0;
-                s2 += res.swash_angle * res.swash_angle;
+        let mut rs = Resampler::new(resample_hz.unwrap_or(0.0));
+        let mut out = Vec::new();
+        let mut done = false;
+        while !done {
+            out.clear();
+            match em.next_sample().expect("s") {
+                Some(e) => rs.push(e.sample, (), &mut out),
+                None => {
+                    rs.finish(&mut out);
+                    done = true;
+                }
+            }
+            for (smp, tag) in out.drain(..) {
+                if tag.is_none() {
+                    r.advance(&smp).expect("advance");
+                    continue;
+                }
+                let (_, res) = r.on_sample(&smp).expect("runner");
+                if smp.header.stamp.to_nanos() > DEFAULT_EPOCH_NS + 1_000_000_000 {
+                    n += 1.0;
+                    s2 += res.swash_angle * res.swash_angle;
+                }
             }
         }
         assert!(n > 10.0, "only {n} samples after 1 s");
@@ -516,6 +661,68 @@ mod tests {
             sine_angle_residual_rms_deg(20.5, 250.0),
         );
         assert!(a < 0.02 && b < 0.05, "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+    }
+
+    #[test]
+    fn resampled_250_hz_replay_is_as_good_as_1_khz() {
+        // the cubic command between 250 Hz samples (replay only: one sample of look-ahead)
+        for (f, limit) in [(12.5, 0.005), (20.5, 0.02)] {
+            let rms = sine_angle_residual_rms_deg_with(f, 250.0, Some(1000.0));
+            assert!(rms < limit, "{f} Hz at 250 Hz resampled: {rms} deg RMS");
+        }
+    }
+
+    fn sample_at(t_ns: u64, cmd: f64) -> RigSample {
+        RigSample {
+            header: Header::new(t_ns, "rig"),
+            swash_angle_cmd: cmd,
+            swash_angle: cmd,
+            shaft_speed: 700.0 + (t_ns % 1000) as f64,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn resampler_streams_what_the_batch_upsample_gives() {
+        // against the same interpolation done over the whole list at once (clamped ends)
+        let samples: Vec<RigSample> = (0..9u64)
+            .map(|k| sample_at(k * 4_000_000, (k as f64 * 0.7).sin()))
+            .collect();
+        let n = samples.len() as isize;
+        let cmd = |i: isize| samples[i.clamp(0, n - 1) as usize].swash_angle_cmd;
+        let mut want = vec![(samples[0].clone(), Some(0usize))];
+        for k in 1..samples.len() {
+            let (a, b) = (&samples[k - 1], &samples[k]);
+            for j in 1..4 {
+                let (p0, p3) = (cmd(k as isize - 2), cmd(k as isize + 1));
+                want.push((interpolate_sample(p0, a, b, p3, j as f64 / 4.0), None));
+            }
+            want.push((samples[k].clone(), Some(k)));
+        }
+        let mut rs = Resampler::new(1000.0);
+        let mut got = Vec::new();
+        for (k, s) in samples.iter().enumerate() {
+            rs.push(s.clone(), k, &mut got);
+        }
+        rs.finish(&mut got);
+        assert_eq!(got, want);
+        // stamps strictly increase; the first interpolated sample is a quarter interval on
+        assert!(got.windows(2).all(|w| w[0].0.header.stamp.to_nanos() < w[1].0.header.stamp.to_nanos()));
+        assert_eq!(got[2].0.header.stamp.to_nanos(), 2_000_000);
+    }
+
+    #[test]
+    fn resampler_passes_fast_recordings_and_gaps_through() {
+        let mut rs = Resampler::new(1000.0);
+        let mut got = Vec::new();
+        // 1 kHz, then a 50 ms gap (longer than MAX_INTERPOLATION_S), then 1 kHz again
+        let t = [0u64, 1_000_000, 2_000_000, 52_000_000, 53_000_000];
+        for (k, &ns) in t.iter().enumerate() {
+            rs.push(sample_at(ns, 0.1), k, &mut got);
+        }
+        rs.finish(&mut got);
+        let tags: Vec<Option<usize>> = got.iter().map(|x| x.1).collect();
+        assert_eq!(tags, vec![Some(0), Some(1), Some(2), Some(3), Some(4)]);
     }
 
     #[test]
