@@ -470,46 +470,46 @@ pub fn replay_through(
                     })?;
                     continue;
                 };
-            let (pred, res) = runner.on_sample(&s).map_err(|e| {
-                bad_input(anyhow!(
-                    "{}: channel {}, message {} (log time {} ns): {e}",
-                    input.display(),
-                    m.topic,
-                    idx,
-                    m.log_time
-                ))
-            })?;
-            if let Some(x) = speed {
-                let t0 = *first_log.get_or_insert(m.log_time);
-                let due =
-                    Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
-                let el = wall0.elapsed();
-                if due > el {
-                    std::thread::sleep(due - el);
+                let (pred, res) = runner.on_sample(&s).map_err(|e| {
+                    bad_input(anyhow!(
+                        "{}: channel {}, message {} (log time {} ns): {e}",
+                        input.display(),
+                        m.topic,
+                        idx,
+                        m.log_time
+                    ))
+                })?;
+                if let Some(x) = speed {
+                    let t0 = *first_log.get_or_insert(m.log_time);
+                    let due =
+                        Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
+                    let el = wall0.elapsed();
+                    if due > el {
+                        std::thread::sleep(due - el);
+                    }
                 }
-            }
-            let vals = [
-                res.swash_angle,
-                res.flow_a,
-                res.flow_b,
-                res.pressure_a,
-                res.pressure_b,
-                res.shaft_torque,
-                res.servo_current,
-                res.case_temperature,
-            ];
-            for (i, v) in vals.iter().enumerate() {
-                if v.is_finite() {
-                    sums[i] += v * v;
-                    maxs[i] = maxs[i].max(v.abs());
-                    counts[i] += 1;
+                let vals = [
+                    res.swash_angle,
+                    res.flow_a,
+                    res.flow_b,
+                    res.pressure_a,
+                    res.pressure_b,
+                    res.shaft_torque,
+                    res.servo_current,
+                    res.case_temperature,
+                ];
+                for (i, v) in vals.iter().enumerate() {
+                    if v.is_finite() {
+                        sums[i] += v * v;
+                        maxs[i] = maxs[i].max(v.abs());
+                        counts[i] += 1;
+                    }
                 }
-            }
-            sink(&m, &s, &pred, &res)?;
-            idx += 1;
-            if idx % 2000 == 0 {
-                pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
-            }
+                sink(&m, &s, &pred, &res)?;
+                idx += 1;
+                if idx % 2000 == 0 {
+                    pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
+                }
             }
         }
         handle
@@ -568,107 +568,6 @@ pub fn replay_through(
     Ok(stats)
 }
 
-/// One message for the replay's writer thread.
-enum ReplayOut {
-    /// The recorded RigSample, copied through unchanged.
-    Sample {
-        topic: std::sync::Arc<str>,
-        log_ns: u64,
-        publish_ns: u64,
-        data: Vec<u8>,
-    },
-    Prediction(u64, u64, recordings::msgs::TwinPrediction),
-    Residual(u64, u64, recordings::msgs::Residual),
-    Diagnostics(u64, u64, Diagnostics),
-}
-
-type FileRec = Recorder<BufWriter<std::fs::File>>;
-
-/// The replay's recorder on a thread of its own, fed in batches.
-struct ReplayWriter {
-    batch: Vec<ReplayOut>,
-    tx: Option<std::sync::mpsc::SyncSender<Vec<ReplayOut>>>,
-    handle: Option<std::thread::JoinHandle<Result<FileRec, recordings::Error>>>,
-}
-
-impl ReplayWriter {
-    const BATCH: usize = 768;
-
-    fn start(rec: FileRec) -> ReplayWriter {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<ReplayOut>>(8);
-        let handle = std::thread::spawn(move || {
-            let mut rec = rec;
-            let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
-            for batch in rx {
-                for o in batch {
-                    match o {
-                        ReplayOut::Sample {
-                            topic,
-                            log_ns,
-                            publish_ns,
-                            data,
-                        } => rec.write_serialized(
-                            &topic,
-                            "evdp_msgs/msg/RigSample",
-                            &rig_schema,
-                            log_ns,
-                            publish_ns,
-                            &data,
-                        )?,
-                        ReplayOut::Prediction(l, p, m) => {
-                            rec.write(topics::TWIN_PREDICTION, l, p, &m)?
-                        }
-                        ReplayOut::Residual(l, p, m) => rec.write(topics::TWIN_RESIDUAL, l, p, &m)?,
-                        ReplayOut::Diagnostics(l, p, m) => {
-                            rec.write(topics::TWIN_DIAGNOSTICS, l, p, &m)?
-                        }
-                    }
-                }
-            }
-            Ok(rec)
-        });
-        ReplayWriter {
-            batch: Vec::with_capacity(Self::BATCH),
-            tx: Some(tx),
-            handle: Some(handle),
-        }
-    }
-
-    fn push(&mut self, o: ReplayOut) -> CliResult<()> {
-        self.batch.push(o);
-        if self.batch.len() >= Self::BATCH {
-            let b = std::mem::replace(&mut self.batch, Vec::with_capacity(Self::BATCH));
-            let sent = self.tx.as_ref().map(|tx| tx.send(b).is_ok());
-            if sent != Some(true) {
-                // the writer stopped on an error: `finish` reports it
-                return Err(Failure::from(anyhow!("the recording writer stopped")));
-            }
-        }
-        Ok(())
-    }
-
-    /// Flush the last batch, stop the thread and hand back the recorder (or the writer's
-    /// error).
-    fn finish(mut self) -> CliResult<FileRec> {
-        if let Some(tx) = self.tx.take() {
-            if !self.batch.is_empty() {
-                let _ = tx.send(std::mem::take(&mut self.batch));
-            }
-        }
-        let h = self
-            .handle
-            .take()
-            .ok_or_else(|| Failure::from(anyhow!("internal: writer already finished")))?;
-        match h.join() {
-            Ok(Ok(rec)) => Ok(rec),
-            Ok(Err(e)) => Err(Failure::from(
-                anyhow::Error::from(e).context("writing the replay recording"),
-            )),
-            Err(_) => Err(Failure::from(anyhow!("the recording writer thread failed"))),
-        }
-    }
-}
-
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let speed = match a.speed.as_str() {
         "max" => None,
@@ -699,11 +598,14 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     // the recorder (CDR encoding, chunking, zstd) runs on its own thread, fed in batches
     // through a bounded queue (memory stays bounded; order is preserved, so the file is the
     // same byte for byte as a single-threaded write)
-    let writer = match &a.record {
-        Some(p) => Some(ReplayWriter::start(open_recorder(p, &info, !a.timing)?)),
+    let mut writer = match &a.record {
+        Some(p) => Some(
+            recordings::ThreadedRecorder::start(open_recorder(p, &info, !a.timing)?, 768, 8)
+                .map_err(|e| Failure::from(anyhow::Error::from(e)))?,
+        ),
         None => None,
     };
-    let mut writer = writer;
+    let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
     let mut last_diag_ns: Option<u64> = None;
     let mut n = 0u64;
     let mut step_wall = Duration::ZERO;
@@ -725,14 +627,19 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         }
         if let Some(w) = writer.as_mut() {
             let stamp = pred.header.stamp.to_nanos();
-            w.push(ReplayOut::Sample {
-                topic: m.topic.clone(),
-                log_ns: m.log_time,
-                publish_ns: m.publish_time,
-                data: m.data.clone(),
-            })?;
-            w.push(ReplayOut::Prediction(m.log_time, stamp, pred.clone()))?;
-            w.push(ReplayOut::Residual(m.log_time, stamp, res.clone()))?;
+            let fail = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
+            w.push_serialized_wait(
+                &m.topic,
+                "evdp_msgs/msg/RigSample",
+                &rig_schema,
+                m.log_time,
+                m.publish_time,
+                m.data.clone(),
+            );
+            w.push_wait(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
+                .map_err(fail)?;
+            w.push_wait(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
+                .map_err(fail)?;
             if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
                 last_diag_ns = Some(m.log_time);
                 let d = Diagnostics {
@@ -760,7 +667,8 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                     real_time_factor: f64::NAN,
                     status: "replay".into(),
                 };
-                w.push(ReplayOut::Diagnostics(m.log_time, stamp, d))?;
+                w.push_wait(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
+                    .map_err(fail)?;
             }
         }
         Ok(())
@@ -777,7 +685,16 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     );
     // the writer's own error (disk full, ...) comes first: it is why a push failed
     let rec = match writer {
-        Some(w) => Some(w.finish()?),
+        Some(w) => {
+            let (rec, dropped) = w.finish().context("writing the replay recording")?;
+            if dropped > 0 {
+                // push_wait never drops; a writer that stopped early reports its error above
+                return Err(Failure::from(anyhow!(
+                    "the replay recording lost {dropped} messages"
+                )));
+            }
+            Some(rec)
+        }
         None => None,
     };
     let stats = result?;

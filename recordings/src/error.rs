@@ -89,6 +89,10 @@ pub enum Error {
         source: BoxError,
     },
 
+    /// The recorder's writer thread could not start, panicked or was finished twice.
+    #[error("{file}: recorder thread: {detail}")]
+    Thread { file: String, detail: String },
+
     /// The recorder was used after `finish()`.
     #[error("{file}: recorder already finished")]
     Finished { file: String },

@@ -12,6 +12,7 @@ pub mod error;
 pub mod msgs;
 pub mod reader;
 pub mod schema;
+pub mod threaded;
 pub mod writer;
 
 pub use error::{Error, Result};
@@ -20,4 +21,5 @@ pub use msgs::{
     TwinPrediction,
 };
 pub use reader::{read_all, ReadOptions, ReadStatus, Reader, RecordedMessage, Recording};
+pub use threaded::ThreadedRecorder;
 pub use writer::{EvdpMetadata, Qos, Recorder, RecorderOptions};
