@@ -83,6 +83,25 @@ pub fn open_recorder(
 }
 
 /// Finish a recording, reporting its summary on stderr.
+/// Stop a [`recordings::ThreadedRecorder`] and finish its file; messages it had to drop (a full
+/// queue) are reported on stderr, not fatal (live mode counts them).
+pub fn finish_threaded<W: Write + Seek + Send + 'static>(
+    rec: recordings::ThreadedRecorder<W>,
+    path: &Path,
+    quiet: bool,
+) -> CliResult<()> {
+    let (rec, dropped) = rec
+        .finish()
+        .with_context(|| format!("recording {}", path.display()))?;
+    if dropped > 0 {
+        eprintln!(
+            "warning: {}: {dropped} messages were dropped because the recorder fell behind (queue full)",
+            path.display()
+        );
+    }
+    finish_recorder(rec, path, quiet)
+}
+
 pub fn finish_recorder<W: Write + Seek>(
     rec: Recorder<W>,
     path: &Path,

@@ -23,19 +23,17 @@
 //! protocol run) restarts the twin from that sample instead of integrating across the gap.
 
 use crate::cli_live::LiveArgs;
-use crate::cli_rig::{finish_recorder, open_recorder, run_info, EmulateArgs};
+use crate::cli_rig::{finish_threaded, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
-use recordings::msgs::{topics, Diagnostics, Header, Residual, RigSample, TwinPrediction};
+use recordings::msgs::{topics, Diagnostics, Header};
 use recordings::writer::Recorder;
+use recordings::ThreadedRecorder;
 use rig_io::emulator::{protocol_duties, Emulator};
 use rig_io::ros2::{now_ns, Received, RigCommand, RigNode, Ros2Options, StepTimes, TwinNode};
 use rig_io::runner::{Runner, RunnerError, RunnerOptions};
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::Path;
-use std::sync::mpsc;
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twin::params::ModelParams;
 
@@ -47,81 +45,27 @@ pub const RESYNC_GAP_NS: u64 = 1_000_000_000;
 
 // ------------------------------------------------------------------------------ recorder thread
 
-enum Rec {
-    Sample(String, u64, u64, RigSample),
-    Prediction(u64, u64, TwinPrediction),
-    Residual(u64, u64, Residual),
-    Diagnostics(u64, u64, Diagnostics),
+type FileRecorder = ThreadedRecorder<BufWriter<File>>;
+
+fn start_recorder(rec: Recorder<BufWriter<File>>) -> CliResult<FileRecorder> {
+    ThreadedRecorder::start(rec, 1, LIVE_RECORD_QUEUE)
+        .map_err(|e| Failure::from(anyhow::Error::from(e)))
 }
 
-type FileRecorder = Recorder<BufWriter<File>>;
+/// Messages the live recorder queue holds before it drops (and counts) new ones: 20 s at
+/// 1 kHz with sample, prediction and residual each.
+pub const LIVE_RECORD_QUEUE: usize = 65_536;
 
-/// Writes on its own thread, so compression and chunk flushes never delay the twin.
-struct RecorderThread {
-    tx: Option<mpsc::Sender<Rec>>,
-    handle: Option<JoinHandle<(FileRecorder, Option<recordings::Error>)>>,
-}
-
-impl RecorderThread {
-    fn start(mut rec: FileRecorder) -> RecorderThread {
-        let (tx, rx) = mpsc::channel::<Rec>();
-        let handle = std::thread::Builder::new()
-            .name("evdp-recorder".into())
-            .spawn(move || {
-                let mut err = None;
-                loop {
-                    let m = match rx.recv_timeout(Duration::from_millis(200)) {
-                        Ok(m) => m,
-                        Err(mpsc::RecvTimeoutError::Timeout) => {
-                            if err.is_none() {
-                                err = rec.tick().err();
-                            }
-                            continue;
-                        }
-                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                    };
-                    if err.is_some() {
-                        continue; // keep draining; the error is reported at the end
-                    }
-                    let r = match &m {
-                        Rec::Sample(t, l, p, s) => rec.write(t, *l, *p, s),
-                        Rec::Prediction(l, p, x) => rec.write(topics::TWIN_PREDICTION, *l, *p, x),
-                        Rec::Residual(l, p, x) => rec.write(topics::TWIN_RESIDUAL, *l, *p, x),
-                        Rec::Diagnostics(l, p, x) => rec.write(topics::TWIN_DIAGNOSTICS, *l, *p, x),
-                    };
-                    err = r.err();
-                }
-                (rec, err)
-            })
-            .expect("spawn the recorder thread");
-        RecorderThread {
-            tx: Some(tx),
-            handle: Some(handle),
-        }
-    }
-
-    fn send(&self, m: Rec) {
-        if let Some(tx) = &self.tx {
-            let _ = tx.send(m);
-        }
-    }
-
-    /// Write everything queued, finish the file.
-    fn finish(mut self, path: &Path, quiet: bool) -> CliResult<()> {
-        self.tx = None;
-        let Some(h) = self.handle.take() else {
-            return Ok(());
-        };
-        let (rec, err) = h.join().map_err(|_| {
-            Failure::from(anyhow!("{}: the recorder thread panicked", path.display()))
-        })?;
-        let fin = finish_recorder(rec, path, quiet);
-        if let Some(e) = err {
-            return Err(Failure::from(
-                anyhow::Error::from(e).context(format!("recording {}", path.display())),
-            ));
-        }
-        fin
+/// Queue without blocking; an encoding failure (a bug) is counted like a drop.
+fn record<M: recordings::RosMessage>(
+    rec: &mut Option<FileRecorder>,
+    topic: &str,
+    l: u64,
+    p: u64,
+    m: &M,
+) {
+    if let Some(r) = rec.as_mut() {
+        let _ = r.push(topic, l, p, m);
     }
 }
 
@@ -136,7 +80,7 @@ struct Live<'a> {
     mp: &'a ModelParams,
     opts: RunnerOptions,
     runner: Runner,
-    rec: Option<RecorderThread>,
+    rec: Option<FileRecorder>,
     sample_topic: String,
     domain_id: u16,
     /// twin steps of runners replaced by a resync
@@ -186,14 +130,13 @@ impl<'a> Live<'a> {
     fn handle(&mut self, node: &mut TwinNode, r: Received, quiet: bool) -> CliResult<()> {
         self.received += 1;
         let stamp = r.sample.header.stamp.to_nanos();
-        if let Some(rec) = &self.rec {
-            rec.send(Rec::Sample(
-                self.sample_topic.clone(),
-                r.receive_time_ns,
-                stamp,
-                r.sample.clone(),
-            ));
-        }
+        record(
+            &mut self.rec,
+            &self.sample_topic,
+            r.receive_time_ns,
+            stamp,
+            &r.sample,
+        );
         if let Some(prev) = self.last_stamp {
             if stamp > prev + RESYNC_GAP_NS || stamp + RESYNC_GAP_NS < prev {
                 self.warn(
@@ -245,9 +188,9 @@ impl<'a> Live<'a> {
         self.answered += 1;
         self.latency
             .add(t_pub.saturating_sub(r.receive_time_ns) as f64 * 1e-9);
-        if let (Some(rec), Some(p), Some(q)) = (&self.rec, pred_copy, res_copy) {
-            rec.send(Rec::Prediction(t_pub, stamp, p));
-            rec.send(Rec::Residual(t_pub, stamp, q));
+        if let (Some(p), Some(q)) = (pred_copy, res_copy) {
+            record(&mut self.rec, topics::TWIN_PREDICTION, t_pub, stamp, &p);
+            record(&mut self.rec, topics::TWIN_RESIDUAL, t_pub, stamp, &q);
         }
         Ok(())
     }
@@ -317,9 +260,7 @@ impl<'a> Live<'a> {
             real_time_factor: rtf,
             status,
         };
-        if let Some(rec) = &self.rec {
-            rec.send(Rec::Diagnostics(t, t, d.clone()));
-        }
+        record(&mut self.rec, topics::TWIN_DIAGNOSTICS, t, t, &d);
         node.publish_diagnostics(d);
         self.period_start = now;
         self.period_sim_ns = 0;
@@ -348,7 +289,7 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
         ],
     )?;
     let rec = match &a.record {
-        Some(p) => Some(RecorderThread::start(open_recorder(p, &info, false)?)),
+        Some(p) => Some(start_recorder(open_recorder(p, &info, false)?)?),
         None => None,
     };
     let ros = Ros2Options::new(domain_id);
@@ -420,7 +361,7 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
     );
     node.shutdown();
     let fin = match (st.rec.take(), &a.record) {
-        (Some(r), Some(p)) => r.finish(p, a.quiet),
+        (Some(r), Some(p)) => finish_threaded(r, p, a.quiet),
         _ => Ok(()),
     };
     if !a.quiet {
@@ -485,7 +426,7 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
             ("bus", bus.clone()),
         ],
     )?;
-    let rec = match &a.record {
+    let mut rec = match &a.record {
         Some(p) => {
             let mut r = open_recorder(p, &info, false)?;
             r.attach(
@@ -494,7 +435,7 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
                 truth.to_toml_string().as_bytes(),
             )
             .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
-            Some(RecorderThread::start(r))
+            Some(start_recorder(r)?)
         }
         None => None,
     };
@@ -600,21 +541,14 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
             break;
         }
         let stamp = e.sample.header.stamp.to_nanos();
-        if let Some(r) = &rec {
-            r.send(Rec::Sample(
-                ros.topics.rig_sample.clone(),
-                now_ns(),
-                stamp,
-                e.sample.clone(),
-            ));
-        }
+        record(&mut rec, &ros.topics.rig_sample, now_ns(), stamp, &e.sample);
         node.publish_sample(e.sample);
         sent += 1;
     }
     let (subs, pub_err) = (node.sample_subscribers(), node.publish_errors());
     node.shutdown();
     let fin = match (rec, &a.record) {
-        (Some(r), Some(p)) => r.finish(p, a.quiet),
+        (Some(r), Some(p)) => finish_threaded(r, p, a.quiet),
         _ => Ok(()),
     };
     if !a.quiet {

@@ -240,7 +240,8 @@ def cmd_publish(a):
     t_last = time.monotonic()
     while time.monotonic() - t_last < a.linger:
         twin.poll()
-        if matched and all(s in twin.pred_stamps for s in sent):
+        # the twin publishes each residual right after its prediction: wait for both
+        if matched and twin.residuals >= len(sent) and all(s in twin.pred_stamps for s in sent):
             break
         time.sleep(0.005)
     time.sleep(0.05)
