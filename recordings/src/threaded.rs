@@ -181,9 +181,7 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         pub_ns: u64,
         msg: &M,
     ) -> Result<()> {
-        let p = self.payload(topic, log_ns, pub_ns, msg)?;
-        self.add(p, false);
-        Ok(())
+        self.queue(topic, log_ns, pub_ns, msg, false)
     }
 
     /// Queue a message, waiting for room.
@@ -194,8 +192,19 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         pub_ns: u64,
         msg: &M,
     ) -> Result<()> {
+        self.queue(topic, log_ns, pub_ns, msg, true)
+    }
+
+    fn queue<M: RosMessage>(
+        &mut self,
+        topic: &str,
+        log_ns: u64,
+        pub_ns: u64,
+        msg: &M,
+        wait: bool,
+    ) -> Result<()> {
         let p = self.payload(topic, log_ns, pub_ns, msg)?;
-        self.add(p, true);
+        self.add(p, wait);
         Ok(())
     }
 
