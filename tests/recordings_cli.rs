@@ -419,3 +419,27 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
         &["nope", "flow-angle"],
     );
 }
+
+/// The samples README says its commands reproduce the bundled files byte for byte: the small
+/// ones are regenerated here (the sweep takes the same path with `--rate-hz`).
+#[test]
+fn bundled_samples_are_reproduced_by_their_commands() {
+    let samples = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("recordings/samples");
+    for name in ["flow-angle", "flow-pressure"] {
+        // same file name: the rosbag2 metadata record names the file
+        let d = dir(&format!("sample-{name}"));
+        let out = d.join(format!("{name}.mcap"));
+        ok(&evdp(&[
+            "rig", "emulate", "--preset", "prototype", "--bus", "none", "--protocol", name,
+            "--record", s(&out), "--quiet",
+        ]));
+        let want = std::fs::read(samples.join(format!("{name}.mcap"))).expect("bundled sample");
+        let got = std::fs::read(&out).expect("regenerated");
+        assert!(
+            got == want,
+            "{name}.mcap differs from `evdp rig emulate ... --protocol {name}` ({} vs {} bytes): regenerate the samples (recordings/samples/README.md)",
+            got.len(),
+            want.len()
+        );
+    }
+}

@@ -578,7 +578,12 @@ impl Emulator {
             let mut k = 0;
             while k < self.steps_per_sample && self.step_in_duty < n_duty {
                 let inp = inputs_at(duty, self.step_in_duty as f64 * self.model.dt);
-                self.model.step_into(&inp, &mut self.state, &mut self.last)?;
+                // only the step before a reading needs the outputs
+                if k + 1 == self.steps_per_sample || self.step_in_duty + 1 == n_duty {
+                    self.model.step_into(&inp, &mut self.state, &mut self.last)?;
+                } else {
+                    self.model.advance(&inp, &mut self.state)?;
+                }
                 self.step_in_duty += 1;
                 k += 1;
             }

@@ -137,6 +137,22 @@ impl AlarmState {
     }
 }
 
+/// One twin step; only the last one before a sample computes the outputs.
+#[inline]
+fn step_one(
+    model: &Evdp,
+    u: &Inputs,
+    st: &mut State,
+    last: &mut Outputs,
+    target: u64,
+) -> Result<(), ModelError> {
+    if st.step + 1 >= target {
+        model.step_into(u, st, last)
+    } else {
+        model.advance(u, st)
+    }
+}
+
 /// Longest interval between two samples over which the runner interpolates the inputs, s.
 pub const MAX_INTERPOLATION_S: f64 = 0.02;
 
@@ -308,14 +324,14 @@ impl Runner {
             while st.step < target {
                 let f = (st.step + 1 - start) as f64 * inv_n;
                 let u = lerp_inputs(&prev, &inp, f);
-                self.model.step_into(&u, st, &mut self.last)?;
+                step_one(&self.model, &u, st, &mut self.last, target)?;
                 self.stats.steps += 1;
             }
         } else {
             let mid = start + n / 2;
             while st.step < target {
                 let u = if st.step < mid { &prev } else { &inp };
-                self.model.step_into(u, st, &mut self.last)?;
+                step_one(&self.model, u, st, &mut self.last, target)?;
                 self.stats.steps += 1;
             }
         }

@@ -858,6 +858,24 @@ impl Evdp {
         st: &mut State,
         out: &mut Outputs,
     ) -> Result<(), ModelError> {
+        self.step_impl::<true>(inp, st, out)
+    }
+
+    /// [`Evdp::step`] without outputs: the state advances exactly as with `step` (bit for bit),
+    /// but the quantities only reported (powers, shaft torque, the output record) are not
+    /// computed. For the steps between two rig samples, whose outputs nobody reads.
+    pub fn advance(&self, inp: &Inputs, st: &mut State) -> Result<(), ModelError> {
+        let mut unused = Outputs::default();
+        self.step_impl::<false>(inp, st, &mut unused)
+    }
+
+    #[inline(always)]
+    fn step_impl<const OUT: bool>(
+        &self,
+        inp: &Inputs,
+        st: &mut State,
+        out: &mut Outputs,
+    ) -> Result<(), ModelError> {
         if !(inp.angle_cmd_rad.is_finite()
             && inp.shaft_speed_rad_s.is_finite()
             && inp.load_pressure_pa.is_finite()
@@ -1179,6 +1197,9 @@ impl Evdp {
             self.thermal_update(inp, st);
         }
         self.check_finite(inp, st)?;
+        if !OUT {
+            return Ok(());
+        }
 
         let (p_del, p_suc) = if q_lva >= q_lvb {
             (pa1, pb1)

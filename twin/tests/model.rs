@@ -569,3 +569,27 @@ fn dq_motor_and_per_piston_options_agree_with_defaults_on_average() {
     );
     assert!(((o0.flow_a_m3_s - o1.flow_a_m3_s) / o0.flow_a_m3_s).abs() < 1e-3);
 }
+
+#[test]
+fn advance_moves_the_state_exactly_as_step() {
+    // `advance` skips only the reported quantities: over a duty with a sweep, set-point changes
+    // and thermal updates, the states stay bit-for-bit equal to stepping with outputs
+    for preset in ["prototype", "evdp37kw"] {
+        let p = params(preset, &[]);
+        let m = Evdp::new(&p).expect("model");
+        let duty = DutyCycle::builtin("evdp37kw-reference").expect("duty");
+        let mut a = m.initial_state(&twin::sim::inputs_at(&duty, 0.0), 330.0);
+        let mut b = a;
+        for k in 0..30_000u64 {
+            let inp = twin::sim::inputs_at(&duty, k as f64 * m.dt);
+            m.step(&inp, &mut a).expect("step");
+            m.advance(&inp, &mut b).expect("advance");
+        }
+        assert!(a == b, "{preset}: states differ after 3 s");
+        let bad = Inputs {
+            angle_cmd_rad: f64::NAN,
+            ..twin::sim::inputs_at(&duty, 0.0)
+        };
+        assert!(m.advance(&bad, &mut b).is_err());
+    }
+}
