@@ -25,7 +25,9 @@
 # - qemu exits 0 whatever the guest did, so the command's exit code comes back through a file in
 #   DIR; this script exits with it (124 on timeout, 125 when the VM could not run the command).
 #
-# qemu runs with `-accel tcg` (KVM is present on these machines but hangs) and `-nic none`.
+# qemu runs with `-accel tcg,thread=multi` (KVM is present on these machines but hangs; MTTCG:
+# one host thread per vCPU, so `--smp 2`, the default, gives the guest two CPUs that really run
+# in parallel, checked: two CPU-bound processes take 1.2x the time of one) and `-nic none`.
 # Needs: qemu-system-x86 linux-image-amd64 busybox-static cpio (scripts/deps/40-can.sh).
 set -euo pipefail
 
@@ -42,7 +44,7 @@ while [ $# -gt 0 ]; do
     --smp) smp="$2"; shift 2 ;;
     --env) extra_env+=("$2"); shift 2 ;;
     --) shift; break ;;
-    -h|--help) sed -n '2,30p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,31p' "$0"; exit 0 ;;
     *) break ;;
   esac
 done
@@ -189,7 +191,7 @@ mkdir -p "$vm"
 started=$(date +%s.%N)
 set +e
 timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 \
-  -accel tcg -cpu max -smp "$smp" -m "$mem_mb" -nic none \
+  -accel tcg,thread=multi -cpu max -smp "$smp" -m "$mem_mb" -nic none \
   -kernel "$boot_image" -initrd "$initrd" \
   -append "console=ttyS0 quiet loglevel=3 panic=-1 mitigations=off tsc=reliable rdinit=/init evdp_share=$share" \
   -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \

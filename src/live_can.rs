@@ -22,7 +22,9 @@
 //! raw, a few reported on stderr); the interface going down (`ENETDOWN`), disappearing
 //! (`ENODEV`: reopened every 200 ms) or the bus going off (bus-off error frame); no samples for
 //! 100 ms. Each is a **gap**: reported on stderr and in the diagnostics (`status` `gap: ...`,
-//! TwinStatus `Gap`) when it starts and when samples resume (with the samples missed); the twin
+//! TwinStatus `Gap`) when it starts and when samples resume (with the samples missed; samples the
+//! kernel had queued before the gap was detected, a backlog of a loaded twin, move its start
+//! instead of ending it, so a gap spans the whole silence on the bus whatever the load); the twin
 //! restarts from the first sample after a gap longer than 1 s instead of integrating across it.
 //!
 //! Diagnostics (`evdp_msgs/msg/Diagnostics`, same meanings as `--bus ros2`): `steps` = twin
@@ -334,6 +336,13 @@ struct Gap {
     start_ns: u64,
     started: Instant,
     cause: String,
+    /// When the gap was detected, ns since the Unix epoch: a sample whose last frame the kernel
+    /// received before this was queued before the gap (a backlog the twin had not read yet,
+    /// e.g. behind the `ENETDOWN` error, which the kernel reports first), so it moves the
+    /// gap's start instead of ending it.
+    detected_ns: u64,
+    /// Samples missing before such backlog samples.
+    missed: u64,
 }
 
 struct GapRecord {
@@ -525,7 +534,12 @@ impl<'a> CanLive<'a> {
         match &mut self.gap {
             Some(g) => {
                 if g.cause.starts_with("no rig samples") && !cause.starts_with("no rig samples") {
-                    g.cause = cause; // a more specific cause
+                    // a more specific cause: said too, so that the log names it
+                    let since = g.started.elapsed().as_secs_f64();
+                    g.cause = cause.clone();
+                    self.note(format!(
+                        "gap: {cause} (the gap continues, last sample {since:.3} s ago)"
+                    ));
                 }
             }
             None => {
@@ -542,6 +556,8 @@ impl<'a> CanLive<'a> {
                     start_ns,
                     started,
                     cause,
+                    detected_ns: now_ns(),
+                    missed: 0,
                 });
                 self.diagnostics(false);
             }
@@ -552,6 +568,7 @@ impl<'a> CanLive<'a> {
     /// the rig's time (stamps), which a backlog of queued frames cannot distort.
     fn end_gap(&mut self, missed: u64, stamp_ns: Option<u64>) {
         if let Some(g) = self.gap.take() {
+            let missed = missed + g.missed;
             let d = match stamp_ns {
                 Some(t) if g.start_ns > 0 && t > g.start_ns => (t - g.start_ns) as f64 * 1e-9,
                 _ => g.started.elapsed().as_secs_f64(),
@@ -579,6 +596,9 @@ impl<'a> CanLive<'a> {
             Ok(ev) => ev,
             Err(e) => {
                 let p = link_problem(&e);
+                if matches!(p, LinkProblem::Down | LinkProblem::Gone) {
+                    self.asm.mark_boundary(now_ns());
+                }
                 match p {
                     LinkProblem::Down => {
                         self.start_gap(format!("interface {} down ({e})", self.iface))
@@ -647,6 +667,7 @@ impl<'a> CanLive<'a> {
                 self.error_frames += 1;
                 self.record_frame(topics::CAN_RX, &frame, rx_ns, true, false);
                 if class.bus_off() {
+                    self.asm.mark_boundary(rx_ns);
                     self.bus_off_events += 1;
                     self.start_gap(format!("bus-off ({})", class.describe()));
                 } else if self.error_frames <= 5 {
@@ -660,8 +681,14 @@ impl<'a> CanLive<'a> {
     fn on_sample(&mut self, a: Assembled, bus: Option<&SyncBus>) -> CliResult<()> {
         let t_log = self.clock.now();
         let stamp = a.sample.header.stamp.to_nanos();
-        if self.gap.is_some() {
-            self.end_gap(a.missing_before, Some(stamp));
+        match self.gap.as_mut() {
+            Some(g) if a.completed_rx_ns <= g.detected_ns => {
+                // received before the gap was detected: the gap starts after this sample
+                g.start_ns = g.start_ns.max(stamp);
+                g.missed += a.missing_before;
+            }
+            Some(_) => self.end_gap(a.missing_before, Some(stamp)),
+            None => {}
         }
         self.last_sample_at = Some(Instant::now());
         if let Some(prev) = self.last_stamp {
@@ -761,7 +788,11 @@ impl<'a> CanLive<'a> {
             .map_or(0.1, |p| (100.0 * p).clamp(0.1, 1.0));
         if let Some(t) = self.last_sample_at {
             if t.elapsed().as_secs_f64() > timeout {
-                let cause = match iface_up(&self.iface) {
+                let link = iface_up(&self.iface);
+                if link != Some(true) {
+                    self.asm.mark_boundary(now_ns());
+                }
+                let cause = match link {
                     Some(false) => format!("interface {} down", self.iface),
                     None => format!("interface {} gone", self.iface),
                     Some(true) => format!(
@@ -791,7 +822,7 @@ impl<'a> CanLive<'a> {
     fn counters(&self) -> String {
         let a = self.asm.stats();
         format!(
-            "frames rx {} tx {}, unknown {}, malformed {}, remote {}, error {}, samples {}, missing {}, incomplete groups {}, rejected {}, tx errors {}, recording drops {}, gaps {}, resyncs {}, late {}",
+            "frames rx {} tx {}, unknown {}, malformed {}, remote {}, error {}, samples {}, missing {}, out of order {}, incomplete groups {}, rejected {}, tx errors {}, recording drops {}, gaps {}, resyncs {}, late {}",
             self.frames_rx,
             self.frames_tx,
             self.unknown,
@@ -800,6 +831,7 @@ impl<'a> CanLive<'a> {
             self.error_frames,
             a.samples,
             a.missing,
+            a.late,
             a.incomplete_groups,
             self.rejected,
             self.tx_errors,
@@ -905,6 +937,7 @@ impl<'a> CanLive<'a> {
             "incomplete_groups": a.incomplete_groups,
             "duplicate_frames": a.duplicates,
             "samples_waiting_for_slow_frames": a.waiting,
+            "samples_late": a.late,
             "samples_rejected": self.rejected,
             "unknown_frames": self.unknown,
             "malformed_frames": self.malformed,

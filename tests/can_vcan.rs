@@ -18,8 +18,11 @@
 //! and passed. Environment: `EVDP_PYTHON` (a python with cantools and python-can; default
 //! `python3`), `EVDP_VCAN_ONLY=SUBSTRING` (run only matching inner tests),
 //! `EVDP_VCAN_BENCH_S` (seconds of the 1 kHz latency run of `vcan_bench_latency_and_burst`,
-//! default 5; 600 for the 10-minute figure), `EVDP_VCAN_BURST_S` (seconds of the 20,000
-//! frames/s burst, default 3).
+//! default 5; 600 for the 10-minute figure), `EVDP_VCAN_BENCH_RT=1` (the twin under
+//! SCHED_FIFO in that run), `EVDP_VCAN_BURST_S` (seconds of the 20,000
+//! frames/s burst, default 3), `EVDP_VCAN_BENCH_INPUT` (the bench's pre-computed rig samples,
+//! an MCAP; `vcan_suite` makes it natively before it starts the VM, so that the rig's plant
+//! model, slow under the VM's emulated floating point, is not computed beside the twin).
 //!
 //! Every test creates and deletes its own interface and kills what it started (also when it
 //! fails); the rig runs at 250 Hz in the functional tests so that they do not depend on how
@@ -118,14 +121,28 @@ fn vcan_suite() {
             shell_quote(&f)
         )
     };
+    let runs_bench = names.iter().any(|n| n.starts_with("vcan_bench"));
+    // the bench's figures depend on what else this host runs: say so beside them
+    let loadavg = || {
+        std::fs::read_to_string("/proc/loadavg")
+            .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+            .unwrap_or_default()
+    };
+    let load_before = loadavg();
     let args: Vec<String> = vec!["-c".into(), script];
     let t0 = Instant::now();
+    // the bench's rig samples, computed here (natively) rather than beside the twin
+    let bench_input = bench_input_path(env_secs("EVDP_VCAN_BENCH_S", 5.0));
+    if runs_bench {
+        make_bench_input(&bench_input, env_secs("EVDP_VCAN_BENCH_S", 5.0));
+    }
     let (how, out): (&str, Output) = match host_has_can() {
         Ok(()) => (
             "directly (this host has SocketCAN)",
             Command::new("bash")
                 .args(&args)
                 .env("EVDP_VCAN_DIRECT", "1")
+                .env("EVDP_VCAN_BENCH_INPUT", &bench_input)
                 .output()
                 .expect("run the vcan tests"),
         ),
@@ -152,16 +169,21 @@ fn vcan_suite() {
                 "inside the qemu VM (scripts/vcan-vm.sh)",
                 Command::new(VM_SCRIPT)
                     .args(&vm_args)
+                    .env("EVDP_VCAN_BENCH_INPUT", &bench_input)
                     .output()
                     .expect("run scripts/vcan-vm.sh"),
             )
         }
     };
     let stdout = String::from_utf8_lossy(&out.stdout);
+    if runs_bench {
+        let _ = std::fs::remove_file(&bench_input);
+    }
     let stderr = String::from_utf8_lossy(&out.stderr);
     println!(
-        "vcan tests ran {how} in {:.1} s:\n{stdout}",
-        t0.elapsed().as_secs_f64()
+        "vcan tests ran {how} in {:.1} s (host load average before {load_before}, after {}):\n{stdout}",
+        t0.elapsed().as_secs_f64(),
+        loadavg()
     );
     eprintln!("{stderr}");
     if out.status.code() == Some(125) && !require {
@@ -305,11 +327,24 @@ impl Proc {
     fn stderr_text(&self) -> String {
         std::fs::read_to_string(&self.stderr).unwrap_or_default()
     }
+    /// Bytes of stderr so far (an offset for [`Proc::wait_for_after`]).
+    fn stderr_len(&self) -> usize {
+        self.stderr_text().len()
+    }
     /// Waits until stderr contains `needle` (panics with the stderr after `timeout`).
     fn wait_for(&mut self, needle: &str, timeout: Duration) {
+        self.wait_for_after(0, needle, timeout)
+    }
+    /// Waits until stderr after byte `offset` contains `needle` (panics with the stderr after
+    /// `timeout`, or when the process exits first).
+    fn wait_for_after(&mut self, offset: usize, needle: &str, timeout: Duration) {
         let t0 = Instant::now();
         loop {
-            if self.stderr_text().contains(needle) {
+            if self
+                .stderr_text()
+                .get(offset..)
+                .is_some_and(|t| t.contains(needle))
+            {
                 return;
             }
             if let Ok(Some(st)) = self.child.try_wait() {
@@ -364,6 +399,114 @@ impl Drop for Proc {
         if let Ok(None) = self.child.try_wait() {
             let _ = self.child.kill();
             let _ = self.child.wait();
+        }
+    }
+}
+
+/// One frame a [`Monitor`] saw: identifier, kernel receive time (ns since the Unix epoch),
+/// data bytes.
+#[derive(Clone, Copy)]
+struct Seen {
+    id: u32,
+    rx_ns: u64,
+    len: u8,
+    data: [u8; 8],
+}
+
+/// A receive-only socket on the test's interface, read on a thread: every data frame with one
+/// of `ids`, with its kernel receive timestamp. Tests wait on what it saw instead of sleeping.
+struct Monitor {
+    seen: std::sync::Arc<std::sync::Mutex<Vec<Seen>>>,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Monitor {
+    fn start(iface: &str, ids: &[u32]) -> Monitor {
+        use std::sync::atomic::Ordering;
+        let bus = rig_io::can::SyncBus::open(iface, Duration::from_millis(50))
+            .unwrap_or_else(|e| panic!("monitor socket on {iface}: {e}"));
+        let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let ids: HashSet<u32> = ids.iter().copied().collect();
+        let thread = {
+            let (seen, stop) = (seen.clone(), stop.clone());
+            std::thread::spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    match bus.recv() {
+                        Ok(Some(rig_io::can::BusEvent::Data { frame, rx_ns })) => {
+                            if ids.contains(&frame.id) {
+                                if let Ok(mut v) = seen.lock() {
+                                    v.push(Seen {
+                                        id: frame.id,
+                                        rx_ns,
+                                        len: frame.len,
+                                        data: frame.data,
+                                    });
+                                }
+                            }
+                        }
+                        Ok(_) => {}
+                        // the interface is down (ENETDOWN): the socket stays bound, keep reading
+                        Err(_) => std::thread::sleep(Duration::from_millis(20)),
+                    }
+                }
+            })
+        };
+        Monitor {
+            seen,
+            stop,
+            thread: Some(thread),
+        }
+    }
+    fn frames(&self, id: u32) -> Vec<Seen> {
+        self.seen
+            .lock()
+            .map(|v| v.iter().filter(|f| f.id == id).copied().collect())
+            .unwrap_or_default()
+    }
+    /// Frames with `id` received after `after_ns`.
+    fn count(&self, id: u32, after_ns: u64) -> usize {
+        self.seen
+            .lock()
+            .map(|v| {
+                v.iter()
+                    .filter(|f| f.id == id && f.rx_ns > after_ns)
+                    .count()
+            })
+            .unwrap_or(0)
+    }
+    /// Waits until `n` frames with `id` arrived after `after_ns`; panics after `timeout` with
+    /// `context()` (e.g. the processes' stderr).
+    fn wait_count(
+        &self,
+        id: u32,
+        after_ns: u64,
+        n: usize,
+        timeout: Duration,
+        context: impl Fn() -> String,
+    ) {
+        let t0 = Instant::now();
+        loop {
+            let c = self.count(id, after_ns);
+            if c >= n {
+                return;
+            }
+            assert!(
+                t0.elapsed() < timeout,
+                "saw {c} of {n} frames {id:#x} within {timeout:?}:\n{}",
+                context()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Monitor {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }
@@ -1034,52 +1177,102 @@ fn vcan_python_can_peer_drives_the_twin() {
 }
 
 /// `ip link set IFACE down` / `up` in the middle of a run: both the twin and the emulator keep
-/// running, the gap is reported (stderr, diagnostics, summary), samples resume; SIGTERM ends the
-/// twin cleanly.
+/// running, the gap is reported (stderr, diagnostics, summary) with the samples it missed,
+/// samples resume; SIGTERM ends the twin cleanly.
+///
+/// No timing thresholds: every step waits (generously) for an observed event: the twin's
+/// predictions on the bus (a monitor socket), the twin reporting the gap and the emulator its
+/// failed sends while the link is down, predictions again after `up`. What is asserted follows
+/// from the order of events whatever the load: no frame can be received while the link is
+/// down, so the reported gap must span the whole down window.
 #[test]
 #[ignore = "needs SocketCAN: run by vcan_suite"]
 fn vcan_link_down_up_is_a_reported_gap() {
+    const PRED: u32 = 0x200;
+    let slow = Duration::from_secs(120);
     let dir = work_dir("gap");
     let can = Vcan::new(4);
+    let mon = Monitor::start(&can.name, &[PRED]);
     let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, true, &[]), &dir);
-    live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
-    let mut emu = Proc::evdp("emulate", &emulate_args(&can.bus(), 9.0, 250.0, &[]), &dir);
-    emu.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
-    std::thread::sleep(Duration::from_millis(2500));
-    ip_link(&can.name, "down");
-    let t_down = Instant::now();
-    std::thread::sleep(Duration::from_millis(1500));
-    ip_link(&can.name, "up");
-    let up_ns = rig_io::can::bus::now_ns();
-    let down_s = t_down.elapsed().as_secs_f64();
-    std::thread::sleep(Duration::from_millis(2500));
-    emu.stop_ok("INT", Duration::from_secs(30));
-    live.stop_ok("TERM", Duration::from_secs(30));
-    let es = stderr_summary(&emu);
-    assert!(
-        n(&es, "tx_errors_link_down") > 0,
-        "the emulator saw the link down: {es}"
+    live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(60));
+    // long enough never to end by itself; stopped below
+    let mut emu = Proc::evdp(
+        "emulate",
+        &emulate_args(&can.bus(), 600.0, 250.0, &[]),
+        &dir,
     );
+    emu.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(60));
+    let ctx =
+        |l: &Proc, e: &Proc| format!("live:\n{}\nemulate:\n{}", l.stderr_text(), e.stderr_text());
+    // the twin answers the rig
+    mon.wait_count(PRED, 0, 100, slow, || ctx(&live, &emu));
+    // down: wait until the twin has reported the gap and the emulator has failed to send
+    let (live_off, emu_off) = (live.stderr_len(), emu.stderr_len());
+    ip_link(&can.name, "down");
+    let down_ns = rig_io::can::bus::now_ns();
+    live.wait_for_after(live_off, "gap:", slow);
+    emu.wait_for_after(emu_off, "frames not sent", slow);
+    // the rig keeps producing samples that cannot be sent: at least a second more of them
+    std::thread::sleep(Duration::from_secs(1));
+    assert!(
+        live.child.try_wait().ok().flatten().is_none()
+            && emu.child.try_wait().ok().flatten().is_none(),
+        "both keep running while the link is down:\n{}",
+        ctx(&live, &emu)
+    );
+    let live_off = live.stderr_len();
+    let up_ns = rig_io::can::bus::now_ns();
+    ip_link(&can.name, "up");
+    // samples resume: predictions again, and the twin says the gap ended
+    mon.wait_count(PRED, up_ns, 200, slow, || ctx(&live, &emu));
+    live.wait_for_after(live_off, "resumed after", slow);
+    emu.stop_ok("INT", slow);
+    live.stop_ok("TERM", slow);
+
+    let es = stderr_summary(&emu);
+    let down_errors = n(&es, "tx_errors_link_down");
+    assert!(down_errors > 0, "the emulator saw the link down: {es}");
     let sm = summary(&dir);
     let gaps = sm["gaps"].as_array().expect("gaps");
-    let big: Vec<&Value> = gaps
+    // the gap spanning the down window: nothing can be received in it, and frames queued
+    // before `down` that the twin reads late move the gap's start rather than end it
+    let spanning: Vec<&Value> = gaps
         .iter()
-        .filter(|g| g["duration_s"].as_f64().unwrap_or(0.0) > 0.8 * down_s)
+        .filter(|g| {
+            let start = g["start_ns"].as_u64().unwrap_or(u64::MAX);
+            let end = start.saturating_add((g["duration_s"].as_f64().unwrap_or(0.0) * 1e9) as u64);
+            start <= down_ns && end >= up_ns
+        })
         .collect();
-    assert!(!big.is_empty(), "a gap of about {down_s:.1} s: {sm}");
     assert!(
-        big.iter()
+        !spanning.is_empty(),
+        "a gap from before `down` ({down_ns}) to after `up` ({up_ns}): {gaps:?}"
+    );
+    assert!(
+        spanning
+            .iter()
             .any(|g| g["cause"].as_str().unwrap_or("").contains("down")),
         "the cause is named: {gaps:?}"
     );
+    // the samples the rig could not send are counted as missed: a sample group is 3 frames
+    // (4 with the 10 Hz RigThermal), and the groups cut by `down`/`up` are incomplete rather
+    // than missing; under load the twin's socket may lose a few more, so the rig's count of
+    // samples bounds the twin's from above
+    let missed: u64 = spanning
+        .iter()
+        .map(|g| g["samples_missed"].as_u64().unwrap_or(0))
+        .sum();
     assert!(
-        big.iter()
-            .any(|g| g["samples_missed"].as_u64().unwrap_or(0) > 100),
-        "missed samples counted: {gaps:?}"
+        missed + 2 >= down_errors / 4 && missed <= n(&sm, "samples_missing"),
+        "{missed} samples missed for {down_errors} frames not sent: {gaps:?}"
+    );
+    assert!(
+        n(&sm, "samples") + n(&sm, "samples_missing") <= n(&es, "samples"),
+        "the twin counts no sample twice: twin {sm}, rig {es}"
     );
     let err = live.stderr_text();
     assert!(
-        err.contains("gap:") && err.contains("resumed after"),
+        err.contains("gap: interface") && err.contains("resumed after"),
         "{err}"
     );
     assert!(err.contains("stopped (SIGTERM)"), "{err}");
@@ -1091,15 +1284,22 @@ fn vcan_link_down_up_is_a_reported_gap() {
         diags.iter().any(|d| d.status.starts_with("gap:")),
         "a gap status in the diagnostics"
     );
+    // the twin answered the samples after `up` and recorded them (the monitor saw 200
+    // predictions after `up`; their samples were received after it too)
     let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
+    let preds: Vec<TwinPrediction> = rec
+        .decode_topic(topics::TWIN_PREDICTION)
+        .expect("predictions");
+    assert_eq!(preds.len(), samples.len());
     let after = samples
         .iter()
         .filter(|s| s.header.stamp.to_nanos() > up_ns)
         .count();
     assert!(
-        after > 200,
+        after >= 200,
         "samples resumed after the link came back: {after}"
     );
+    assert!(mon.frames(PRED).len() >= 300);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -1159,6 +1359,154 @@ fn vcan_commands_only_with_allow_commands() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A worn pump: 20 times the generated leakage. The flow and case-temperature residuals of the
+/// twin (generated parameters) then exceed the default alarm thresholds within seconds
+/// (the default truth, +30 % leakage, stays below them on `flow-angle`).
+const WORN_TRUTH: &str = r#"
+description = "test truth: a worn pump, leakage x20"
+[scale]
+"pump.leakage_coefficient_m3" = 20.0
+"#;
+
+/// `--allow-commands --stop-on-alarm` end to end: the emulated rig has a worn pump, the twin's
+/// residuals raise an alarm, the twin sends one `RigCommand` Stop, the rig obeys (its run ends
+/// early with "Stop command"), the twin sees the samples stop (a gap) and both exit 0 with
+/// complete recordings. Without `--allow-commands` the flag is refused (exit 2, see
+/// `live_can_bad_usage_is_exit_2`).
+#[test]
+#[ignore = "needs SocketCAN: run by vcan_suite"]
+fn vcan_stop_on_alarm_stops_the_rig() {
+    const CMD: u32 = 0x080;
+    const PRED: u32 = 0x200;
+    let slow = Duration::from_secs(120);
+    let dir = work_dir("soa");
+    let can = Vcan::new(8);
+    let truth = dir.join("worn.toml");
+    std::fs::write(&truth, WORN_TRUTH).expect("truth file");
+    let mon = Monitor::start(&can.name, &[CMD, PRED, 0x102]);
+    let mut live = Proc::evdp(
+        "live",
+        &live_args(
+            &can.bus(),
+            &dir,
+            true,
+            &["--allow-commands", "--stop-on-alarm"],
+        ),
+        &dir,
+    );
+    live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(60));
+    let emu_rec = dir.join("emu.mcap");
+    let protocol_s = 300.0;
+    let mut emu = Proc::evdp(
+        "emulate",
+        &{
+            let mut a = emulate_args(
+                &can.bus(),
+                protocol_s,
+                250.0,
+                &["--truth", truth.to_str().expect("path")],
+            );
+            a.extend(["--record".into(), emu_rec.display().to_string()]);
+            a
+        },
+        &dir,
+    );
+    emu.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(60));
+    // the alarm, the Stop, the rig obeying
+    live.wait_for("--stop-on-alarm sends Stop", slow);
+    live.wait_for("sent command Stop", Duration::from_secs(30));
+    emu.wait_for("command Stop", slow);
+    let st = emu.wait(slow);
+    assert!(st.success(), "emulator: {st}\n{}", emu.stderr_text());
+    // the twin keeps running and reports that the samples stopped
+    let off = live.stderr_text().find("sent command Stop").unwrap_or(0);
+    live.wait_for_after(off, "gap: no rig samples", slow);
+    assert!(
+        live.child.try_wait().ok().flatten().is_none(),
+        "the twin runs on after the rig stopped:\n{}",
+        live.stderr_text()
+    );
+    live.stop_ok("INT", slow);
+
+    let es = stderr_summary(&emu);
+    assert_eq!(es["end"], "Stop command", "{es}");
+    assert_eq!(n(&es, "commands_received"), 1, "{es}");
+    let emulated = es["emulated_s"].as_f64().unwrap_or(f64::NAN);
+    assert!(
+        emulated < protocol_s / 2.0,
+        "the run ended at the Stop, not after {protocol_s} s: {es}"
+    );
+    let sm = summary(&dir);
+    assert_eq!(n(&sm, "commands_sent"), 1, "one Stop: {sm}");
+    assert!(n(&sm, "alarms_raised") >= 1, "{sm}");
+    assert_eq!(
+        n(&sm, "foreign_commands"),
+        0,
+        "the twin's own command is not echoed back: {sm}"
+    );
+    // on the bus: exactly one command frame, a Stop, after which the rig sent no samples
+    let codec = RigCodec::builtin().expect("codec");
+    let cmds = mon.frames(CMD);
+    assert_eq!(cmds.len(), 1, "one command frame on the bus");
+    let stop_frame = RawFrame::new(CMD, false, &cmds[0].data[..cmds[0].len as usize]);
+    let c = codec.decode_command(&stop_frame).expect("a RigCommand");
+    assert_eq!(c.kind, rig_io::can::CommandKind::Stop);
+    let stop_ns = cmds[0].rx_ns;
+    // the rig stops at its next sample once its command thread has the frame; under load that
+    // thread may wait for the CPU, so allow up to 5 s of samples (the protocol is 300 s)
+    let drives_after = mon.count(0x102, stop_ns);
+    assert!(
+        drives_after <= 5 * 250,
+        "{drives_after} rig samples after the Stop frame"
+    );
+    // an alarm needs 20 consecutive samples above its threshold (the default debounce)
+    let before = mon.count(0x102, 0) - drives_after;
+    assert!(
+        before >= 20,
+        "{before} rig samples before the Stop: fewer than the alarm's debounce"
+    );
+    // the recordings are complete; the twin's holds the alarm and the Stop it sent
+    let rec = recording(&dir.join("live.mcap"));
+    let res: Vec<Residual> = rec.decode_topic(topics::TWIN_RESIDUAL).expect("residuals");
+    let first_alarm = res
+        .iter()
+        .position(|r| r.alarm_count > 0)
+        .expect("a residual with the alarm raised");
+    assert!(
+        first_alarm >= 19,
+        "raised at sample {first_alarm}, before the debounce"
+    );
+    let r = &res[first_alarm];
+    assert!(
+        r.alarm_flow || r.alarm_temperature || r.alarm_current || r.alarm_swash_angle,
+        "{r:?}"
+    );
+    let tx: Vec<CanFrame> = rec.decode_topic(topics::CAN_TX).expect("tx");
+    let sent_cmds: Vec<&CanFrame> = tx.iter().filter(|f| f.id == CMD).collect();
+    assert_eq!(sent_cmds.len(), 1);
+    assert_eq!(
+        codec.decode_command(&raw_of(sent_cmds[0])).map(|c| c.kind),
+        Some(rig_io::can::CommandKind::Stop)
+    );
+    // the Stop went out right after the alarm: sent after the first alarmed residual's sample
+    assert!(sent_cmds[0].header.stamp.to_nanos() >= r.header.stamp.to_nanos());
+    let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
+    let emu_rec = recording(&emu_rec);
+    let emu_samples = emu_rec
+        .counts()
+        .get(topics::RIG_SAMPLE)
+        .copied()
+        .unwrap_or(0);
+    assert_eq!(emu_samples, n(&es, "samples"), "{es}");
+    let samples_n = samples.len() as u64;
+    assert!(
+        samples_n <= emu_samples && samples_n + 5 >= emu_samples,
+        "the twin got the rig's {emu_samples} samples: {}",
+        samples.len()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 fn quantiles(mut v: Vec<f64>) -> (f64, f64, f64) {
     if v.is_empty() {
         return (f64::NAN, f64::NAN, f64::NAN);
@@ -1188,95 +1536,234 @@ fn env_secs(name: &str, default: f64) -> f64 {
         .unwrap_or(default)
 }
 
-/// The bench: (a) CAN frame in -> prediction frame out, measured on the bus by a monitor socket
-/// with kernel receive timestamps on both frames (the rig's group-completing `RigDrive` and the
-/// twin's `TwinPrediction` with the same counter), over an `EVDP_VCAN_BENCH_S` run of the
-/// emulated rig at 1 kHz (duty `evdp37kw-reference`, 1800 s long), with the twin's overruns; (b) a burst of 20,000 frames/s for
+/// The rig samples the bench plays: `evdp rig emulate --bus none` (the emulated rig without a
+/// bus, as fast as it computes) of duty `evdp37kw-reference` at 1 kHz for `secs`, recorded to
+/// `path`. Made before the timed run (by `vcan_suite` on the host, natively, and passed in
+/// `EVDP_VCAN_BENCH_INPUT`), so the rig's plant model is not computed beside the twin during
+/// the measurement.
+fn make_bench_input(path: &Path, secs: f64) {
+    let o = Command::new(EVDP)
+        .args(s(&[
+            "rig",
+            "emulate",
+            "--bus",
+            "none",
+            "--preset",
+            "prototype",
+            "--duty",
+            "evdp37kw-reference",
+            "--rate-hz",
+            "1000",
+            "--duration",
+            &format!("{secs}"),
+            "--quiet",
+            "--record",
+        ]))
+        .arg(path)
+        .output()
+        .expect("evdp rig emulate --bus none");
+    assert!(
+        o.status.success(),
+        "bench input: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Where `vcan_suite` writes the bench input for a run of `secs` (under the target directory,
+/// which the VM sees at the same path).
+fn bench_input_path(secs: f64) -> PathBuf {
+    PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("vcan-bench-rig-{secs}s.mcap"))
+}
+
+/// The bench: (a) CAN frame in -> prediction frame out at the rig's 1 kHz for
+/// `EVDP_VCAN_BENCH_S` s: the rig's frames (pre-computed samples of duty `evdp37kw-reference`,
+/// see [`make_bench_input`], encoded with the DBC) are played by a light sender thread on
+/// absolute 1 ms deadlines, so the twin has the CPU to itself apart from the sender and the
+/// monitor. Latency is measured on the bus by a monitor socket with kernel receive timestamps
+/// on both frames (the rig's group-completing `RigDrive` and the twin's `TwinPrediction` with
+/// the same counter), next to the twin's own figure (kernel receive time of `RigDrive` to the
+/// return of its prediction's write) and its overruns; (b) a burst of 20,000 frames/s for
 /// `EVDP_VCAN_BURST_S`: the twin's memory stays bounded and every missing sample is counted.
 /// Prints `BENCH {json}` lines; asserts only what must hold on any machine.
 #[test]
 #[ignore = "needs SocketCAN: run by vcan_suite"]
 fn vcan_bench_latency_and_burst() {
-    use rig_io::can::socketcan::{self, EmbeddedFrame, Frame, Socket, SocketOptions};
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::Arc;
     let dir = work_dir("bench");
     let codec = RigCodec::builtin().expect("codec");
     // (a) latency at 1 kHz
     let secs = env_secs("EVDP_VCAN_BENCH_S", 5.0);
     {
+        // the rig's frames, encoded before the run
+        let t_prep = Instant::now();
+        let input = match std::env::var("EVDP_VCAN_BENCH_INPUT") {
+            Ok(p) if Path::new(&p).exists() => PathBuf::from(p),
+            _ => {
+                let p = dir.join("rig.mcap");
+                make_bench_input(&p, secs);
+                p
+            }
+        };
+        let (frames, starts) = {
+            let rec = recording(&input);
+            let samples: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
+            assert!(
+                samples.len() as f64 >= secs * 1000.0 * 0.99,
+                "{}: {} samples for {secs} s at 1 kHz",
+                input.display(),
+                samples.len()
+            );
+            let mut frames: Vec<RawFrame> = Vec::with_capacity(samples.len() * 3 + 100);
+            let mut starts: Vec<usize> = Vec::with_capacity(samples.len() + 1);
+            for (k, x) in samples.iter().enumerate() {
+                starts.push(frames.len());
+                if k % 100 == 0 {
+                    codec.rig_latest_frames(x, &mut frames);
+                }
+                codec.rig_group_frames(x, k as u64, "Running", Some(0), &mut frames);
+            }
+            starts.push(frames.len());
+            (frames, starts)
+        };
+        let prep_s = t_prep.elapsed().as_secs_f64();
+        let n_samples = starts.len() - 1;
         let can = Vcan::new(6);
-        let mon = socketcan::CanSocket::open(&can.name).expect("monitor socket");
-        mon.set_recv_timestamp(true).expect("timestamps");
-        mon.set_read_timeout(Duration::from_millis(200))
-            .expect("timeout");
+        let mon = rig_io::can::SyncBus::open(&can.name, Duration::from_millis(200))
+            .expect("monitor socket");
+        mon.only(&[0x102, 0x200]).expect("monitor filter");
         // the frame path alone (no recording: the burst below records)
-        let mut live = Proc::evdp("live", &live_args(&can.bus(), &dir, false, &[]), &dir);
-        live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(30));
-        let mut emu = Proc::evdp(
-            "emulate",
-            &emulate_args(&can.bus(), secs, 1000.0, &["--duty", "evdp37kw-reference"]),
-            &dir,
-        );
-        // per counter value, the RigDrive times not yet answered (FIFO: the twin answers in
-        // order, so a prediction belongs to the oldest unanswered sample with its counter)
-        let mut pending: Vec<std::collections::VecDeque<u64>> =
-            vec![std::collections::VecDeque::new(); 16];
-        let mut lat = Vec::new();
-        let (mut drives, mut preds) = (0u64, 0u64);
+        // EVDP_VCAN_BENCH_RT=1: the twin under SCHED_FIFO, as a real-time twin would run
+        // (where allowed: the VM runs as root)
+        let rt = env_is("EVDP_VCAN_BENCH_RT", "1") && run_quiet("chrt", &["-f", "10", "true"]);
+        let mut live = if rt {
+            let mut a = s(&["-f", "10", EVDP]);
+            a.extend(live_args(&can.bus(), &dir, false, &[]));
+            Proc::spawn("live", "chrt", &a, &dir, None)
+        } else {
+            Proc::evdp("live", &live_args(&can.bus(), &dir, false, &[]), &dir)
+        };
+        live.wait_for("SIGINT/SIGTERM to stop", Duration::from_secs(60));
+        // the sender: one sample group per millisecond on absolute deadlines (re-anchored, and
+        // counted, when it is more than 200 ms late, as the emulator does)
+        let done = Arc::new(AtomicBool::new(false));
+        let sent = Arc::new(AtomicU64::new(0));
+        let sender = {
+            let (done, sent) = (done.clone(), sent.clone());
+            let tx = rig_io::can::SyncBus::open_sender(&can.name).expect("sender socket");
+            std::thread::spawn(move || {
+                let (mut errors, mut reanchors, mut late) = (0u64, 0u64, 0u64);
+                let mut anchor = (Instant::now(), 0usize);
+                for k in 0..n_samples {
+                    let due = anchor.0 + Duration::from_micros(1000 * (k - anchor.1) as u64);
+                    let now = Instant::now();
+                    if due > now {
+                        std::thread::sleep(due - now);
+                    } else if now - due > Duration::from_millis(200) {
+                        reanchors += 1;
+                        anchor = (now, k);
+                    } else if now - due > Duration::from_millis(1) {
+                        late += 1;
+                    }
+                    for f in &frames[starts[k]..starts[k + 1]] {
+                        if tx.send(f).is_err() {
+                            errors += 1;
+                        }
+                    }
+                    sent.fetch_add(1, Ordering::Relaxed);
+                }
+                done.store(true, Ordering::Relaxed);
+                (errors, reanchors, late)
+            })
+        };
+        // the RigDrive frames not yet answered, in bus order: the twin answers in order, so a
+        // prediction with counter c belongs to the first of them with counter c, and those
+        // before it are samples the twin did not answer (lost or late on its socket); a 4-bit
+        // counter per queue would instead pair every later answer with a stale entry
+        let mut pending: std::collections::VecDeque<(u8, u64)> = std::collections::VecDeque::new();
+        let mut lat = Vec::with_capacity(n_samples);
+        let (mut drives, mut preds, mut unanswered, mut unmatched) = (0u64, 0u64, 0u64, 0u64);
         let t0 = Instant::now();
         let limit = Duration::from_secs_f64(secs * 3.0 + 60.0);
-        let mut next_check = Instant::now();
+        let mut quiet_since: Option<Instant> = None;
         while t0.elapsed() < limit {
-            // the twin's status frames never stop: look at the emulator every 100 ms
-            if Instant::now() >= next_check {
-                next_check = Instant::now() + Duration::from_millis(100);
-                if let Ok(Some(_)) = emu.child.try_wait() {
-                    break;
-                }
+            // after the sender's last sample: until no prediction came for 500 ms
+            if done.load(Ordering::Relaxed)
+                && quiet_since.is_some_and(|t| t.elapsed() > Duration::from_millis(500))
+            {
+                break;
             }
-            match mon.read_frame_with_timestamp() {
-                Ok((f, ts)) => {
-                    let t = rig_io::can::bus::unix_ns(ts);
-                    let c = (f.data().first().copied().unwrap_or(0) & 0x0f) as usize;
-                    match f.raw_id() {
+            match mon.recv() {
+                Ok(Some(rig_io::can::BusEvent::Data { frame, rx_ns })) => {
+                    let c = frame.data[0] & 0x0f;
+                    match frame.id {
                         0x102 => {
                             drives += 1;
-                            pending[c].push_back(t);
+                            pending.push_back((c, rx_ns));
                         }
                         0x200 => {
                             preds += 1;
-                            if let Some(t_in) = pending[c].pop_front() {
-                                lat.push(t.saturating_sub(t_in) as f64 * 1e-9);
+                            quiet_since = Some(Instant::now());
+                            // within one counter period; else (reordered frames) leave
+                            // the queue as it is
+                            match pending.iter().take(16).position(|p| p.0 == c) {
+                                Some(i) => {
+                                    unanswered += i as u64;
+                                    let t_in = pending[i].1;
+                                    pending.drain(..=i);
+                                    lat.push(rx_ns.saturating_sub(t_in) as f64 * 1e-9);
+                                }
+                                None => unmatched += 1,
                             }
                         }
                         _ => {}
                     }
                 }
-                Err(_) => {
-                    if let Ok(Some(_)) = emu.child.try_wait() {
-                        break;
-                    }
-                }
+                Ok(_) => {}
+                Err(e) => panic!("monitor socket: {e}"),
+            }
+            if done.load(Ordering::Relaxed) && quiet_since.is_none() {
+                quiet_since = Some(Instant::now());
             }
         }
-        let st = emu.wait(Duration::from_secs(30));
-        assert!(st.success(), "{}", emu.stderr_text());
+        let (send_errors, reanchors, sender_late) = sender.join().expect("sender thread");
+        let wall = t0.elapsed().as_secs_f64();
         live.stop_ok("INT", Duration::from_secs(60));
         let sm = summary(&dir);
-        let es = stderr_summary(&emu);
         let (p50, p99, max) = quantiles(lat.clone());
+        let over_1ms = lat.iter().filter(|&&x| x > 1e-3).count();
         let figures = serde_json::json!({
-            "part": "latency", "seconds": secs, "rig_rate_hz": 1000, "rig_samples": drives, "prediction_frames": preds, "matched": lat.len(),
-            "latency_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6},
-            "twin": {"samples": sm["samples"], "samples_missing": sm["samples_missing"], "overruns": sm["overruns"], "late_samples_over_1ms": sm["late_samples"],
-                     "step_time_s": sm["step_time_s"], "compute_per_sample_s": sm["compute_per_sample_s"], "internal_latency_s": sm["latency_s"], "recording_dropped": sm["recording_dropped"]},
-            "emulator": {"late_reanchors": es["late_reanchors"], "tx_errors": es["tx_errors"]},
+            "part": "latency", "seconds": secs, "wall_s": wall, "input_prepare_s": prep_s, "rig_rate_hz": 1000,
+            "vcpus": std::thread::available_parallelism().map_or(0, |n| n.get()), "twin_sched": if rt { "SCHED_FIFO 10" } else { "SCHED_OTHER" },
+            "rig_samples_sent": sent.load(Ordering::Relaxed), "rig_drive_frames_seen": drives, "prediction_frames": preds, "matched": lat.len(), "unanswered_rig_samples": unanswered + pending.len() as u64, "unmatched_predictions": unmatched,
+            "latency_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6}, "latency_over_1ms": over_1ms,
+            "sender": {"send_errors": send_errors, "late_reanchors": reanchors, "late_over_1ms": sender_late},
+            "twin": {"samples": sm["samples"], "samples_missing": sm["samples_missing"], "samples_late": sm["samples_late"], "incomplete_groups": sm["incomplete_groups"], "overruns": sm["overruns"], "late_samples_over_1ms": sm["late_samples"],
+                     "step_time_s": sm["step_time_s"], "compute_per_sample_s": sm["compute_per_sample_s"], "internal_latency_s": sm["latency_s"], "gaps": sm["gaps"].as_array().map_or(0, |g| g.len())},
         });
         println!("BENCH {figures}");
-        assert!(
-            drives > 0 && preds as f64 >= 0.8 * n(&sm, "samples") as f64,
+        assert_eq!(
+            sent.load(Ordering::Relaxed) as usize,
+            n_samples,
             "{figures}"
         );
-        assert!(lat.len() as f64 >= 0.5 * preds as f64, "{figures}");
+        assert_eq!(send_errors, 0, "{figures}");
+        // every sample the twin took was answered, and (but for the few cut at the start and
+        // the end) the monitor matched the answers to the samples
+        let twin_samples = n(&sm, "samples");
+        // exactly: each sample sent was run, counted missing or counted late (the last two
+        // may still have been in flight at the stop)
+        let accounted = twin_samples + n(&sm, "samples_missing");
+        assert!(
+            accounted + n(&sm, "samples_late") + 2 >= n_samples as u64
+                && accounted <= n_samples as u64,
+            "the twin saw or counted every sample, and no sample twice: {figures}"
+        );
+        assert!(
+            preds + 2 >= twin_samples && preds <= twin_samples,
+            "one prediction per sample: {figures}"
+        );
+        assert!(lat.len() as f64 >= 0.99 * preds as f64, "{figures}");
     }
     // (b) burst: 20,000 frames/s = 6,667 sample groups/s
     let burst_s = env_secs("EVDP_VCAN_BURST_S", 3.0);
@@ -1374,21 +1861,22 @@ fn vcan_bench_latency_and_burst() {
 
 // ------------------------------------------------------------------------------ host tests
 
-/// The twin's compute path natively (no kernel): frames -> sample assembly -> runner -> the
-/// twin's frames, at 1 kHz sample stamps for 10 s of the emulated flow-angle protocol. Prints
-/// `BENCH native {json}` (per-sample time p50/p99/max); this is the part of the frame-in to
-/// frame-out latency that does not depend on the kernel.
+/// The twin's compute path natively (no kernel): frames -> classification -> sample assembly ->
+/// runner -> the twin's frames, at 1 kHz for 10 s of the same rig data as the vcan bench (duty
+/// `evdp37kw-reference`, see [`make_bench_input`]). Prints `BENCH native {json}` (per-sample
+/// time p50/p99/max); this is the part of the frame-in to frame-out latency that does not
+/// depend on the kernel, to compare with the bench's figures in the VM.
 #[test]
 fn can_path_compute_native() {
     use rig_io::can::{FrameClass, SampleAssembler};
-    use rig_io::emulator::{protocol_duties, Emulator, SensorModels, Truth};
+    use rig_io::emulator::{Emulator, SensorModels, Truth};
     use rig_io::runner::{Runner, RunnerOptions};
     let p = twin::params::estimate(&twin::params::Config::preset("prototype").expect("preset"))
         .expect("params");
     let truth = Truth::default().apply(&p, "t").expect("truth");
     let mut em = Emulator::new(
         &truth,
-        protocol_duties("flow-angle").expect("duty"),
+        vec![twin::duty::DutyCycle::builtin("evdp37kw-reference").expect("duty")],
         SensorModels::default(),
         1_700_000_000_000_000_000,
     )
@@ -1428,7 +1916,8 @@ fn can_path_compute_native() {
     let (p50, p99, max) = quantiles(times.iter().skip(10).copied().collect());
     println!(
         "BENCH native {}",
-        serde_json::json!({"samples": k, "per_sample_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6}})
+        serde_json::json!({"samples": k, "duty": "evdp37kw-reference", "per_sample_us": {"p50": p50 * 1e6, "p99": p99 * 1e6, "max": max * 1e6,
+            "mean": times.iter().sum::<f64>() / times.len().max(1) as f64 * 1e6}})
     );
     assert!(p50 < 1e-3, "the compute path takes {p50} s per 1 ms sample");
 }
@@ -1445,6 +1934,21 @@ fn live_can_bad_usage_is_exit_2() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(String::from_utf8_lossy(&o.stderr).contains("--allow-commands"));
+    // --stop-on-alarm may send a command: refused on a passive twin, before any bus is opened
+    let o = run(&[
+        "live",
+        "--bus",
+        "can:vcan0",
+        "--preset",
+        "prototype",
+        "--stop-on-alarm",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--stop-on-alarm") && err.contains("--allow-commands"),
+        "{err}"
+    );
     let o = run(&[
         "live",
         "--bus",

@@ -856,6 +856,11 @@ pub struct AssemblerStats {
     pub duplicates: u64,
     /// Samples held back while waiting for the first latest-value frames.
     pub waiting: u64,
+    /// Complete samples not newer than the last one by their sequence number (delivered late:
+    /// the kernel reordered frames, as vcan can when a sender moves between CPUs, or a
+    /// repeated group): counted, not emitted; a late sample already counted as missing is taken
+    /// off `missing`.
+    pub late: u64,
 }
 
 /// One assembled sample.
@@ -877,6 +882,8 @@ struct Group {
     mask: u32,
     sample: RigSample,
     first_rx_ns: u64,
+    /// Receive time of the group's first frame, whichever it was, ns.
+    created_rx_ns: u64,
     have_first: bool,
 }
 
@@ -900,6 +907,8 @@ pub struct SampleAssembler {
     modulus: u32,
     stats: AssemblerStats,
     frame_id: String,
+    /// See [`SampleAssembler::mark_boundary`].
+    boundary_ns: u64,
 }
 
 fn nan_sample() -> RigSample {
@@ -957,6 +966,7 @@ impl SampleAssembler {
             modulus: codec.counter_modulus.max(1),
             stats: AssemblerStats::default(),
             frame_id: "evdp_rig".into(),
+            boundary_ns: 0,
         }
     }
 
@@ -982,6 +992,13 @@ impl SampleAssembler {
             self.run_sum_s = 0.0;
             self.run_n = 0;
         }
+    }
+
+    /// A link problem at `at_ns` (the interface went down or away, bus-off): frames received
+    /// after it never complete a group begun at or before it. (Not for a mere pause of the
+    /// rig: a slow sender's frames may be far apart.)
+    pub fn mark_boundary(&mut self, at_ns: u64) {
+        self.boundary_ns = self.boundary_ns.max(at_ns);
     }
 
     /// Forgets the counter history (after a reported gap: the next sample's missing count is
@@ -1020,8 +1037,11 @@ impl SampleAssembler {
                     .zip(&plan.slots)
                     .find(|(_, slot)| **slot == Slot::SampleCounter)
                     .map_or(0, |(s, _)| s.raw(f.bytes()) as u8);
+                // a group begun before a link problem is not completed by frames after it
+                // (they belong to a later group whose counter aliases)
+                let b = self.boundary_ns;
                 if let Some(g) = &self.current {
-                    if g.counter != counter {
+                    if g.counter != counter || (g.created_rx_ns <= b && rx_ns > b) {
                         self.stats.incomplete_groups += 1;
                         self.current = None;
                     }
@@ -1032,6 +1052,7 @@ impl SampleAssembler {
                     mask: 0,
                     sample: nan_sample(),
                     first_rx_ns: rx_ns,
+                    created_rx_ns: rx_ns,
                     have_first: false,
                 });
                 if g.mask & (1 << n) != 0 {
@@ -1086,8 +1107,18 @@ impl SampleAssembler {
         {
             // exact: the 16-bit sequence number
             let m = self.sequence_modulus;
-            missing = (seq + m - last_seq - 1) % m;
+            let ahead = (seq + m - last_seq) % m;
             let dt = (stamp - self.last_stamp_ns) as f64 * 1e-9;
+            if (ahead == 0 || ahead > m / 2) && dt < 1.0 {
+                // not newer than the last sample, and right after it: late (or repeated), not
+                // a new sample (a loss of more than half the sequence takes much longer)
+                self.stats.late += 1;
+                if ahead != 0 {
+                    self.stats.missing = self.stats.missing.saturating_sub(1);
+                }
+                return None;
+            }
+            missing = (ahead + m - 1) % m;
             if missing == 0 && dt > 0.0 {
                 self.observe_period(dt);
             }
@@ -1436,5 +1467,129 @@ mod tests {
             .expect_err("unknown")
             .to_string();
         assert!(e.contains("warp") && e.contains("flow-angle"), "{e}");
+    }
+
+    #[test]
+    fn burst_losses_over_many_sequence_wraps_are_counted_exactly() {
+        use rand::{Rng, SeedableRng};
+        let c = codec();
+        let mut asm = SampleAssembler::new(&c);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        let mut frames = Vec::new();
+        let n = 300_000u64;
+        let (mut lost_frames, mut t) = (0u64, 1_000_000_000u64);
+        let mut drop_left = 0u32;
+        for k in 0..n {
+            frames.clear();
+            if k % 100 == 0 {
+                c.rig_latest_frames(&sample(t), &mut frames);
+            }
+            c.rig_group_frames(&sample(t), k, "Running", Some(0), &mut frames);
+            for f in &frames {
+                t += 333_000;
+                if drop_left == 0 && rng.gen_bool(2e-4) {
+                    drop_left = rng.gen_range(1..200);
+                }
+                if drop_left > 0 {
+                    drop_left -= 1;
+                    lost_frames += 1;
+                    continue;
+                }
+                let FrameClass::Known { message, .. } = c.classify(f) else {
+                    panic!("known")
+                };
+                let _ = asm.feed(&c, message, f, t);
+            }
+        }
+        let st = asm.stats();
+        assert!(lost_frames > 1000, "{lost_frames}");
+        assert!(
+            st.samples + st.missing <= n && st.samples + st.missing + 2 >= n,
+            "{st:?} for {n} samples sent, {lost_frames} frames lost"
+        );
+    }
+
+    #[test]
+    fn a_reordered_sample_is_late_not_65535_missing() {
+        let c = codec();
+        let mut asm = SampleAssembler::new(&c);
+        let mut groups = Vec::new();
+        for k in 0..6u64 {
+            let mut f = Vec::new();
+            if k == 0 {
+                c.rig_latest_frames(&sample(1), &mut f);
+            }
+            c.rig_group_frames(&sample(1), k, "Running", Some(0), &mut f);
+            groups.push(f);
+        }
+        // delivered 0, 1, 3, 2, 4, 5: sample 2 arrives after 3
+        let mut out = Vec::new();
+        let mut t = 1_000_000_000u64;
+        for k in [0usize, 1, 3, 2, 4, 5] {
+            for f in &groups[k] {
+                t += 1000;
+                let FrameClass::Known { message, .. } = c.classify(f) else {
+                    panic!("known")
+                };
+                if let Some(a) = asm.feed(&c, message, f, t) {
+                    out.push((a.counter, a.missing_before));
+                }
+            }
+        }
+        assert_eq!(out, [(0, 0), (1, 0), (3, 1), (4, 0), (5, 0)]);
+        let st = asm.stats();
+        assert_eq!((st.samples, st.missing, st.late), (5, 0, 1), "{st:?}");
+    }
+
+    #[test]
+    fn frames_across_a_link_problem_do_not_make_one_sample_even_when_counters_alias() {
+        let c = codec();
+        let mut asm = SampleAssembler::new(&c);
+        let group = |k: u64| {
+            let mut f = Vec::new();
+            if k == 0 {
+                c.rig_latest_frames(&sample(1), &mut f);
+            }
+            c.rig_group_frames(&sample(1), k, "Running", Some(0), &mut f);
+            f
+        };
+        let mut out = Vec::new();
+        let mut feed = |asm: &mut SampleAssembler, f: &RawFrame, t: u64| {
+            let FrameClass::Known { message, .. } = c.classify(f) else {
+                panic!("known")
+            };
+            if let Some(a) = asm.feed(&c, message, f, t) {
+                out.push((
+                    a.counter,
+                    a.missing_before,
+                    a.sample.header.stamp.to_nanos(),
+                ));
+            }
+        };
+        let mut t = 1_000_000_000u64;
+        for k in 0..4 {
+            for f in &group(k) {
+                t += 1000;
+                feed(&mut asm, f, t);
+            }
+            t += 1_000_000;
+        }
+        // RigAngle of sample 4, the link goes down for 1 s; after it, RigHydraulic and RigDrive
+        // of sample 20 (same counter, 20 % 16 = 4), then sample 21
+        let g4 = group(4);
+        feed(&mut asm, &g4[0], t);
+        asm.mark_boundary(t + 1000); // the receiver saw the link go down
+        let t_up = t + 1_000_000_000;
+        let g20 = group(20);
+        feed(&mut asm, &g20[1], t_up);
+        feed(&mut asm, &g20[2], t_up + 1000);
+        for f in &group(21) {
+            feed(&mut asm, f, t_up + 1_000_000);
+        }
+        let counters: Vec<u8> = out.iter().map(|x| x.0).collect();
+        assert_eq!(counters, [0, 1, 2, 3, 5], "{out:?}");
+        assert_eq!(out[4].1, 17, "samples 4..=20 missing: {out:?}");
+        assert!(out[4].2 >= t_up, "stamped after the gap: {out:?}");
+        assert!(asm.stats().incomplete_groups >= 1);
     }
 }
