@@ -430,8 +430,17 @@ fn bundled_samples_are_reproduced_by_their_commands() {
         let d = dir(&format!("sample-{name}"));
         let out = d.join(format!("{name}.mcap"));
         ok(&evdp(&[
-            "rig", "emulate", "--preset", "prototype", "--bus", "none", "--protocol", name,
-            "--record", s(&out), "--quiet",
+            "rig",
+            "emulate",
+            "--preset",
+            "prototype",
+            "--bus",
+            "none",
+            "--protocol",
+            name,
+            "--record",
+            s(&out),
+            "--quiet",
         ]));
         let want = std::fs::read(samples.join(format!("{name}.mcap"))).expect("bundled sample");
         let got = std::fs::read(&out).expect("regenerated");

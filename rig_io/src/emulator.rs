@@ -580,7 +580,8 @@ impl Emulator {
                 let inp = inputs_at(duty, self.step_in_duty as f64 * self.model.dt);
                 // only the step before a reading needs the outputs
                 if k + 1 == self.steps_per_sample || self.step_in_duty + 1 == n_duty {
-                    self.model.step_into(&inp, &mut self.state, &mut self.last)?;
+                    self.model
+                        .step_into(&inp, &mut self.state, &mut self.last)?;
                 } else {
                     self.model.advance(&inp, &mut self.state)?;
                 }

@@ -465,7 +465,11 @@ impl<T> Resampler<T> {
         let k = n - 2; // the pending sample
         if k >= 1 {
             let (a, b) = (&self.win[k - 1].0, &self.win[k].0);
-            let dt_s = b.header.stamp.to_nanos().saturating_sub(a.header.stamp.to_nanos()) as f64
+            let dt_s = b
+                .header
+                .stamp
+                .to_nanos()
+                .saturating_sub(a.header.stamp.to_nanos()) as f64
                 * 1e-9;
             let factor = (dt_s * self.min_rate_hz * (1.0 - 1e-9)).ceil();
             if factor > 1.0 && dt_s <= MAX_INTERPOLATION_S {
@@ -671,12 +675,18 @@ mod tests {
             sine_angle_residual_rms_deg(12.5, 1000.0),
             sine_angle_residual_rms_deg(12.5, 250.0),
         );
-        assert!(a < 0.005 && b < 0.03, "12.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+        assert!(
+            a < 0.005 && b < 0.03,
+            "12.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz"
+        );
         let (a, b) = (
             sine_angle_residual_rms_deg(20.5, 1000.0),
             sine_angle_residual_rms_deg(20.5, 250.0),
         );
-        assert!(a < 0.02 && b < 0.05, "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz");
+        assert!(
+            a < 0.02 && b < 0.05,
+            "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz"
+        );
     }
 
     #[test]
@@ -723,7 +733,9 @@ mod tests {
         rs.finish(&mut got);
         assert_eq!(got, want);
         // stamps strictly increase; the first interpolated sample is a quarter interval on
-        assert!(got.windows(2).all(|w| w[0].0.header.stamp.to_nanos() < w[1].0.header.stamp.to_nanos()));
+        assert!(got
+            .windows(2)
+            .all(|w| w[0].0.header.stamp.to_nanos() < w[1].0.header.stamp.to_nanos()));
         assert_eq!(got[2].0.header.stamp.to_nanos(), 2_000_000);
     }
 
@@ -747,7 +759,11 @@ mod tests {
         // default 10/5/2 kHz and 1 kHz thermal clock) in Unix time, wherever the first sample
         // falls
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
-        for first_ns in [DEFAULT_EPOCH_NS, DEFAULT_EPOCH_NS + 4_000_000, 1_000_000_123_456_789] {
+        for first_ns in [
+            DEFAULT_EPOCH_NS,
+            DEFAULT_EPOCH_NS + 4_000_000,
+            1_000_000_123_456_789,
+        ] {
             let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
             let s = RigSample {
                 header: Header::new(first_ns, "rig"),

@@ -317,7 +317,9 @@ mod tests {
             for p in [1e5, 5e6, 28e6] {
                 let z = c.walther_a - c.walther_b * f64::log10(t);
                 let nu = 10f64.powf(10f64.powf(z)) - 0.7;
-                let mu = nu.max(0.05) * 1e-6 * f.density(c.p0_pa, t)
+                let mu = nu.max(0.05)
+                    * 1e-6
+                    * f.density(c.p0_pa, t)
                     * (c.c10_per_pa * (p - c.p0_pa)).exp();
                 assert!(rel(f.viscosity(p, t), mu) < 1e-13, "T {t} p {p}");
             }
