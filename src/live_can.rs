@@ -50,13 +50,14 @@
 //! are counted, never fatal. SIGINT/SIGTERM end the run; exit 0.
 
 use crate::cli_live::LiveArgs;
-use crate::cli_rig::{finish_recorder, open_recorder, run_info, EmulateArgs};
+use crate::cli_rig::{finish_threaded, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
 use anyhow::anyhow;
 use recordings::msgs::{
     topics, CanFrame, Diagnostics, Header, Residual, RigSample, TwinPrediction,
 };
 use recordings::writer::Recorder;
+use recordings::ThreadedRecorder;
 use rig_io::can::bus::{iface_up, link_problem, now_ns, LinkProblem};
 use rig_io::can::tokio;
 use rig_io::can::{
@@ -216,93 +217,25 @@ enum Rec {
     Frame(&'static str, u64, u64, CanFrame),
 }
 
-type FileRecorder = Recorder<BufWriter<File>>;
+type FileRecorder = ThreadedRecorder<BufWriter<File>>;
 
-/// Writes on its own thread (compression and chunk flushes never delay the bus loop). The queue
-/// is bounded: when it is full a message is dropped and counted, so memory stays bounded under
-/// any burst.
-struct RecorderThread {
-    tx: Option<mpsc::SyncSender<Rec>>,
-    handle: Option<JoinHandle<(FileRecorder, Option<recordings::Error>)>>,
-    dropped: u64,
+/// The recorder on its own thread (compression and chunk flushes never delay the bus loop),
+/// behind a bounded queue: when it is full a message is dropped and counted, so memory stays
+/// bounded under any burst.
+fn start_recorder(rec: Recorder<BufWriter<File>>) -> CliResult<FileRecorder> {
+    ThreadedRecorder::start(rec, 1, RECORD_QUEUE).map_err(|e| fail(anyhow::Error::from(e)))
 }
 
-impl RecorderThread {
-    fn start(mut rec: FileRecorder) -> CliResult<RecorderThread> {
-        let (tx, rx) = mpsc::sync_channel::<Rec>(RECORD_QUEUE);
-        let handle = std::thread::Builder::new()
-            .name("evdp-recorder".into())
-            .spawn(move || {
-                let mut err = None;
-                loop {
-                    let m = match rx.recv_timeout(Duration::from_millis(200)) {
-                        Ok(m) => m,
-                        Err(mpsc::RecvTimeoutError::Timeout) => {
-                            if err.is_none() {
-                                err = rec.tick().err();
-                            }
-                            continue;
-                        }
-                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                    };
-                    if err.is_some() {
-                        continue;
-                    }
-                    let r = match &m {
-                        Rec::Sample(l, p, s) => rec.write(topics::RIG_SAMPLE, *l, *p, s),
-                        Rec::Prediction(l, p, x) => {
-                            rec.write(topics::TWIN_PREDICTION, *l, *p, x.as_ref())
-                        }
-                        Rec::Residual(l, p, x) => rec.write(topics::TWIN_RESIDUAL, *l, *p, x),
-                        Rec::Diagnostics(l, p, x) => rec.write(topics::TWIN_DIAGNOSTICS, *l, *p, x),
-                        Rec::Frame(t, l, p, f) => rec.write(t, *l, *p, f),
-                    };
-                    err = r.err();
-                }
-                (rec, err)
-            })
-            .map_err(|e| fail(anyhow!("cannot start the recorder thread: {e}")))?;
-        Ok(RecorderThread {
-            tx: Some(tx),
-            handle: Some(handle),
-            dropped: 0,
-        })
-    }
-
-    /// Queues without blocking (drops and counts when full).
-    fn send(&mut self, m: Rec) {
-        if let Some(tx) = &self.tx {
-            if tx.try_send(m).is_err() {
-                self.dropped += 1;
-            }
-        }
-    }
-
-    /// Queues, waiting for room (used at shutdown, when nothing is real-time any more).
-    fn send_wait(&mut self, m: Rec) {
-        if let Some(tx) = &self.tx {
-            if tx.send(m).is_err() {
-                self.dropped += 1;
-            }
-        }
-    }
-
-    fn finish(mut self, path: &Path, quiet: bool) -> CliResult<()> {
-        self.tx = None;
-        let Some(h) = self.handle.take() else {
-            return Ok(());
-        };
-        let (rec, err) = h
-            .join()
-            .map_err(|_| fail(anyhow!("{}: the recorder thread panicked", path.display())))?;
-        let fin = finish_recorder(rec, path, quiet);
-        if let Some(e) = err {
-            return Err(fail(
-                anyhow::Error::from(e).context(format!("recording {}", path.display())),
-            ));
-        }
-        fin
-    }
+/// Queue one message (`wait`: for room, at shutdown; otherwise dropped and counted when full).
+/// An encoding failure would be a bug in a message type; it is counted like a drop.
+fn push_rec(r: &mut FileRecorder, m: Rec, wait: bool) {
+    let _ = match &m {
+        Rec::Sample(l, p, x) => r.queue(topics::RIG_SAMPLE, *l, *p, x, wait),
+        Rec::Prediction(l, p, x) => r.queue(topics::TWIN_PREDICTION, *l, *p, x.as_ref(), wait),
+        Rec::Residual(l, p, x) => r.queue(topics::TWIN_RESIDUAL, *l, *p, x, wait),
+        Rec::Diagnostics(l, p, x) => r.queue(topics::TWIN_DIAGNOSTICS, *l, *p, x, wait),
+        Rec::Frame(t, l, p, f) => r.queue(t, *l, *p, f, wait),
+    };
 }
 
 fn ros_frame(f: &RawFrame, stamp_ns: u64, is_error: bool, is_rtr: bool) -> CanFrame {
@@ -360,7 +293,7 @@ struct CanLive<'a> {
     runner: Runner,
     codec: RigCodec,
     asm: SampleAssembler,
-    rec: Option<RecorderThread>,
+    rec: Option<FileRecorder>,
     clock: LogClock,
     // commands
     allow_commands: bool,
@@ -450,7 +383,7 @@ impl<'a> CanLive<'a> {
 
     fn record(&mut self, m: Rec) {
         if let Some(r) = self.rec.as_mut() {
-            r.send(m);
+            push_rec(r, m, false);
         }
     }
 
@@ -835,7 +768,7 @@ impl<'a> CanLive<'a> {
             a.incomplete_groups,
             self.rejected,
             self.tx_errors,
-            self.rec.as_ref().map_or(0, |r| r.dropped),
+            self.rec.as_ref().map_or(0, |r| r.dropped()),
             self.gaps.len() + usize::from(self.gap.is_some()),
             self.resyncs,
             self.late
@@ -913,11 +846,7 @@ impl<'a> CanLive<'a> {
             status,
         };
         if let Some(r) = self.rec.as_mut() {
-            if final_ {
-                r.send_wait(Rec::Diagnostics(t, t, d));
-            } else {
-                r.send(Rec::Diagnostics(t, t, d));
-            }
+            push_rec(r, Rec::Diagnostics(t, t, d), final_);
         }
         self.period_start = now;
         self.period_sim_ns = 0;
@@ -949,7 +878,7 @@ impl<'a> CanLive<'a> {
             "read_errors": self.read_errors,
             "tx_errors": self.tx_errors,
             "commands_sent": self.commands_sent,
-            "recording_dropped": self.rec.as_ref().map_or(0, |r| r.dropped),
+            "recording_dropped": self.rec.as_ref().map_or(0, |r| r.dropped()),
             "drained_at_stop": drained,
             "steps": self.steps(),
             "resyncs": self.resyncs,
@@ -1081,7 +1010,7 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
             let mut r = open_recorder(p, &info, false)?;
             r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes())
                 .map_err(|e| fail(anyhow::Error::from(e)))?;
-            Some(RecorderThread::start(r)?)
+            Some(start_recorder(r)?)
         }
         None => None,
     };
@@ -1241,7 +1170,7 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         .map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
     }
     match (st.rec.take(), &a.record) {
-        (Some(r), Some(p)) => r.finish(p, a.quiet),
+        (Some(r), Some(p)) => finish_threaded(r, p, a.quiet),
         _ => Ok(()),
     }
 }
@@ -1398,7 +1327,7 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
             .map_err(|e| fail(anyhow::Error::from(e)))?;
             r.attach(DBC_FILE_NAME, "text/plain", DBC_TEXT.as_bytes())
                 .map_err(|e| fail(anyhow::Error::from(e)))?;
-            Some(RecorderThread::start(r)?)
+            Some(start_recorder(r)?)
         }
         None => None,
     };
@@ -1545,12 +1474,11 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                     down_reported = false;
                     if let Some(r) = rec.as_mut() {
                         let t = clock.now();
-                        r.send(Rec::Frame(
-                            topics::CAN_TX,
-                            t,
-                            t,
-                            ros_frame(f, t, false, false),
-                        ));
+                        push_rec(
+                            r,
+                            Rec::Frame(topics::CAN_TX, t, t, ros_frame(f, t, false, false)),
+                            false,
+                        );
                     }
                 }
                 Err(err) => {
@@ -1571,7 +1499,7 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
         samples += 1;
         if let Some(r) = rec.as_mut() {
             let t = clock.now();
-            r.send(Rec::Sample(t, stamp, e.sample));
+            push_rec(r, Rec::Sample(t, stamp, e.sample), false);
         }
     }
     if end_reason == "signal" {
@@ -1591,14 +1519,14 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
         "late_reanchors": late_events,
         "commands_received": commands,
         "emulated_s": em.time_s(),
-        "recording_dropped": rec.as_ref().map_or(0, |r| r.dropped),
+        "recording_dropped": rec.as_ref().map_or(0, |r| r.dropped()),
     });
     if !a.quiet {
         eprintln!("emulate: {end_reason}: {samples} samples, {sent} frames sent, {tx_errors} send errors [synthetic]");
         eprintln!("summary: {summary}");
     }
     let fin = match (rec, &a.record) {
-        (Some(r), Some(p)) => r.finish(p, a.quiet),
+        (Some(r), Some(p)) => finish_threaded(r, p, a.quiet),
         _ => Ok(()),
     };
     result?;

@@ -102,7 +102,8 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         })
     }
 
-    /// Messages dropped so far because the queue was full (or the writer had stopped).
+    /// Messages dropped so far: the queue was full, the writer had stopped, or (a bug in a
+    /// message type) the message did not encode.
     pub fn dropped(&self) -> u64 {
         self.dropped
     }
@@ -195,7 +196,8 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         self.queue(topic, log_ns, pub_ns, msg, true)
     }
 
-    fn queue<M: RosMessage>(
+    /// [`push`](Self::push) (`wait` false) or [`push_wait`](Self::push_wait) (`wait` true).
+    pub fn queue<M: RosMessage>(
         &mut self,
         topic: &str,
         log_ns: u64,
@@ -203,7 +205,10 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         msg: &M,
         wait: bool,
     ) -> Result<()> {
-        let p = self.payload(topic, log_ns, pub_ns, msg)?;
+        // a message that does not encode is lost too: count it with the drops
+        let p = self
+            .payload(topic, log_ns, pub_ns, msg)
+            .inspect_err(|_| self.dropped += 1)?;
         self.add(p, wait);
         Ok(())
     }
