@@ -383,6 +383,36 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
             "NaN",
         ],
     );
+    // the same at 250 Hz: the samples interpolated before the bad one carry the NaN too, and
+    // the error names the recorded messages around it
+    let nan250 = d.join("nan250.mcap");
+    write_file(&nan250, |r| {
+        for k in 0..5u64 {
+            let t = 1_000_000_000 + k * 4_000_000;
+            let smp = RigSample {
+                header: recordings::msgs::Header::new(t, "rig"),
+                swash_angle_cmd: 0.1,
+                swash_angle: 0.1,
+                shaft_speed: 733.0,
+                pressure_a: if k == 3 { f64::NAN } else { 3.5e6 },
+                pressure_b: 0.5e6,
+                case_temperature: 313.0,
+                ..Default::default()
+            };
+            r.write(topics::RIG_SAMPLE, t, t, &smp).expect("write");
+        }
+    });
+    expect_exit2(
+        &["replay", s(&nan250), "--preset", "prototype"],
+        &[
+            "nan250.mcap",
+            "/evdp/rig/sample",
+            "between messages 2 and 3",
+            "interpolated",
+            "pressure_a",
+            "NaN",
+        ],
+    );
     // a channel with the RigSample topic but another schema
     let wrong = d.join("wrong.mcap");
     write_file(&wrong, |r| {
