@@ -326,6 +326,26 @@ fn write_file(path: &Path, f: impl FnOnce(&mut Recorder<std::io::BufWriter<std::
     r.finish().expect("finish");
 }
 
+/// Five RigSamples `interval_ns` apart, the fourth (message 3) with a NaN port pressure.
+fn write_nan_recording(path: &Path, interval_ns: u64) {
+    write_file(path, |r| {
+        for k in 0..5u64 {
+            let t = 1_000_000_000 + k * interval_ns;
+            let smp = RigSample {
+                header: recordings::msgs::Header::new(t, "rig"),
+                swash_angle_cmd: 0.1,
+                swash_angle: 0.1,
+                shaft_speed: 733.0,
+                pressure_a: if k == 3 { f64::NAN } else { 3.5e6 },
+                pressure_b: 0.5e6,
+                case_temperature: 313.0,
+                ..Default::default()
+            };
+            r.write(topics::RIG_SAMPLE, t, t, &smp).expect("write");
+        }
+    });
+}
+
 #[test]
 fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
     let d = dir("bad");
@@ -357,22 +377,7 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
     );
     // a RigSample with a NaN pressure
     let nan = d.join("nan.mcap");
-    write_file(&nan, |r| {
-        for k in 0..5u64 {
-            let t = 1_000_000_000 + k * 1_000_000;
-            let smp = RigSample {
-                header: recordings::msgs::Header::new(t, "rig"),
-                swash_angle_cmd: 0.1,
-                swash_angle: 0.1,
-                shaft_speed: 733.0,
-                pressure_a: if k == 3 { f64::NAN } else { 3.5e6 },
-                pressure_b: 0.5e6,
-                case_temperature: 313.0,
-                ..Default::default()
-            };
-            r.write(topics::RIG_SAMPLE, t, t, &smp).expect("write");
-        }
-    });
+    write_nan_recording(&nan, 1_000_000);
     expect_exit2(
         &["replay", s(&nan), "--preset", "prototype"],
         &[
@@ -386,22 +391,7 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
     // the same at 250 Hz: the samples interpolated before the bad one carry the NaN too, and
     // the error names the recorded messages around it
     let nan250 = d.join("nan250.mcap");
-    write_file(&nan250, |r| {
-        for k in 0..5u64 {
-            let t = 1_000_000_000 + k * 4_000_000;
-            let smp = RigSample {
-                header: recordings::msgs::Header::new(t, "rig"),
-                swash_angle_cmd: 0.1,
-                swash_angle: 0.1,
-                shaft_speed: 733.0,
-                pressure_a: if k == 3 { f64::NAN } else { 3.5e6 },
-                pressure_b: 0.5e6,
-                case_temperature: 313.0,
-                ..Default::default()
-            };
-            r.write(topics::RIG_SAMPLE, t, t, &smp).expect("write");
-        }
-    });
+    write_nan_recording(&nan250, 4_000_000);
     expect_exit2(
         &["replay", s(&nan250), "--preset", "prototype"],
         &[
