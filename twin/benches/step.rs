@@ -18,6 +18,10 @@ fn bench(c: &mut Criterion) {
         g.bench_function("one_step_full_load", |b| {
             b.iter(|| black_box(m.step(black_box(&inp), &mut st).expect("step")))
         });
+        // what replay and live take between two rig samples (no outputs)
+        g.bench_function("one_advance_full_load", |b| {
+            b.iter(|| m.advance(black_box(&inp), &mut st).expect("advance"))
+        });
         g.finish();
     }
     let p = estimate(&Config::preset("evdp37kw").expect("preset")).expect("estimate");
