@@ -415,11 +415,14 @@ pub fn interpolate_sample(p0: f64, a: &RigSample, b: &RigSample, p3: f64, u: f64
     }
 }
 
+/// Relative tolerance on the interval before [`Resampler`] adds samples.
+const RATE_TOLERANCE: f64 = 0.05;
+
 /// Replay-side resampling of slow recordings (needs one sample of look-ahead, so it is for
 /// replay, not live): recorded samples go in in order with a tag each (the recorded message,
 /// say); out come, in order, the samples interpolated between recorded ones (tag `None`, to be
 /// fed to [`Runner::advance`]) and the recorded ones (tag `Some`, for [`Runner::on_sample`]).
-/// Intervals are split into steps of at most `1 / min_rate_hz`; intervals longer than
+/// Intervals are split into steps of at most `1 / min_rate_hz` (5 % tolerance); intervals longer than
 /// [`MAX_INTERPOLATION_S`] (gaps) are not filled. At `min_rate_hz` or faster nothing is added.
 pub struct Resampler<T> {
     min_rate_hz: f64,
@@ -471,7 +474,8 @@ impl<T> Resampler<T> {
                 .to_nanos()
                 .saturating_sub(a.header.stamp.to_nanos()) as f64
                 * 1e-9;
-            let factor = (dt_s * self.min_rate_hz * (1.0 - 1e-9)).ceil();
+            // 5 % of tolerance, so a jittery 1 kHz rig (1.02 ms now and then) passes unchanged
+            let factor = (dt_s * self.min_rate_hz / (1.0 + RATE_TOLERANCE)).ceil();
             if factor > 1.0 && dt_s <= MAX_INTERPOLATION_S {
                 let p0 = if k >= 2 {
                     self.win[k - 2].0.swash_angle_cmd
@@ -743,8 +747,8 @@ mod tests {
     fn resampler_passes_fast_recordings_and_gaps_through() {
         let mut rs = Resampler::new(1000.0);
         let mut got = Vec::new();
-        // 1 kHz, then a 50 ms gap (longer than MAX_INTERPOLATION_S), then 1 kHz again
-        let t = [0u64, 1_000_000, 2_000_000, 52_000_000, 53_000_000];
+        // 1 kHz with jitter, then a 50 ms gap (longer than MAX_INTERPOLATION_S), then 1 kHz
+        let t = [0u64, 1_000_000, 2_040_000, 52_040_000, 53_030_000];
         for (k, &ns) in t.iter().enumerate() {
             rs.push(sample_at(ns, 0.1), k, &mut got);
         }
