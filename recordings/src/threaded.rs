@@ -32,6 +32,9 @@ struct Payload {
 
 type Joined<W> = (Recorder<W>, Option<Error>);
 
+/// A channel's topic, type name and schema text, shared by its payloads.
+type ChannelInfo = (Arc<str>, Arc<str>, Arc<str>);
+
 /// See the module documentation.
 pub struct ThreadedRecorder<W: Write + Seek + Send + 'static> {
     tx: Option<mpsc::SyncSender<Vec<Payload>>>,
@@ -39,7 +42,7 @@ pub struct ThreadedRecorder<W: Write + Seek + Send + 'static> {
     batch: Vec<Payload>,
     batch_len: usize,
     /// topic -> (type name, schema text), so each is built once
-    channels: HashMap<String, (Arc<str>, Arc<str>, Arc<str>)>,
+    channels: HashMap<String, ChannelInfo>,
     dropped: u64,
     file: String,
 }
@@ -113,13 +116,13 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         topic: &str,
         type_name: &str,
         schema_text: impl FnOnce() -> String,
-    ) -> (Arc<str>, Arc<str>, Arc<str>) {
+    ) -> ChannelInfo {
         if let Some(c) = self.channels.get(topic) {
             if &*c.1 == type_name {
                 return c.clone();
             }
         }
-        let c: (Arc<str>, Arc<str>, Arc<str>) = (
+        let c: ChannelInfo = (
             Arc::from(topic),
             Arc::from(type_name),
             Arc::from(schema_text()),
