@@ -26,7 +26,7 @@ fn fail(e: CalibError) -> Failure {
 }
 
 /// Resampling rate of every replay here, Hz (the command is interpolated, see
-/// `calibration::data::upsample`).
+/// `rig_io::runner::Resampler`).
 const REPLAY_RATE_HZ: f64 = 1000.0;
 
 // ------------------------------------------------------------------------------ calibrate
@@ -144,15 +144,11 @@ fn load_options(
     Ok(o)
 }
 
-fn header(inputs: &[RigData], c: &Calibration) -> String {
+fn header<'a>(origins: impl Iterator<Item = &'a str>, c: &Calibration) -> String {
     let mut h = String::from("# evdp calibrate: fitted configuration (an overlay for --config; the recording's configuration\n# with the fitted values under [overrides], and every value the generator would re-derive from a\n# fitted one pinned at its recorded value).\n");
     h.push_str(&format!(
         "# inputs: {}\n",
-        inputs
-            .iter()
-            .map(|d| d.origin.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+        origins.collect::<Vec<_>>().join(", ")
     ));
     for (k, v) in &c.overrides {
         h.push_str(&format!("# fitted: {k} = {v:e}\n"));
@@ -265,8 +261,9 @@ fn run_calibration(
     quiet: bool,
 ) -> CliResult<(Calibration, ModelParams, String)> {
     let c = calibrate(replayed, mp, opts).map_err(fail)?;
-    let data: Vec<RigData> = replayed.iter().map(|r| r.data.clone()).collect();
-    let (text, fitted) = fitted_config(cfg, mp, &c.overrides, &header(&data, &c)).map_err(fail)?;
+    let origins = replayed.iter().map(|r| r.data.origin.as_str());
+    let (text, fitted) =
+        fitted_config(cfg, mp, &c.overrides, &header(origins, &c)).map_err(fail)?;
     if let Some(p) = out {
         std::fs::write(p, &text).with_context(|| format!("cannot write {}", p.display()))?;
     }
@@ -522,6 +519,30 @@ fn samples_dir(arg: Option<&Path>) -> CliResult<PathBuf> {
     )))
 }
 
+/// [`replay_to_file`] of every recording into `dir/NAME.mcap`, one thread each.
+fn replay_each_to(
+    data: &[RigData],
+    cfg: &Config,
+    mp: &ModelParams,
+    dir: &Path,
+    label: &str,
+) -> CliResult<Vec<Prediction>> {
+    std::thread::scope(|s| {
+        let hs: Vec<_> = data
+            .iter()
+            .map(|d| {
+                s.spawn(|| replay_to_file(d, cfg, mp, &dir.join(format!("{}.mcap", d.name)), label))
+            })
+            .collect();
+        hs.into_iter()
+            .map(|h| {
+                h.join()
+                    .unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))
+            })
+            .collect()
+    })
+}
+
 /// Replay with `mp` and write the replay recording (rig samples, predictions, residuals), as
 /// `evdp replay --record` does, but with the command resampled to 1 kHz.
 fn replay_to_file(
@@ -603,29 +624,13 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
     ));
     // 1. replay with the generated parameters
     let t = Instant::now();
-    let gen: Vec<Prediction> = std::thread::scope(|s| {
-        let hs: Vec<_> = data
-            .iter()
-            .map(|d| {
-                s.spawn(|| {
-                    replay_to_file(
-                        d,
-                        &cfg,
-                        &mp,
-                        &out.join("replay-generated")
-                            .join(format!("{}.mcap", d.name)),
-                        "generated parameters",
-                    )
-                })
-            })
-            .collect();
-        hs.into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))
-            })
-            .collect::<CliResult<Vec<_>>>()
-    })?;
+    let gen = replay_each_to(
+        &data,
+        &cfg,
+        &mp,
+        &out.join("replay-generated"),
+        "generated parameters",
+    )?;
     say(format!(
         "1. replay, generated parameters: {} ({:.1} s)",
         out.join("replay-generated").display(),
@@ -650,7 +655,7 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
         ..Default::default()
     };
     let fitted_path = out.join("fitted.toml");
-    let (cal, fitted, _) = run_calibration(
+    let (cal, fitted, fitted_text) = run_calibration(
         &replayed,
         &cfg,
         &mp,
@@ -667,33 +672,15 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
     ));
     // 3. replay with the refitted parameters
     let t = Instant::now();
-    let fitted_cfg = Config::from_toml_str(
-        &std::fs::read_to_string(&fitted_path).context("fitted.toml")?,
-        &fitted_path.display().to_string(),
-    )
-    .map_err(bad_input)?;
-    let refit: Vec<Prediction> = std::thread::scope(|s| {
-        let hs: Vec<_> = data
-            .iter()
-            .map(|d| {
-                s.spawn(|| {
-                    replay_to_file(
-                        d,
-                        &fitted_cfg,
-                        &fitted,
-                        &out.join("replay-refitted").join(format!("{}.mcap", d.name)),
-                        "refitted parameters",
-                    )
-                })
-            })
-            .collect();
-        hs.into_iter()
-            .map(|h| {
-                h.join()
-                    .unwrap_or_else(|_| Err(Failure::from(anyhow!("replay thread panicked"))))
-            })
-            .collect::<CliResult<Vec<_>>>()
-    })?;
+    let fitted_cfg = Config::from_toml_str(&fitted_text, &fitted_path.display().to_string())
+        .map_err(bad_input)?;
+    let refit = replay_each_to(
+        &data,
+        &fitted_cfg,
+        &fitted,
+        &out.join("replay-refitted"),
+        "refitted parameters",
+    )?;
     say(format!(
         "3. replay, refitted parameters: {} ({:.1} s)",
         out.join("replay-refitted").display(),

@@ -385,7 +385,9 @@ pub struct ResidualStats {
 pub const RESAMPLE_MIN_RATE_HZ: f64 = 1000.0;
 
 /// Replay `input` through a runner on `mp`, calling `sink` for every recorded (sample,
-/// prediction, residual). Shared by `replay`, `calibrate` and `report`.
+/// prediction, residual). Used by `evdp replay`; `calibrate`, `report` and `demo` replay
+/// loaded recordings through `calibration::data::replay_resampled_with`, with the same
+/// [`Resampler`].
 pub fn replay_through(
     input: &Path,
     topic: &str,
@@ -458,7 +460,7 @@ pub fn replay_through(
             }
         });
         // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
-        // as the calibration does; at 1 kHz and faster the samples pass through unchanged
+        // as the calibration does (same Resampler); at 1 kHz and faster they pass unchanged
         let mut resampler = Resampler::new(RESAMPLE_MIN_RATE_HZ);
         let mut ready: Vec<(RigSample, Option<recordings::reader::RecordedMessage>)> =
             Vec::with_capacity(16);
@@ -649,7 +651,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             let fail = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
             w.push_serialized_wait(
                 &m.topic,
-                "evdp_msgs/msg/RigSample",
+                <RigSample as recordings::msgs::RosMessage>::TYPE_NAME,
                 &rig_schema,
                 m.log_time,
                 m.publish_time,

@@ -5,7 +5,7 @@
 use crate::error::CalibError;
 use recordings::msgs::{topics, RigSample, TwinPrediction};
 use recordings::reader::{ReadOptions, Reader};
-use rig_io::runner::{Runner, RunnerOptions};
+use rig_io::runner::{Resampler, Runner, RunnerOptions};
 use std::path::Path;
 use twin::params::ModelParams;
 
@@ -245,65 +245,8 @@ impl Prediction {
     }
 }
 
-/// Replay rig samples through the twin built from `params` (the `evdp replay` code path).
-pub fn replay(
-    params: &ModelParams,
-    samples: &[RigSample],
-    what: &str,
-) -> Result<Prediction, CalibError> {
-    let mut runner =
-        Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin {
-            what: what.to_string(),
-            message: e.to_string(),
-        })?;
-    let mut out = Prediction::default();
-    for (i, s) in samples.iter().enumerate() {
-        let (p, _) = runner.on_sample(s).map_err(|e| CalibError::Twin {
-            what: format!("{what}, sample {i}"),
-            message: e.to_string(),
-        })?;
-        out.push(&p);
-    }
-    Ok(out)
-}
-
-/// Rig samples resampled `factor` times finer between the recorded ones, for replay: the
-/// angle command by cubic (Catmull-Rom) interpolation, every other input and output linearly.
-/// A recorded command is a sampled smooth signal; holding it between samples (what a replay of
-/// the raw samples does) feeds the twin a staircase, which changes a saturating loop's response
-/// at high frequency (at 250 Hz sampling and 12.5 Hz, several degrees of phase). Returns the
-/// samples and, for each recorded sample, its index in the resampled list.
-pub fn upsample(samples: &[RigSample], factor: usize) -> (Vec<RigSample>, Vec<usize>) {
-    let factor = factor.max(1);
-    let n = samples.len();
-    if factor == 1 || n < 2 {
-        return (samples.to_vec(), (0..n).collect());
-    }
-    let mut out = Vec::with_capacity(n * factor);
-    let mut idx = Vec::with_capacity(n);
-    let cmd = |i: isize| samples[i.clamp(0, n as isize - 1) as usize].swash_angle_cmd;
-    for k in 0..n {
-        if k > 0 {
-            let (a, b) = (&samples[k - 1], &samples[k]);
-            let (p0, p3) = (cmd(k as isize - 2), cmd(k as isize + 1));
-            for j in 1..factor {
-                out.push(rig_io::runner::interpolate_sample(
-                    p0,
-                    a,
-                    b,
-                    p3,
-                    j as f64 / factor as f64,
-                ));
-            }
-        }
-        idx.push(out.len());
-        out.push(samples[k].clone());
-    }
-    (out, idx)
-}
-
-/// [`replay`] of samples resampled to at least `min_rate_hz` ([`upsample`]); predictions at
-/// the recorded sample times.
+/// Replay of samples resampled to at least `min_rate_hz` (as `evdp replay` does:
+/// [`rig_io::runner::Resampler`]); predictions at the recorded sample times.
 pub fn replay_resampled(
     params: &ModelParams,
     samples: &[RigSample],
@@ -331,34 +274,35 @@ pub fn replay_resampled_with(
         &recordings::msgs::Residual,
     ) -> Result<(), CalibError>,
 ) -> Result<(), CalibError> {
-    let n = samples.len();
-    let factor = if n >= 2 && min_rate_hz > 0.0 {
-        let span = (samples[n - 1]
-            .header
-            .stamp
-            .to_nanos()
-            .saturating_sub(samples[0].header.stamp.to_nanos())) as f64
-            * 1e-9;
-        let rate = (n - 1) as f64 / span.max(1e-12);
-        (min_rate_hz / rate * (1.0 - 1e-9)).ceil().max(1.0) as usize
-    } else {
-        1
-    };
-    let (up, idx) = upsample(samples, factor);
     let mut runner =
         Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin {
             what: what.to_string(),
             message: e.to_string(),
         })?;
-    let mut next = 0usize;
-    for (i, s) in up.iter().enumerate() {
-        let (p, r) = runner.on_sample(s).map_err(|e| CalibError::Twin {
-            what: format!("{what}, sample {i}"),
-            message: e.to_string(),
-        })?;
-        if idx.get(next) == Some(&i) {
-            sink(next, &p, &r)?;
-            next += 1;
+    let twin_err = |i: usize, e: rig_io::runner::RunnerError| CalibError::Twin {
+        what: format!("{what}, sample {i}"),
+        message: e.to_string(),
+    };
+    // the same resampling as `evdp replay` (rig_io::runner::Resampler): recorded samples carry
+    // their index, interpolated ones only advance the twin
+    let mut rs = Resampler::new(min_rate_hz);
+    let mut ready: Vec<(RigSample, Option<usize>)> = Vec::with_capacity(16);
+    let mut last = 0usize;
+    for k in 0..=samples.len() {
+        ready.clear();
+        match samples.get(k) {
+            Some(s) => rs.push(s.clone(), k, &mut ready),
+            None => rs.finish(&mut ready),
+        }
+        for (s, tag) in ready.drain(..) {
+            match tag {
+                Some(i) => {
+                    let (p, r) = runner.on_sample(&s).map_err(|e| twin_err(i, e))?;
+                    sink(i, &p, &r)?;
+                    last = i;
+                }
+                None => runner.advance(&s).map_err(|e| twin_err(last, e))?,
+            }
         }
     }
     Ok(())
@@ -370,7 +314,7 @@ mod tests {
     use recordings::msgs::Header;
 
     #[test]
-    fn upsampling_keeps_the_recorded_samples_and_interpolates_the_command_smoothly() {
+    fn resampling_keeps_the_recorded_samples_and_interpolates_the_command_smoothly() {
         let samples: Vec<RigSample> = (0..100)
             .map(|i| {
                 let t = i as f64 * 0.004;
@@ -382,23 +326,34 @@ mod tests {
                 }
             })
             .collect();
-        let (up, idx) = upsample(&samples, 4);
+        let resample = |min_rate_hz: f64| {
+            let mut rs = Resampler::new(min_rate_hz);
+            let mut up = Vec::new();
+            for (k, s) in samples.iter().enumerate() {
+                rs.push(s.clone(), k, &mut up);
+            }
+            rs.finish(&mut up);
+            up
+        };
+        let up = resample(1000.0);
         assert_eq!(up.len(), 99 * 4 + 1);
+        let idx: Vec<usize> = (0..up.len()).filter(|&i| up[i].1.is_some()).collect();
         for (k, &i) in idx.iter().enumerate() {
-            assert_eq!(up[i], samples[k]);
+            assert_eq!(up[i].0, samples[k]);
+            assert_eq!(up[i].1, Some(k));
         }
         // cubic interpolation of a 12.5 Hz sine sampled at 250 Hz: error below 1 % of amplitude
         let mut worst: f64 = 0.0;
-        for s in &up[8..up.len() - 8] {
+        for (s, _) in &up[8..up.len() - 8] {
             let t = (s.header.stamp.to_nanos() - 1_000_000_000) as f64 * 1e-9;
             worst = worst
                 .max((s.swash_angle_cmd - (2.0 * std::f64::consts::PI * 12.5 * t).sin()).abs());
         }
         assert!(worst < 0.01, "{worst}");
         assert!(
-            (up[2].pressure_a - (3e6 + 0.5)).abs() < 1e-6,
+            (up[2].0.pressure_a - (3e6 + 0.5)).abs() < 1e-6,
             "linear for the rest"
         );
-        assert_eq!(upsample(&samples, 1).0.len(), 100);
+        assert_eq!(resample(250.0).len(), 100);
     }
 }

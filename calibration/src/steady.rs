@@ -260,7 +260,6 @@ pub fn detect(d: &RigData, pred: Option<&Prediction>, opts: &SteadyOptions) -> V
         }
         let w0 = b + 1 - win;
         match runs.last_mut() {
-            Some(r) if w0 <= r.1 && w0 > r.0 => r.1 = b,
             Some(r) if w0 <= r.1 => r.1 = b,
             _ => runs.push((w0, b)),
         }

@@ -9,6 +9,14 @@ use common::*;
 use rig_io::emulator::Truth;
 use twin::params::{estimate, Config};
 
+/// Options that run only the fits `kinds`.
+fn only(kinds: &[FitKind]) -> CalibrateOptions {
+    CalibrateOptions {
+        fits: Some(kinds.to_vec()),
+        ..Default::default()
+    }
+}
+
 #[test]
 fn flow_and_sweep_fits_recover_the_default_truth() {
     let truth = Truth::default();
@@ -21,10 +29,7 @@ fn flow_and_sweep_fits_recover_the_default_truth() {
     let c = calibrate(
         &flow_rep,
         &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Leakage, FitKind::Friction]),
-            ..Default::default()
-        },
+        &only(&[FitKind::Leakage, FitKind::Friction]),
     )
     .expect("flow fits");
     let t_flow = t0.elapsed().as_secs_f64();
@@ -68,15 +73,7 @@ fn flow_and_sweep_fits_recover_the_default_truth() {
     eprintln!("flow fits (replay + detection + LM) in {t_flow:.2} s");
     // the sweep alone: motor only
     let rep = replay_all(vec![sweep], &mp, 1000.0).expect("replay");
-    let c = calibrate(
-        &rep,
-        &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Motor]),
-            ..Default::default()
-        },
-    )
-    .expect("motor fit");
+    let c = calibrate(&rep, &mp, &only(&[FitKind::Motor])).expect("motor fit");
     let m = c.motor.as_ref().expect("motor");
     assert!(
         rel(m.kt.value, tv("motor.kt")) < 0.03,
@@ -144,15 +141,7 @@ fn a_250_hz_sweep_also_recovers_kt_and_inertia() {
     let (sweep, tp) = emulate("short-sweep", SHORT_SWEEP, &truth, 250.0, 17);
     let (_, mp) = prototype();
     let rep = replay_all(vec![sweep], &mp, 1000.0).expect("replay");
-    let c = calibrate(
-        &rep,
-        &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Motor]),
-            ..Default::default()
-        },
-    )
-    .expect("motor fit");
+    let c = calibrate(&rep, &mp, &only(&[FitKind::Motor])).expect("motor fit");
     let m = c.motor.as_ref().expect("motor");
     assert!(
         rel(m.kt.value, tp.get("motor.kt").expect("kt")) < 0.03,
@@ -175,15 +164,8 @@ fn missing_segments_are_named_with_the_data_that_would_fix_them() {
     let (_, mp) = prototype();
     let rep = replay_all(vec![angle], &mp, 1000.0).expect("replay");
     // flow-angle alone: all points at 3.5 MPa, leakage cannot be told from a flow offset
-    let e = calibrate(
-        &rep,
-        &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Leakage]),
-            ..Default::default()
-        },
-    )
-    .expect_err("leakage needs pressure range");
+    let e =
+        calibrate(&rep, &mp, &only(&[FitKind::Leakage])).expect_err("leakage needs pressure range");
     let msg = e.to_string();
     assert!(
         matches!(e, CalibError::MissingData { .. })
@@ -193,15 +175,7 @@ fn missing_segments_are_named_with_the_data_that_would_fix_them() {
     );
     assert_eq!(e.exit_code(), 2);
     // the motor fit needs a sweep
-    let e = calibrate(
-        &rep,
-        &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Motor]),
-            ..Default::default()
-        },
-    )
-    .expect_err("no sweep");
+    let e = calibrate(&rep, &mp, &only(&[FitKind::Motor])).expect_err("no sweep");
     assert!(e.to_string().contains("frequency-sweep"), "{e}");
     // auto: friction is still fitted, the rest is listed as not fitted with reasons
     let c = calibrate(&rep, &mp, &CalibrateOptions::default()).expect("auto");
@@ -214,15 +188,7 @@ fn missing_segments_are_named_with_the_data_that_would_fix_them() {
     let short = SHORT_SWEEP.replace("[2.83, 4.64, 7.61, 12.5, 20.5]", "[2.83, 4.64]");
     let (s, _) = emulate("too-short", &short, &truth, 1000.0, 4);
     let rep = replay_all(vec![s], &mp, 1000.0).expect("replay");
-    let e = calibrate(
-        &rep,
-        &mp,
-        &CalibrateOptions {
-            fits: Some(vec![FitKind::Motor]),
-            ..Default::default()
-        },
-    )
-    .expect_err("too short");
+    let e = calibrate(&rep, &mp, &only(&[FitKind::Motor])).expect_err("too short");
     let msg = e.to_string();
     assert!(
         msg.contains("motor.kt")

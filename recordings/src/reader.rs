@@ -431,7 +431,6 @@ fn parse_attachment(body: &[u8], keep_data: bool) -> std::result::Result<Attachm
     let name = cur.string().ok_or_else(|| bad("bad name"))?;
     let media_type = cur.string().ok_or_else(|| bad("bad media type"))?;
     let len = cur.u64().ok_or_else(|| bad("no data length"))?;
-    let data_start = cur.at;
     let data = cur
         .take(len)
         .ok_or_else(|| bad("data longer than the record"))?;
@@ -445,7 +444,6 @@ fn parse_attachment(body: &[u8], keep_data: bool) -> std::result::Result<Attachm
             ));
         }
     }
-    let _ = data_start;
     Ok(AttachmentRecord {
         name,
         media_type,

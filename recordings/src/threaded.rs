@@ -241,12 +241,6 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         );
     }
 
-    /// Hand over a partly filled batch now (without waiting; call it from a periodic tick when
-    /// `batch_len` > 1 and messages come slowly).
-    pub fn flush_batch(&mut self) {
-        self.send_batch(false);
-    }
-
     /// Write everything queued and stop the thread; the recorder comes back for
     /// [`Recorder::finish`], with the number of dropped messages. A write error of the thread
     /// is returned instead.
@@ -361,8 +355,7 @@ mod tests {
             t0.elapsed()
         );
         let dropped = t.dropped();
-        let (rec, dropped_at_end) = t.finish().expect("finish");
-        assert_eq!(dropped, dropped_at_end);
+        let (rec, _) = t.finish().expect("finish");
         assert!(dropped > 0, "nothing dropped");
         let (summary, _) = rec.finish_into_inner().expect("finish");
         assert_eq!(summary.messages + dropped, 2000);

@@ -484,7 +484,6 @@ pub struct Emulator {
     rng: StdRng,
     state: State,
     duty_idx: usize,
-    t_local_s: f64,
     t_offset_s: f64,
     steps_per_sample: u64,
     step_in_duty: u64,
@@ -530,7 +529,6 @@ impl Emulator {
             sensors,
             state,
             duty_idx: 0,
-            t_local_s: 0.0,
             t_offset_s: 0.0,
             steps_per_sample: steps,
             step_in_duty: 0,
@@ -548,7 +546,7 @@ impl Emulator {
 
     /// Simulated time so far, s.
     pub fn time_s(&self) -> f64 {
-        self.t_offset_s + self.t_local_s
+        self.t_offset_s + self.step_in_duty as f64 * self.model.dt
     }
 
     /// Samples produced and dropped so far.
@@ -572,7 +570,6 @@ impl Emulator {
                 self.t_offset_s += duty.duration_s();
                 self.duty_idx += 1;
                 self.step_in_duty = 0;
-                self.t_local_s = 0.0;
                 continue;
             }
             let mut k = 0;
@@ -588,8 +585,7 @@ impl Emulator {
                 self.step_in_duty += 1;
                 k += 1;
             }
-            self.t_local_s = self.step_in_duty as f64 * self.model.dt;
-            let t_meas = self.t_offset_s + self.t_local_s;
+            let t_meas = self.time_s();
             let sample = self.read();
             if self.sensors.dropout_probability > 0.0
                 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability

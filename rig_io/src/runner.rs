@@ -713,7 +713,7 @@ mod tests {
     }
 
     #[test]
-    fn resampler_streams_what_the_batch_upsample_gives() {
+    fn resampler_streams_what_a_batch_interpolation_gives() {
         // against the same interpolation done over the whole list at once (clamped ends)
         let samples: Vec<RigSample> = (0..9u64)
             .map(|k| sample_at(k * 4_000_000, (k as f64 * 0.7).sin()))

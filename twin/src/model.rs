@@ -358,7 +358,10 @@ pub struct Evdp {
     i_lim: f64,
     w_lim: f64,
     u_lim: f64,
-    backemf_ff: f64,
+    /// dq model: flux linkage psi = (2/3) Kt / p, V s.
+    psi_dq: f64,
+    /// dq model: phase voltage limit U_dc / sqrt(3) (linear SVPWM range), V.
+    v_max_dq: f64,
     kt_ctrl: f64,
     angle_resolution: f64,
     // hydraulics
@@ -599,7 +602,8 @@ impl Evdp {
             i_lim: g("controller.current_limit_a")?,
             w_lim: g("controller.speed_limit_rad_s")?,
             u_lim: g("controller.voltage_limit_v")?,
-            backemf_ff: 1.0,
+            v_max_dq: g("controller.voltage_limit_v")? / 3f64.sqrt(),
+            psi_dq: 2.0 * g("motor.kt")? / (3.0 * g("motor.pole_pairs")?.max(1.0)),
             kt_ctrl: g("controller.backemf_constant_v_s_rad")?,
             angle_resolution: g("sensor.angle_resolution_rad")?,
             vol: [
@@ -953,7 +957,7 @@ impl Evdp {
                     let e = c.current_ref_a - st.current_a;
                     let raw = self.kp_i * e
                         + self.ki_i * c.int_current
-                        + self.backemf_ff * self.kt_ctrl * st.motor_speed_rad_s;
+                        + self.kt_ctrl * st.motor_speed_rad_s;
                     let out = raw.clamp(-self.u_lim, self.u_lim);
                     c.saturated_voltage = out != raw;
                     if !c.saturated_voltage || raw.signum() != e.signum() {
@@ -965,14 +969,14 @@ impl Evdp {
                     // phase values: R_s = R_tt/2, L_s = L_tt/2, psi = (2/3) Kt / p (MODEL.md 3.2.1)
                     let ls = 0.5 * self.l_tt;
                     let pw = self.pole_pairs * st.motor_speed_rad_s;
-                    let psi = 2.0 * self.kt / (3.0 * self.pole_pairs);
+                    let psi = self.psi_dq;
                     let (kp, ki) = (0.5 * self.kp_i, 0.5 * self.ki_i);
                     let eq = c.current_ref_a - st.current_a;
                     let ed = -st.current_d_a;
                     let vq_raw = kp * eq + ki * c.int_current + pw * (ls * st.current_d_a + psi);
                     let vd_raw = kp * ed + ki * c.int_current_d - pw * ls * st.current_a;
                     // voltage limit |v| <= U_dc / sqrt(3) (linear SVPWM range), d axis first
-                    let vmax = self.u_lim / 3f64.sqrt();
+                    let vmax = self.v_max_dq;
                     let vd = vd_raw.clamp(-vmax, vmax);
                     let vq_max = (vmax * vmax - vd * vd).max(0.0).sqrt();
                     let vq = vq_raw.clamp(-vq_max, vq_max);
@@ -1013,15 +1017,15 @@ impl Evdp {
                 let rs = 0.5 * r;
                 let ls = 0.5 * self.l_tt;
                 let pw = self.pole_pairs * w_m;
-                let psi = 2.0 * self.kt / (3.0 * self.pole_pairs);
+                let psi = self.psi_dq;
                 let (iq0, id0) = (st.current_a, st.current_d_a);
                 let vd = st.ctrl.voltage_d_v;
                 let iq_inf = (u - pw * (ls * id0 + psi)) / rs;
                 let id_inf = (vd + pw * ls * iq0) / rs;
                 let iq1 = a * iq0 + (1.0 - a) * iq_inf;
                 let id1 = a * id0 + (1.0 - a) * id_inf;
-                let tau = ls / rs;
-                let f = tau * (1.0 - a) / dt;
+                // tau (1 - a) / dt with tau = L_s / R_s = L_tt / R_tt: the cached mean factor
+                let f = st.cache.mean_factor;
                 let iq_m = iq_inf + (iq0 - iq_inf) * f;
                 let id_m = id_inf + (id0 - id_inf) * f;
                 st.current_a = iq1;

@@ -1233,6 +1233,23 @@ mod tests {
                 b.active.motor_torque_nominal_nm
             );
             assert!(s.met);
+            // the ratio-1 case above is the early return; just past it the solver runs and
+            // must land on the baseline motor too (the criterion is continuous in the ratio).
+            // Not for Acceleration: there the lowest crossing at 1 + 1e-9 is a motor 54 %
+            // smaller than the baseline (the criterion is not monotone in the torque), an open
+            // defect of the sizing (see the session-2 note), not asserted here.
+            if c == SizingCriterion::Moment {
+                let (s, _) = size_motor(&b, 1.0 + 1e-9, c, ml).expect("size");
+                let rel = s.motor_torque_nominal_nm / b.active.motor_torque_nominal_nm - 1.0;
+                assert!(
+                    s.met && s.evaluations > 1,
+                    "{c:?}: solver did not run: {s:?}"
+                );
+                assert!(
+                    rel.abs() < 1e-5,
+                    "{c:?}: torque off the baseline by {rel:e}"
+                );
+            }
         }
     }
 

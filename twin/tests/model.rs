@@ -26,6 +26,36 @@ fn inputs(angle_deg: f64, load_pa: f64, ambient_k: f64, hold: bool) -> Inputs {
     }
 }
 
+/// Calls macro `$m` with the list of output fields that [`steady`] averages.
+macro_rules! averaged_fields {
+    ($m:ident) => {
+        $m!(
+            angle_rad,
+            current_a,
+            p_a_pa,
+            p_b_pa,
+            p_drain_pa,
+            flow_a_m3_s,
+            flow_b_m3_s,
+            flow_load_m3_s,
+            flow_leak_m3_s,
+            power_shaft_w,
+            power_electric_w,
+            power_hydraulic_w,
+            loss_copper_w,
+            loss_rotor_w,
+            loss_volumetric_w,
+            loss_mechanical_w,
+            loss_gear_w,
+            loss_screw_w,
+            loss_swash_w,
+            loss_compression_w,
+            shaft_torque_nm,
+            load_moment_nm
+        )
+    };
+}
+
 /// Run `secs` at constant inputs; return the mean of the outputs over the last `avg_s`.
 fn steady(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outputs {
     let n = (secs / m.dt).round() as usize;
@@ -37,57 +67,11 @@ fn steady(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outp
         if k >= n - n_avg {
             k_avg += 1.0;
             macro_rules! add { ($($f:ident),*) => { $( acc.$f += o.$f; )* } }
-            add!(
-                angle_rad,
-                current_a,
-                p_a_pa,
-                p_b_pa,
-                p_drain_pa,
-                flow_a_m3_s,
-                flow_b_m3_s,
-                flow_load_m3_s,
-                flow_leak_m3_s,
-                power_shaft_w,
-                power_electric_w,
-                power_hydraulic_w,
-                loss_copper_w,
-                loss_rotor_w,
-                loss_volumetric_w,
-                loss_mechanical_w,
-                loss_gear_w,
-                loss_screw_w,
-                loss_swash_w,
-                loss_compression_w,
-                shaft_torque_nm,
-                load_moment_nm
-            );
+            averaged_fields!(add);
         }
     }
     macro_rules! div { ($($f:ident),*) => { $( acc.$f /= k_avg; )* } }
-    div!(
-        angle_rad,
-        current_a,
-        p_a_pa,
-        p_b_pa,
-        p_drain_pa,
-        flow_a_m3_s,
-        flow_b_m3_s,
-        flow_load_m3_s,
-        flow_leak_m3_s,
-        power_shaft_w,
-        power_electric_w,
-        power_hydraulic_w,
-        loss_copper_w,
-        loss_rotor_w,
-        loss_volumetric_w,
-        loss_mechanical_w,
-        loss_gear_w,
-        loss_screw_w,
-        loss_swash_w,
-        loss_compression_w,
-        shaft_torque_nm,
-        load_moment_nm
-    );
+    averaged_fields!(div);
     acc
 }
 
