@@ -345,16 +345,16 @@ pub fn fit_motor(
             .collect::<Option<_>>()?;
         Some((out, angle))
     };
-    let resid = |th: &[f64]| -> Option<Vec<f64>> {
-        let (hs, _) = simulate(th)?;
+    let resid_of = |hs: &[Complex64]| -> Vec<f64> {
         let mut r = Vec::with_capacity(hs.len() * 2);
-        for (f, hp) in feats.iter().zip(&hs) {
+        for (f, hp) in feats.iter().zip(hs) {
             let e = (hp - f.measured) / f.scale;
             r.push(e.re);
             r.push(e.im);
         }
-        Some(r)
+        r
     };
+    let resid = |th: &[f64]| -> Option<Vec<f64>> { simulate(th).map(|(hs, _)| resid_of(&hs)) };
     // Start. The response is narrow in r = Kt/J and broad in s = Kt along a valley of nearly
     // constant r, and the drive limits make it jump between two branches at some frequencies,
     // so a local method alone can start on the wrong branch or stall in the valley. Search:
@@ -434,10 +434,16 @@ pub fn fit_motor(
     } else {
         0.0
     };
-    let before = resid(&[0.0, 0.0, 0.0]).ok_or_else(|| CalibError::Twin {
-        what: "motor fit".into(),
-        message: "the twin with the generated parameters cannot be run on the sweep segment".into(),
-    })?;
+    // the generated parameters' run gives both the "before" residuals and FRF
+    let sim_before = simulate(&[0.0, 0.0, 0.0]);
+    let before = sim_before
+        .as_ref()
+        .map(|x| resid_of(&x.0))
+        .ok_or_else(|| CalibError::Twin {
+            what: "motor fit".into(),
+            message: "the twin with the generated parameters cannot be run on the sweep segment"
+                .into(),
+        })?;
     let lsq = LsqOptions {
         fd_step: 0.01,
         patience: 40,
@@ -462,11 +468,16 @@ pub fn fit_motor(
     let (phi, _, n3) =
         crate::fit::pattern_search(&|phi: &[f64]| cost(&to_theta(phi)), &phi0, 0.02, 0.001, 150);
     let theta_p = to_theta(&phi);
+    // the polished point's run gives both the final residuals and the "after" FRF
+    let sim_after = simulate(&theta_p);
     let out = {
-        let r = resid(&theta_p).ok_or_else(|| CalibError::Twin {
-            what: "motor fit".into(),
-            message: "the twin cannot be run at the polished parameters".into(),
-        })?;
+        let r = sim_after
+            .as_ref()
+            .map(|x| resid_of(&x.0))
+            .ok_or_else(|| CalibError::Twin {
+                what: "motor fit".into(),
+                message: "the twin cannot be run at the polished parameters".into(),
+            })?;
         let jm = crate::fit::numeric_jacobian(&resid, &theta_p, &r, 0.01).ok_or_else(|| {
             CalibError::Twin {
                 what: "motor fit".into(),
@@ -524,8 +535,8 @@ pub fn fit_motor(
         relative_change: after / before - 1.0,
     };
     // before/after frequency responses of the angle at the dwells
-    let h_before = simulate(&[0.0, 0.0, 0.0]).map(|x| x.1).unwrap_or_default();
-    let h_after = simulate(th).map(|x| x.1).unwrap_or_default();
+    let h_before = sim_before.map(|x| x.1).unwrap_or_default();
+    let h_after = sim_after.map(|x| x.1).unwrap_or_default();
     let frf = target_frf
         .iter()
         .enumerate()

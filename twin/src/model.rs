@@ -684,16 +684,28 @@ impl Evdp {
     /// viscosity `mu` (Pa s). Leakage from the high-pressure port to a case at the low pressure.
     pub fn pump_point(&self, d: f64, w: f64, dp: f64, mu: f64) -> PumpPoint {
         let x = (d / self.d_max).abs();
-        let gv = 1.0 + self.k_v * (x - 1.0);
-        let hm = 1.0 + self.k_m * (x - 1.0);
         PumpPoint {
             flow_ideal_m3_s: d * w / (2.0 * PI),
-            flow_leak_m3_s: self.e_pv * dp / mu * gv,
+            flow_leak_m3_s: self.e_pv * dp / mu * self.leakage_factor(x),
             torque_ideal_nm: d * dp / (2.0 * PI),
-            torque_loss_nm: self.e_pm * mu * w.abs() * hm
-                + self.c_f * d.abs() * dp.abs() / (2.0 * PI)
-                + self.t_c,
+            torque_loss_nm: self.loss_torque_nm(x, d, w.abs(), dp.abs(), mu),
         }
+    }
+
+    /// Displacement dependence of the leakage (Eq. 4 with the slope `k_v`) at relative
+    /// displacement `x` = |D| / D_max.
+    #[inline]
+    fn leakage_factor(&self, x: f64) -> f64 {
+        1.0 + self.k_v * (x - 1.0)
+    }
+
+    /// Pump loss torque (Eq. 5 with the displacement slope, the pressure term and the constant),
+    /// N m, at relative displacement `x`, displacement `d`, |shaft speed|, |dp| and viscosity.
+    /// The one formula used by the step and by [`Evdp::pump_point`].
+    #[inline]
+    fn loss_torque_nm(&self, x: f64, d: f64, w_abs: f64, dp_abs: f64, mu: f64) -> f64 {
+        let hm = 1.0 + self.k_m * (x - 1.0);
+        self.e_pm * mu * w_abs * hm + self.c_f * d.abs() * dp_abs / (2.0 * PI) + self.t_c
     }
 
     /// Revolution-averaged swashplate load moment (MODEL.md 3.2.4), N m, positive = strokes.
@@ -1080,12 +1092,9 @@ impl Evdp {
         let d_p = self.d_per_tan * tan_a;
         let q_th = d_p * w_p / (2.0 * PI);
         let x = (d_p / self.d_max).abs();
-        let gv = 1.0 + self.k_v * (x - 1.0);
-        let hm = 1.0 + self.k_m * (x - 1.0);
+        let gv = self.leakage_factor(x);
         let mu_pm = st.cache.mu_gap[0].min(st.cache.mu_gap[1]);
-        let t_pm = self.e_pm * mu_pm * w_p.abs() * hm
-            + self.c_f * d_p.abs() * (p_a - p_b).abs() / (2.0 * PI)
-            + self.t_c;
+        let t_pm = self.loss_torque_nm(x, d_p, w_p.abs(), (p_a - p_b).abs(), mu_pm);
         let dwp = (w_p - st.shaft_speed_prev_rad_s) * self.inv_dt;
         st.shaft_speed_prev_rad_s = w_p;
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
