@@ -396,8 +396,7 @@ pub fn replay_through(
     speed: Option<f64>,
     quiet: bool,
     sink: &mut dyn FnMut(
-        &recordings::reader::RecordedMessage,
-        &RigSample,
+        recordings::reader::RecordedMessage,
         &recordings::msgs::TwinPrediction,
         &recordings::msgs::Residual,
     ) -> CliResult<()>,
@@ -526,7 +525,7 @@ pub fn replay_through(
                         counts[i] += 1;
                     }
                 }
-                sink(&m, &s, &pred, &res)?;
+                sink(m, &pred, &res)?;
                 idx += 1;
                 if idx % 2000 == 0 {
                     pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
@@ -633,8 +632,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let mut step_max = Duration::ZERO;
     let mut t_prev = Instant::now();
     let timing = a.timing;
-    let mut sink = |m: &recordings::reader::RecordedMessage,
-                    _s: &RigSample,
+    let mut sink = |m: recordings::reader::RecordedMessage,
                     pred: &recordings::msgs::TwinPrediction,
                     res: &recordings::msgs::Residual|
      -> CliResult<()> {
@@ -655,7 +653,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                 &rig_schema,
                 m.log_time,
                 m.publish_time,
-                m.data.clone(),
+                m.data,
             );
             w.push_wait(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
                 .map_err(fail)?;
