@@ -680,6 +680,18 @@ pub fn bandwidth_hz(points: &[FrfPoint]) -> Option<f64> {
     None
 }
 
+/// `x` (deg) shifted by whole turns to lie within 180 deg of `r` (deg).
+pub fn unwrap_near(x: f64, r: f64) -> f64 {
+    let mut v = x;
+    while v - r > 180.0 {
+        v -= 360.0;
+    }
+    while v - r < -180.0 {
+        v += 360.0;
+    }
+    v
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -542,16 +542,7 @@ pub fn fit_motor(
         .enumerate()
         .filter_map(|(k, m)| {
             let (hb, ha) = (*h_before.get(k)?, *h_after.get(k)?);
-            let unwrap = |x: f64| {
-                let mut v = x;
-                while v - m.phase_deg > 180.0 {
-                    v -= 360.0;
-                }
-                while v - m.phase_deg < -180.0 {
-                    v += 360.0;
-                }
-                v
-            };
+            let unwrap = |x: f64| crate::frf::unwrap_near(x, m.phase_deg);
             Some(FrfCompare {
                 freq_hz: m.freq_hz,
                 measured: *m,

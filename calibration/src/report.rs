@@ -14,8 +14,8 @@ use crate::calibrate::Calibration;
 use crate::data::{Prediction, RigData, Signal};
 use crate::error::CalibError;
 use crate::frf::{
-    bandwidth_hz, detect_dwells, fit_sine, index_at, stepped_sine_frf, welch, welch_frf, Dwell,
-    FrfPoint, SteppedSineOptions,
+    bandwidth_hz, detect_dwells, fit_sine, index_at, stepped_sine_frf, unwrap_near, welch,
+    welch_frf, Dwell, FrfPoint, SteppedSineOptions,
 };
 use crate::steady::{detect, SteadyOptions, SteadyPoint};
 use serde::Serialize;
@@ -178,17 +178,6 @@ fn frf_with(
             Some((20.0 * h.norm().log10(), h.arg().to_degrees()))
         })
         .collect()
-}
-
-fn unwrap_near(x: f64, r: f64) -> f64 {
-    let mut v = x;
-    while v - r > 180.0 {
-        v -= 360.0;
-    }
-    while v - r < -180.0 {
-        v += 360.0;
-    }
-    v
 }
 
 /// Build the summary.

@@ -197,7 +197,6 @@ struct Base {
     node: Option<Node>,
     spinner: Option<tokio::task::JoinHandle<()>>,
     stop: StopSignal,
-    domain_id: u16,
 }
 
 fn create_err(what: impl Into<String>) -> impl FnOnce(ros2_client::CreateError) -> Ros2Error {
@@ -277,7 +276,6 @@ impl Base {
             node: Some(node),
             spinner: Some(handle),
             stop,
-            domain_id: opts.domain_id,
         })
     }
 
@@ -436,11 +434,6 @@ impl TwinNode {
         })
     }
 
-    /// The domain id joined.
-    pub fn domain_id(&self) -> u16 {
-        self.base.domain_id
-    }
-
     /// SIGINT/SIGTERM watcher.
     pub fn stop_signal(&self) -> StopSignal {
         self.base.stop.clone()
@@ -465,14 +458,6 @@ impl TwinNode {
     pub fn sample_publishers(&self) -> usize {
         match (self.samples.as_ref(), self.base.node.as_ref()) {
             (Some(s), Some(n)) => s.get_publisher_count(n),
-            _ => 0,
-        }
-    }
-
-    /// Matched remote readers of predictions.
-    pub fn prediction_subscribers(&self) -> usize {
-        match (self.prediction.as_ref(), self.base.node.as_ref()) {
-            (Some(p), Some(n)) => p.get_subscription_count(n),
             _ => 0,
         }
     }
@@ -650,10 +635,6 @@ impl RigNode {
             publish_errors: 0,
             done: false,
         })
-    }
-
-    pub fn domain_id(&self) -> u16 {
-        self.base.domain_id
     }
 
     /// SIGINT/SIGTERM watcher.

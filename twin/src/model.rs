@@ -1074,7 +1074,7 @@ impl Evdp {
         }
         st.motor_speed_rad_s = w_new;
         st.motor_angle_rad = th_new;
-        st.angle_rad = (self.k_lin * th_new / self.l_arm).atan();
+        st.angle_rad = self.angle_of(th_new);
         let v_nut = self.k_lin * w_new;
         let a_dot = k_a * w_new;
         let q_g = self.f_g * w_new * w_new;
