@@ -388,6 +388,13 @@ pub const RESAMPLE_MIN_RATE_HZ: f64 = 1000.0;
 /// prediction, residual). Used by `evdp replay`; `calibrate`, `report` and `demo` replay
 /// loaded recordings through `calibration::data::replay_resampled_with`, with the same
 /// [`Resampler`].
+/// Times of one recorded RigSample message, ns (what the sinks need of it besides its payload).
+#[derive(Debug, Clone, Copy)]
+pub struct Recorded {
+    pub log_time: u64,
+    pub publish_time: u64,
+}
+
 pub fn replay_through(
     input: &Path,
     topic: &str,
@@ -395,8 +402,10 @@ pub fn replay_through(
     opts: RunnerOptions,
     speed: Option<f64>,
     quiet: bool,
+    keep_payloads: bool,
     sink: &mut dyn FnMut(
-        recordings::reader::RecordedMessage,
+        &Recorded,
+        Option<Vec<u8>>,
         &recordings::msgs::TwinPrediction,
         &recordings::msgs::Residual,
     ) -> CliResult<()>,
@@ -426,8 +435,10 @@ pub fn replay_through(
     let mut idx = 0u64;
     let bytes = std::sync::atomic::AtomicU64::new(0);
     // reading and decoding run on a second thread (bounded queue: memory stays bounded), the
-    // runner and the sinks on this one; order is preserved, so the output is deterministic
-    type Item = recordings::Result<(recordings::reader::RecordedMessage, RigSample)>;
+    // runner and the sinks on this one; order is preserved, so the output is deterministic.
+    // The recorded message itself is dropped on the reader thread unless the sink wants its
+    // payload (`keep_payloads`): the twin's thread then frees nothing the reader allocated.
+    type Item = recordings::Result<(Recorded, Option<Vec<u8>>, RigSample)>;
     let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Item>>(16);
     let damaged = std::thread::scope(|scope| -> CliResult<Option<String>> {
         let bytes = &bytes;
@@ -435,7 +446,14 @@ pub fn replay_through(
             let mut reader = reader;
             let mut batch: Vec<Item> = Vec::with_capacity(256);
             while let Some(item) = reader.next_message() {
-                let item = item.and_then(|m| m.decode::<RigSample>().map(|s| (m, s)));
+                let item = item.and_then(|m| {
+                    let s = m.decode::<RigSample>()?;
+                    let meta = Recorded {
+                        log_time: m.log_time,
+                        publish_time: m.publish_time,
+                    };
+                    Ok((meta, keep_payloads.then_some(m.data), s))
+                });
                 let stop = item.is_err();
                 batch.push(item);
                 if batch.len() == 256 || stop {
@@ -461,16 +479,20 @@ pub fn replay_through(
         // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
         // as the calibration does (same Resampler); at 1 kHz and faster they pass unchanged
         let mut resampler = Resampler::new(RESAMPLE_MIN_RATE_HZ);
-        let mut ready: Vec<(RigSample, Option<recordings::reader::RecordedMessage>)> =
+        let mut ready: Vec<(RigSample, Option<(Recorded, Option<Vec<u8>>)>)> =
             Vec::with_capacity(16);
+        let (mut pred, mut res) = (
+            recordings::msgs::TwinPrediction::default(),
+            recordings::msgs::Residual::default(),
+        );
         let mut items = rx.into_iter().flatten();
         let mut exhausted = false;
         while !exhausted {
             ready.clear();
             match items.next() {
                 Some(item) => {
-                    let (m, s) = item.map_err(bad_input)?;
-                    resampler.push(s, m, &mut ready);
+                    let (m, data, s) = item.map_err(bad_input)?;
+                    resampler.push(s, (m, data), &mut ready);
                 }
                 None => {
                     resampler.finish(&mut ready);
@@ -478,7 +500,7 @@ pub fn replay_through(
                 }
             }
             for (s, tag) in ready.drain(..) {
-                let Some(m) = tag else {
+                let Some((m, data)) = tag else {
                     runner.advance(&s).map_err(|e| {
                         bad_input(anyhow!(
                             "{}: between messages {} and {} of channel {topic} (stamp {} ns, interpolated): {e}",
@@ -490,15 +512,16 @@ pub fn replay_through(
                     })?;
                     continue;
                 };
-                let (pred, res) = runner.on_sample(&s).map_err(|e| {
-                    bad_input(anyhow!(
-                        "{}: channel {}, message {} (log time {} ns): {e}",
-                        input.display(),
-                        m.topic,
-                        idx,
-                        m.log_time
-                    ))
-                })?;
+                runner
+                    .on_sample_into(&s, &mut pred, &mut res)
+                    .map_err(|e| {
+                        bad_input(anyhow!(
+                            "{}: channel {topic}, message {} (log time {} ns): {e}",
+                            input.display(),
+                            idx,
+                            m.log_time
+                        ))
+                    })?;
                 if let Some(x) = speed {
                     let t0 = *first_log.get_or_insert(m.log_time);
                     let due =
@@ -525,7 +548,7 @@ pub fn replay_through(
                         counts[i] += 1;
                     }
                 }
-                sink(m, &pred, &res)?;
+                sink(&m, data, &pred, &res)?;
                 idx += 1;
                 if idx % 2000 == 0 {
                     pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
@@ -632,7 +655,8 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let mut step_max = Duration::ZERO;
     let mut t_prev = Instant::now();
     let timing = a.timing;
-    let mut sink = |m: recordings::reader::RecordedMessage,
+    let mut sink = |m: &Recorded,
+                    data: Option<Vec<u8>>,
                     pred: &recordings::msgs::TwinPrediction,
                     res: &recordings::msgs::Residual|
      -> CliResult<()> {
@@ -648,12 +672,12 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             let stamp = pred.header.stamp.to_nanos();
             let fail = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
             w.push_serialized_wait(
-                &m.topic,
+                &a.topic,
                 <RigSample as recordings::msgs::RosMessage>::TYPE_NAME,
                 &rig_schema,
                 m.log_time,
                 m.publish_time,
-                m.data,
+                data.unwrap_or_default(),
             );
             w.push_wait(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
                 .map_err(fail)?;
@@ -700,6 +724,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         RunnerOptions::default(),
         speed,
         a.quiet,
+        a.record.is_some(),
         &mut sink,
     );
     // the writer's own error (disk full, ...) comes first: it is why a push failed

@@ -263,9 +263,23 @@ impl Runner {
 
     /// Feed one sample; returns the prediction at the sample's time and the residual.
     pub fn on_sample(&mut self, s: &RigSample) -> Result<(TwinPrediction, Residual), RunnerError> {
+        let (mut pred, mut res) = (TwinPrediction::default(), Residual::default());
+        self.on_sample_into(s, &mut pred, &mut res)?;
+        Ok((pred, res))
+    }
+
+    /// [`Runner::on_sample`] writing into `pred` and `res` (for loops that reuse the two
+    /// messages: no allocation per sample). On error both are left as they were.
+    pub fn on_sample_into(
+        &mut self,
+        s: &RigSample,
+        pred: &mut TwinPrediction,
+        res: &mut Residual,
+    ) -> Result<(), RunnerError> {
         self.advance(s)?;
         self.stats.samples += 1;
-        Ok(self.answer(s))
+        self.answer_into(s, pred, res);
+        Ok(())
     }
 
     /// Advance the twin to the sample's time with its boundary conditions, without a
@@ -339,16 +353,27 @@ impl Runner {
         Ok(())
     }
 
-    /// Prediction and residual (with alarms) at the twin's current state for sample `s`.
-    fn answer(&mut self, s: &RigSample) -> (TwinPrediction, Residual) {
+    /// Prediction and residual (with alarms) at the twin's current state for sample `s`,
+    /// written into `pred` and `res` (their `frame_id` strings are reused, so a loop that keeps
+    /// the two messages allocates nothing per sample).
+    fn answer_into(&mut self, s: &RigSample, pred: &mut TwinPrediction, res: &mut Residual) {
         let o = self.last;
-        let header = Header {
-            stamp: s.header.stamp,
-            frame_id: "evdp_twin".into(),
+        let header = |old: &mut Header| {
+            let mut frame_id = std::mem::take(&mut old.frame_id);
+            if frame_id != TWIN_FRAME_ID {
+                frame_id.clear();
+                frame_id.push_str(TWIN_FRAME_ID);
+            }
+            Header {
+                stamp: s.header.stamp,
+                frame_id,
+            }
         };
-        let pred = prediction_from(&o, header.clone(), s.swash_angle_cmd);
-        let mut res = Residual {
-            header,
+        let h = header(&mut pred.header);
+        *pred = prediction_from(&o, h, s.swash_angle_cmd);
+        let h = header(&mut res.header);
+        *res = Residual {
+            header: h,
             swash_angle: s.swash_angle - pred.swash_angle,
             flow_a: s.flow_a - pred.flow_a,
             flow_b: s.flow_b - pred.flow_b,
@@ -379,9 +404,11 @@ impl Runner {
         res.alarm_temperature =
             self.alarms[4].update(res.case_temperature, a.temperature, a.debounce, c);
         res.alarm_count = *c;
-        (pred, res)
     }
 }
+
+/// `frame_id` of the twin's predictions and residuals.
+pub const TWIN_FRAME_ID: &str = "evdp_twin";
 
 /// The rig sample a fraction `u` (0..1) of the way from `a` to `b`: the angle command by
 /// Catmull-Rom interpolation through the commands `p0` (before `a`), `a`, `b` and `p3` (after
@@ -400,7 +427,8 @@ pub fn interpolate_sample(p0: f64, a: &RigSample, b: &RigSample, p3: f64, u: f64
     let (ta, tb) = (a.header.stamp.to_nanos(), b.header.stamp.to_nanos());
     let stamp = ta + (tb.saturating_sub(ta) as f64 * u).round() as u64;
     RigSample {
-        header: Header::new(stamp, b.header.frame_id.clone()),
+        // an interpolated sample is never recorded or published: no frame_id (no allocation)
+        header: Header::new(stamp, String::new()),
         swash_angle_cmd: if c.is_finite() { c } else { lin(p1, p2) },
         swash_angle: lin(a.swash_angle, b.swash_angle),
         shaft_speed: lin(a.shaft_speed, b.shaft_speed),
@@ -489,9 +517,20 @@ impl<T> Resampler<T> {
                 }
             }
         }
-        // hand out the pending sample's tag, keep its values for the next interval
+        // hand out the pending sample and its tag; keep its values (without the frame_id, which
+        // interpolation does not use: no allocation per sample) for the next interval
         let tag = self.win[k].1.take();
-        out.push((self.win[k].0.clone(), tag));
+        let kept = {
+            let s = &self.win[k].0;
+            RigSample {
+                header: Header {
+                    stamp: s.header.stamp,
+                    frame_id: String::new(),
+                },
+                ..*s
+            }
+        };
+        out.push((std::mem::replace(&mut self.win[k].0, kept), tag));
         while self.win.len() > 3 {
             self.win.pop_front();
         }

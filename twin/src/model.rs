@@ -158,9 +158,11 @@ pub struct Cache {
     pub bulk_pa: [f64; 6],
     /// Density per fluid node, kg/m^3.
     pub rho: [f64; 6],
-    /// Viscosity per fluid node, Pa s.
+    /// 1 / density of ports A and B, m^3/kg.
+    pub inv_rho_ports: [f64; 2],
+    /// Viscosity per fluid node, Pa s (not computed for the heat sink, index 5: left 0, unused).
     pub mu: [f64; 6],
-    /// Conductivity per fluid node, W/(m K).
+    /// Conductivity per fluid node, W/(m K) (not computed for the heat sink: left 0, unused).
     pub lambda: [f64; 6],
     /// Specific heat per fluid node, J/(kg K).
     pub cp: [f64; 6],
@@ -195,8 +197,6 @@ pub struct State {
     /// Motor angle measured from the alpha = 0 position, rad.
     pub motor_angle_rad: f64,
     pub motor_speed_rad_s: f64,
-    /// Swash angle of `motor_angle_rad` (derived, kept to avoid recomputing atan), rad.
-    pub angle_rad: f64,
     /// Pump shaft angle (for the per-piston load moment), rad, wrapped to [0, 2 pi).
     pub shaft_angle_rad: f64,
     pub shaft_speed_prev_rad_s: f64,
@@ -780,7 +780,6 @@ impl Evdp {
             current_d_a: 0.0,
             motor_angle_rad: self.motor_angle_for(alpha),
             motor_speed_rad_s: 0.0,
-            angle_rad: 0.0,
             shaft_angle_rad: 0.0,
             shaft_speed_prev_rad_s: inputs.shaft_speed_rad_s,
             p_pa: [pa, pb, ps + 0.1e6, ps + 0.05e6, ps + 0.02e6, ps],
@@ -793,7 +792,6 @@ impl Evdp {
             acc: Accum::default(),
             cache: Cache::default(),
         };
-        st.angle_rad = self.angle_of(st.motor_angle_rad);
         self.refresh_cache(&mut st);
         st.cache.p_prev = st.p_pa;
         // warm start: holding current against the load moment
@@ -829,10 +827,14 @@ impl Evdp {
             let (p, t) = (st.p_pa[n], st.t_fluid_k[n]);
             st.cache.bulk_pa[n] = f.bulk_modulus(p, t);
             st.cache.rho[n] = f.density(p, t);
-            mu_p0[n] = f.viscosity_at_p0(t);
-            st.cache.mu[n] = mu_p0[n] * f.viscosity_pressure_factor(p);
-            st.cache.lambda[n] = f.conductivity(t);
             st.cache.cp[n] = f.specific_heat(t);
+            // the heat sink exchanges heat with ambient through a fixed UA: its viscosity and
+            // conductivity are never used (the most expensive properties: log10 and 3 exp)
+            if n != SK {
+                mu_p0[n] = f.viscosity_at_p0(t);
+                st.cache.mu[n] = mu_p0[n] * f.viscosity_pressure_factor(p);
+                st.cache.lambda[n] = f.conductivity(t);
+            }
         }
         // the gaps are at the case temperature: reuse the drain node's temperature part
         let mu_dr_p0 = mu_p0[DR];
@@ -841,6 +843,7 @@ impl Evdp {
         st.cache.mu_gap[1] =
             mu_dr_p0 * f.viscosity_pressure_factor(0.5 * (st.p_pa[B] + st.p_pa[DR]));
         let c = &mut st.cache;
+        c.inv_rho_ports = [1.0 / c.rho[A], 1.0 / c.rho[B]];
         for n in 0..5 {
             c.c_mass[n] = self.vol[n] * c.rho[n] / (c.bulk_pa[n] * self.dt);
         }
@@ -874,23 +877,24 @@ impl Evdp {
         st: &mut State,
         out: &mut Outputs,
     ) -> Result<(), ModelError> {
-        self.step_impl::<true>(inp, st, out)
+        self.step_impl(inp, st, Some(out))
     }
 
     /// [`Evdp::step`] without outputs: the state advances exactly as with `step` (bit for bit),
     /// but the quantities only reported (powers, shaft torque, the output record) are not
     /// computed. For the steps between two rig samples, whose outputs nobody reads.
     pub fn advance(&self, inp: &Inputs, st: &mut State) -> Result<(), ModelError> {
-        let mut unused = Outputs::default();
-        self.step_impl::<false>(inp, st, &mut unused)
+        self.step_impl(inp, st, None)
     }
 
+    /// One step; the reported quantities are computed only when `out` is given (each caller
+    /// passes a constant, so the inlined copies keep only their half).
     #[inline(always)]
-    fn step_impl<const OUT: bool>(
+    fn step_impl(
         &self,
         inp: &Inputs,
         st: &mut State,
-        out: &mut Outputs,
+        out: Option<&mut Outputs>,
     ) -> Result<(), ModelError> {
         if !(inp.angle_cmd_rad.is_finite()
             && inp.shaft_speed_rad_s.is_finite()
@@ -909,7 +913,6 @@ impl Evdp {
         // ------------------------------------------------ kinematics (MODEL.md 3.2.2)
         let x_nut = self.k_lin * st.motor_angle_rad;
         let tan_a = x_nut / self.l_arm;
-        let alpha = st.angle_rad;
         let cos2 = 1.0 / (1.0 + tan_a * tan_a);
         let k_a = self.k_lin * cos2 / self.l_arm; // dalpha/dtheta_m
 
@@ -934,7 +937,9 @@ impl Evdp {
         };
         if do_pos {
             let ts = self.n_pos as f64 * dt;
-            // angle sensor (quantised when sensor.angle_resolution_rad > 0)
+            // angle sensor (quantised when sensor.angle_resolution_rad > 0); the angle is
+            // derived when needed (here, every n_pos steps), not on every step
+            let alpha = tan_a.atan(); // = self.angle_of(st.motor_angle_rad)
             let a_meas = if self.angle_resolution > 0.0 {
                 (alpha / self.angle_resolution).round() * self.angle_resolution
             } else {
@@ -1055,7 +1060,7 @@ impl Evdp {
         let m_sw = match self.load_moment {
             LoadMomentModel::Averaged => self.load_moment_averaged_tan(tan_a, p_a, p_b, w_p),
             LoadMomentModel::PerPiston => {
-                self.load_moment_per_piston(alpha, p_a, p_b, w_p, st.shaft_angle_rad)
+                self.load_moment_per_piston(tan_a.atan(), p_a, p_b, w_p, st.shaft_angle_rad)
             }
         };
         let j_eff = self.j_fixed + self.j_sw * k_a * k_a;
@@ -1074,7 +1079,6 @@ impl Evdp {
         }
         st.motor_speed_rad_s = w_new;
         st.motor_angle_rad = th_new;
-        st.angle_rad = self.angle_of(th_new);
         let v_nut = self.k_lin * w_new;
         let a_dot = k_a * w_new;
         let q_g = self.f_g * w_new * w_new;
@@ -1168,7 +1172,7 @@ impl Evdp {
         let m_tm = g_tm * (pt1 - pm1);
         let m_ms = g_ms * (pm1 - p_s);
         // volume flows at the conditions of the node they leave
-        let (inv_ka, inv_kb) = (1.0 / ka, 1.0 / kb);
+        let [inv_ka, inv_kb] = st.cache.inv_rho_ports;
         let (q_la, q_lb) = (m_la * inv_ka, m_lb * inv_kb);
         let (q_cva, q_cvb) = (m_cva * inv_ka, m_cvb * inv_kb); // as measured in the port
         let (q_lva, q_lvb) = (m_lva * inv_ka, m_lvb * inv_kb);
@@ -1206,13 +1210,14 @@ impl Evdp {
 
         st.step += 1;
         st.t_s = st.step as f64 * dt;
-        if st.acc.n >= self.n_th {
+        let thermal = st.acc.n >= self.n_th;
+        if thermal {
             self.thermal_update(inp, st);
         }
-        self.check_finite(inp, st)?;
-        if !OUT {
+        self.check_finite(inp, st, thermal)?;
+        let Some(out) = out else {
             return Ok(());
-        }
+        };
 
         let (p_del, p_suc) = if q_lva >= q_lvb {
             (pa1, pb1)
@@ -1223,7 +1228,7 @@ impl Evdp {
         *out = Outputs {
             t_s: st.t_s,
             angle_cmd_rad: inp.angle_cmd_rad,
-            angle_rad: st.angle_rad,
+            angle_rad: self.angle_of(th_new),
             motor_speed_rad_s: w_new,
             current_a: i_out,
             voltage_v: u,
@@ -1281,23 +1286,27 @@ impl Evdp {
         }
     }
 
+    /// Every state finite? The states the fast path changes are checked on every step, the
+    /// temperatures only on the steps that ran the thermal update (`thermal`), the only place
+    /// they change. A sum is finite exactly when its terms are (barring overflow of finite
+    /// terms near 1e308, which `name_nonfinite` then reports as such); summed pairwise, so the
+    /// check is a short dependency chain, not one add after another.
     #[inline]
-    fn check_finite(&self, inp: &Inputs, st: &State) -> Result<(), ModelError> {
-        let sum = st.current_a
-            + st.current_d_a
-            + st.motor_angle_rad
-            + st.motor_speed_rad_s
-            + st.p_pa[0]
-            + st.p_pa[1]
-            + st.p_pa[2]
-            + st.p_pa[3]
-            + st.p_pa[4]
-            + st.t_fluid_k.iter().sum::<f64>()
-            + st.t_solid_k.iter().sum::<f64>()
-            + st.ctrl.int_position
-            + st.ctrl.int_speed
-            + st.ctrl.int_current;
-        if sum.is_finite() {
+    fn check_finite(&self, inp: &Inputs, st: &State, thermal: bool) -> Result<(), ModelError> {
+        let p = &st.p_pa;
+        let c = &st.ctrl;
+        let fast = ((st.current_a + st.current_d_a) + (st.motor_angle_rad + st.motor_speed_rad_s))
+            + ((p[0] + p[1]) + (p[2] + p[3]))
+            + ((p[4] + c.int_position) + (c.int_speed + c.int_current));
+        let ok = if thermal {
+            let (tf, ts) = (&st.t_fluid_k, &st.t_solid_k);
+            let slow =
+                ((tf[0] + tf[1]) + (tf[2] + tf[3])) + ((tf[4] + tf[5]) + (ts[0] + ts[1])) + ts[2];
+            (fast + slow).is_finite()
+        } else {
+            fast.is_finite()
+        };
+        if ok {
             return Ok(());
         }
         Err(self.name_nonfinite(inp, st))

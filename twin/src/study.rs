@@ -26,16 +26,38 @@
 //!   (motor, gearhead input, screw / i^2, nut + bar (l/2 pi i)^2, swash k0^2) and `M_load` the
 //!   revolution-averaged load moment at the nominal point (alpha = alpha_max/2, dp = p_nom,
 //!   omega_p = omega_nom). `a_pk(T_mn)` rises and then falls (the rotor inertia grows as
-//!   T*^1.43, faster than the torque), so it has a maximum. When the baseline's value exceeds
-//!   that maximum the criterion cannot be met at any motor size: the solver then returns the
-//!   acceleration-maximising motor and flags `met = false`. With the evdp37kw preset this is
-//!   the case for every ratio > 1 (the 37 kW direct drive is dominated by its own rotor
-//!   inertia, so a reduction gear only costs acceleration).
+//!   T*^1.43, faster than the torque), so it has a maximum at some `T*(i)`, and a reachable
+//!   target is met by two motors, one on each branch. The re-sized motor is the one on the
+//!   **baseline's branch**: the baseline's `T_base` is compared with `T*(i_base)` (the
+//!   acceleration-maximising motor at the baseline ratio, found by a log-grid scan and golden
+//!   section); below it (rising branch) the smallest motor that reaches the target is taken,
+//!   above it (falling branch) the largest. This is the only choice that is continuous in `i`
+//!   and gives the baseline motor at `i -> i_base` (the other crossing is a different drive,
+//!   not the baseline re-geared), and it keeps what the baseline designer traded: on the
+//!   rising branch the motor is acceleration-limited and the smallest one reaching the target
+//!   is the natural size; on the falling branch the baseline was chosen larger than the
+//!   acceleration optimum (for torque: its `M_pk` is well above that of `T*`), and the
+//!   falling-branch crossing keeps the most peak moment that still gives the baseline's
+//!   acceleration, whereas the rising-branch one would roughly halve the peak moment. The
+//!   evdp37kw baseline (`T_mn` = 0.386 N m, direct drive) is on the falling branch:
+//!   `T*` = 0.254 N m reaches 1.04 times its acceleration, and the rising-branch motor with the
+//!   same acceleration, 0.179 N m, is 54 % smaller. When the baseline's value exceeds the
+//!   maximum the criterion cannot be met at any motor size: the solver then returns the
+//!   acceleration-maximising motor and flags `met = false` (continuous with the met case: both
+//!   crossings merge into `T*` as the target reaches the maximum). With the evdp37kw preset
+//!   this is the case for every ratio with a gearbox (> 1 + 1e-9; the 37 kW direct drive is
+//!   dominated by its own rotor inertia, and a gearhead adds input inertia and losses, so a
+//!   reduction gear only costs acceleration: at ratio 1 + 2e-9 the best motor reaches 17 %
+//!   less). Appearing at ratio 1 + 1e-9, the gearhead is a step of the drive itself, so the
+//!   sized motor steps there too (0.386 N m -> 0.341 N m, the best with a gearhead).
 //! * [`SizingCriterion::None`]: the motor is kept (a plain sweep).
 //!
-//! The solver scans `T_mn` on a logarithmic grid around the closed-form guess
-//! `T_base i_base / i`, then bisects (in log T) the lowest bracket where the criterion is met,
-//! and returns the upper end of the final bracket (the smallest motor that meets it).
+//! The solver scans `T_mn` on a logarithmic grid (41 points over `guess/30 .. 30 guess`)
+//! around the closed-form guess `T_base i_base / i`, then bisects (in log T) the bracket where
+//! the criterion starts being met: the lowest bracket, returning its upper end (the smallest
+//! motor that meets it), or for a falling-branch acceleration baseline the highest, returning
+//! its lower end (the largest). A target met only between two grid points, near the maximum,
+//! is found from the refined maximiser ([`lowest_crossing`]).
 //!
 //! # Uncertainty
 //!
@@ -172,7 +194,7 @@ impl SizingCriterion {
     pub fn statement(self) -> &'static str {
         match self {
             Self::Moment => "equal peak actuator moment at the swashplate, M_pk = eta_g eta_s (Kt I_max - T_0) / k0 with k0 = lead/(2 pi i L_arm) (load-holding capacity and current-saturation margin against the swash load moment kept equal)",
-            Self::Acceleration => "equal peak swash angular acceleration at the nominal load, a_pk = (M_pk - |M_load|) k0^2 / J_tot, M_load at alpha_max/2, p_nom, omega_nom (when unreachable: the acceleration-maximising motor, flagged met = false)",
+            Self::Acceleration => "equal peak swash angular acceleration at the nominal load, a_pk = (M_pk - |M_load|) k0^2 / J_tot, M_load at alpha_max/2, p_nom, omega_nom; of the two motors meeting it, the one on the baseline's side of the acceleration-maximising motor (the smallest if the baseline is below it, the largest if above), so that the sizing is continuous in the ratio and gives the baseline motor at the baseline ratio (when unreachable: the acceleration-maximising motor, flagged met = false)",
             Self::None => "no re-sizing (motor kept)",
         }
     }
@@ -267,10 +289,66 @@ pub struct LowestCrossing {
     pub evaluations: u32,
 }
 
+/// `grid` log-spaced points from `lo` to `hi` (both included).
+fn log_grid(lo: f64, hi: f64, grid: usize) -> Vec<f64> {
+    let (llo, lhi) = (lo.ln(), hi.ln());
+    (0..grid)
+        .map(|k| (llo + (lhi - llo) * k as f64 / (grid - 1) as f64).exp())
+        .collect()
+}
+
+/// Golden-section refinement (in log x, to a bracket width `rtol`) of the maximum of `eval`
+/// between the grid neighbours of `xs[best.2]`, the best grid point `(x, f, index)`. Returns the
+/// best point seen.
+fn refine_log_max<E>(
+    eval: &mut impl FnMut(f64) -> Result<f64, E>,
+    xs: &[f64],
+    best: (f64, f64, usize),
+    rtol: f64,
+) -> Result<(f64, f64), E> {
+    let k = best.2;
+    let (mut a, mut b) = (
+        xs[k.saturating_sub(1)].ln(),
+        xs[(k + 1).min(xs.len() - 1)].ln(),
+    );
+    let gr = (5f64.sqrt() - 1.0) / 2.0;
+    let mut c = b - gr * (b - a);
+    let mut d = a + gr * (b - a);
+    let mut fc = eval(c.exp())?;
+    let mut fd = eval(d.exp())?;
+    let mut bx = (best.0, best.1);
+    for _ in 0..200 {
+        if (b - a).abs() < rtol {
+            break;
+        }
+        if fc > fd {
+            b = d;
+            d = c;
+            fd = fc;
+            c = b - gr * (b - a);
+            fc = eval(c.exp())?;
+        } else {
+            a = c;
+            c = d;
+            fc = fd;
+            d = a + gr * (b - a);
+            fd = eval(d.exp())?;
+        }
+    }
+    for (x, v) in [(c.exp(), fc), (d.exp(), fd)] {
+        if v > bx.1 {
+            bx = (x, v);
+        }
+    }
+    Ok(bx)
+}
+
 /// Smallest `x` in `[lo, hi]` (logarithmic search, `0 < lo < hi`) with `f(x) >= 0`: scan `grid`
 /// log-spaced points, then bisect the first sign change to a relative bracket width `rtol` and
-/// return its upper end. When f < 0 everywhere, return the maximiser of f (grid, then
-/// golden-section refinement) with `met = false`.
+/// return its upper end. When f < 0 at every grid point, refine the maximiser of f (golden
+/// section between the best grid point's neighbours): if f >= 0 there (a feasible interval
+/// narrower than the grid step, as near the fold where a target stops being reachable), bisect
+/// from the grid point below it as above; else return the maximiser with `met = false`.
 pub fn lowest_crossing<E>(
     mut f: impl FnMut(f64) -> Result<f64, E>,
     lo: f64,
@@ -282,20 +360,17 @@ pub fn lowest_crossing<E>(
         lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
         "lowest_crossing: bad bracket"
     );
-    let (llo, lhi) = (lo.ln(), hi.ln());
     let mut evals = 0u32;
-    let mut eval = |x: f64, evals: &mut u32| -> Result<f64, E> {
-        *evals += 1;
+    let mut eval = |x: f64| -> Result<f64, E> {
+        evals += 1;
         let v = f(x)?;
         Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
     };
-    let xs: Vec<f64> = (0..grid)
-        .map(|k| (llo + (lhi - llo) * k as f64 / (grid - 1) as f64).exp())
-        .collect();
+    let xs = log_grid(lo, hi, grid);
     let mut prev: Option<(f64, f64)> = None;
     let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
     for (k, &x) in xs.iter().enumerate() {
-        let v = eval(x, &mut evals)?;
+        let v = eval(x)?;
         if v > best.1 {
             best = (x, v, k);
         }
@@ -317,7 +392,7 @@ pub fn lowest_crossing<E>(
                 if m <= a || m >= b {
                     break;
                 }
-                let fm = eval(m, &mut evals)?;
+                let fm = eval(m)?;
                 if fm >= 0.0 {
                     b = m;
                     fb = fm;
@@ -334,44 +409,92 @@ pub fn lowest_crossing<E>(
         }
         prev = Some((x, v));
     }
-    // not met: refine the maximum by golden-section search between the grid neighbours
-    let k = best.2;
-    let (mut a, mut b) = (xs[k.saturating_sub(1)].ln(), xs[(k + 1).min(grid - 1)].ln());
-    let gr = (5f64.sqrt() - 1.0) / 2.0;
-    let mut c = b - gr * (b - a);
-    let mut d = a + gr * (b - a);
-    let mut fc = eval(c.exp(), &mut evals)?;
-    let mut fd = eval(d.exp(), &mut evals)?;
-    let mut bx = best;
-    for _ in 0..200 {
-        if (b - a).abs() < rtol {
-            break;
-        }
-        if fc > fd {
-            b = d;
-            d = c;
-            fd = fc;
-            c = b - gr * (b - a);
-            fc = eval(c.exp(), &mut evals)?;
-        } else {
-            a = c;
-            c = d;
-            fc = fd;
-            d = a + gr * (b - a);
-            fd = eval(d.exp(), &mut evals)?;
-        }
-    }
-    for (x, v) in [(c.exp(), fc), (d.exp(), fd)] {
-        if v > bx.1 {
-            bx = (x, v, k);
+    // not met on the grid: refine the maximum by golden-section search between the grid
+    // neighbours
+    let (x, v) = refine_log_max(&mut eval, &xs, best, rtol)?;
+    if v >= 0.0 {
+        // the maximum reaches 0 between two grid points (a feasible interval narrower than the
+        // grid step, near a fold): bisect from the grid point below it, where f < 0
+        if let Some(&xa) = xs.iter().rev().find(|&&g| g < x) {
+            let (mut a, mut b, mut fb) = (xa, x, v);
+            while (b - a) > rtol * b {
+                let m = (a.ln() + 0.5 * (b.ln() - a.ln())).exp();
+                if m <= a || m >= b {
+                    break;
+                }
+                let fm = eval(m)?;
+                if fm >= 0.0 {
+                    b = m;
+                    fb = fm;
+                } else {
+                    a = m;
+                }
+            }
+            return Ok(LowestCrossing {
+                x: b,
+                f: fb,
+                met: true,
+                evaluations: evals,
+            });
         }
     }
     Ok(LowestCrossing {
-        x: bx.0,
-        f: bx.1,
+        x,
+        f: v,
         met: false,
         evaluations: evals,
     })
+}
+
+/// Largest `x` in `[lo, hi]` with `f(x) >= 0`: [`lowest_crossing`] of `y -> f(1/y)` on
+/// `[1/hi, 1/lo]` (the same log grid, scanned from `hi` down), so the last sign change is
+/// bisected and the lower end of the final bracket (where `f >= 0`) is returned. When f < 0
+/// everywhere, the maximiser of f with `met = false`.
+pub fn highest_crossing<E>(
+    mut f: impl FnMut(f64) -> Result<f64, E>,
+    lo: f64,
+    hi: f64,
+    grid: usize,
+    rtol: f64,
+) -> Result<LowestCrossing, E> {
+    assert!(
+        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
+        "highest_crossing: bad bracket"
+    );
+    let r = lowest_crossing(|y| f(1.0 / y), 1.0 / hi, 1.0 / lo, grid, rtol)?;
+    Ok(LowestCrossing { x: 1.0 / r.x, ..r })
+}
+
+/// Maximiser of `f` over `[lo, hi]` (`0 < lo < hi`): the best of `grid` log-spaced points, refined
+/// by golden-section search in log x between its neighbours to a bracket width `rtol`. Returns
+/// `(x, f(x), evaluations)`.
+pub fn log_maximiser<E>(
+    mut f: impl FnMut(f64) -> Result<f64, E>,
+    lo: f64,
+    hi: f64,
+    grid: usize,
+    rtol: f64,
+) -> Result<(f64, f64, u32), E> {
+    assert!(
+        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
+        "log_maximiser: bad bracket"
+    );
+    let mut evals = 0u32;
+    let mut eval = |x: f64| -> Result<f64, E> {
+        evals += 1;
+        let v = f(x)?;
+        Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
+    };
+    let xs = log_grid(lo, hi, grid);
+    let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
+    for (k, &x) in xs.iter().enumerate() {
+        let v = eval(x)?;
+        if v > best.1 {
+            best = (x, v, k);
+        }
+    }
+    let (x, v) = refine_log_max(&mut eval, &xs, best, rtol)?;
+    Ok((x, v, evals))
 }
 
 /// Relative tolerance to which [`size_motor`] satisfies its criterion.
@@ -455,19 +578,38 @@ pub fn size_motor(
         s.note = "baseline ratio: baseline motor".into();
         return Ok((s, with(t_base)));
     }
+    // Branch of the baseline (acceleration only; the moment is monotone in T_mn): the baseline
+    // motor lies below (rising branch) or above (falling branch) the acceleration-maximising
+    // motor at the baseline ratio, and the re-sized motor is the crossing on the same branch.
+    let mut branch_evals = 0;
+    let mut falling = None;
+    if criterion == SizingCriterion::Acceleration {
+        let (t_star, _, n) = log_maximiser(
+            |t: f64| -> Result<f64, StudyError> {
+                let mut c = base.clone();
+                c.active.motor_torque_nominal_nm = t;
+                Ok(capability(&estimate(&c)?, load_moment_nm)?.accel_peak_rad_s2)
+            },
+            t_base / 30.0,
+            t_base * 30.0,
+            41,
+            1e-9,
+        )?;
+        branch_evals = n;
+        falling = Some((t_base > t_star, t_star));
+    }
     let guess = t_base * i_base / gear_ratio;
-    let r = lowest_crossing(
-        |t| Ok::<f64, StudyError>(value(t)? / target - 1.0),
-        guess / 30.0,
-        guess * 30.0,
-        41,
-        1e-12,
-    )?;
+    let f = |t: f64| Ok::<f64, StudyError>(value(t)? / target - 1.0);
+    let (lo, hi) = (guess / 30.0, guess * 30.0);
+    let r = match falling {
+        Some((true, _)) => highest_crossing(f, lo, hi, 41, 1e-12)?,
+        _ => lowest_crossing(f, lo, hi, 41, 1e-12)?,
+    };
     let achieved = value(r.x)?;
     s.motor_torque_nominal_nm = r.x;
     s.achieved = achieved;
     s.rel_error = (achieved - target) / target.abs();
-    s.evaluations = r.evaluations + 2;
+    s.evaluations = r.evaluations + branch_evals + 2;
     s.met = r.met && s.rel_error.abs() <= SIZING_RTOL;
     s.note = if !r.met {
         format!(
@@ -480,13 +622,24 @@ pub fn size_motor(
         )
     } else if !s.met {
         format!(
-            "catalogue step at T_mn = {:.4} N m: the smallest motor meeting the criterion exceeds it by {:+.3} %",
+            "catalogue step at T_mn = {:.4} N m: the {} motor meeting the criterion exceeds it by {:+.3} %",
             r.x,
+            if matches!(falling, Some((true, _))) {
+                "largest"
+            } else {
+                "smallest"
+            },
             100.0 * s.rel_error
         )
     } else {
         format!("solved: |rel. error| {:.1e}", s.rel_error.abs())
     };
+    if let Some((fall, t_star)) = falling {
+        s.note.push_str(&format!(
+            "; baseline motor on the {} branch (acceleration-maximising T_mn = {t_star:.4} N m at the baseline ratio)",
+            if fall { "falling" } else { "rising" }
+        ));
+    }
     Ok((s, with(r.x)))
 }
 
@@ -1233,13 +1386,12 @@ mod tests {
                 b.active.motor_torque_nominal_nm
             );
             assert!(s.met);
-            // the ratio-1 case above is the early return; just past it the solver runs and
-            // must land on the baseline motor too (the criterion is continuous in the ratio).
-            // Not for Acceleration: there the lowest crossing at 1 + 1e-9 is a motor 54 %
-            // smaller than the baseline (the criterion is not monotone in the torque), an open
-            // defect of the sizing (see the session-2 note), not asserted here.
-            if c == SizingCriterion::Moment {
-                let (s, _) = size_motor(&b, 1.0 + 1e-9, c, ml).expect("size");
+            // the ratio-1 case above is the early return; just past it (1 + 1e-9: still no
+            // gearbox) the solver runs and must land on the baseline motor too (the sizing is
+            // continuous in the ratio). For Acceleration this needs the baseline's branch: the
+            // lowest crossing would be a motor 54 % smaller with the same acceleration.
+            if c != SizingCriterion::None {
+                let (s, cfg) = size_motor(&b, 1.0 + 1e-9, c, ml).expect("size");
                 let rel = s.motor_torque_nominal_nm / b.active.motor_torque_nominal_nm - 1.0;
                 assert!(
                     s.met && s.evaluations > 1,
@@ -1247,9 +1399,118 @@ mod tests {
                 );
                 assert!(
                     rel.abs() < 1e-5,
-                    "{c:?}: torque off the baseline by {rel:e}"
+                    "{c:?}: torque off the baseline by {rel:e}: {s:?}"
+                );
+                let got = capability(&estimate(&cfg).expect("e"), ml)
+                    .expect("c")
+                    .value(c);
+                assert!(
+                    ((got - s.target) / s.target).abs() <= SIZING_RTOL,
+                    "{c:?}: {s:?}"
                 );
             }
+        }
+        // why the branch matters: the baseline is past the acceleration maximum (falling
+        // branch), and a much smaller motor reaches the same acceleration
+        let accel = |t: f64| {
+            let mut c = b.clone();
+            c.active.motor_torque_nominal_nm = t;
+            capability(&estimate(&c).expect("e"), ml)
+                .expect("c")
+                .accel_peak_rad_s2
+        };
+        let t0 = b.active.motor_torque_nominal_nm;
+        assert!(accel(0.99 * t0) > accel(t0) && accel(0.66 * t0) > accel(t0));
+        assert!(accel(0.45 * t0) < accel(t0) && accel(0.5 * t0) > accel(t0));
+    }
+
+    /// Acceleration-sized T_mn over a fine ratio sweep around `i_base` for a baseline
+    /// `(i_base, t_base)` of the evdp37kw drive: met at every point (checked independently),
+    /// on the baseline's branch, and without a jump beyond what the ratio step explains.
+    fn check_acceleration_sizing_sweep(i_base: f64, t_base: f64, ratios: &[f64]) {
+        let mut b = base();
+        b.active.gear_ratio = i_base;
+        b.active.motor_torque_nominal_nm = t_base;
+        let ml = nominal_load_moment_nm(&estimate(&b).expect("e")).expect("m");
+        let accel = |i: f64, t: f64| {
+            let mut c = b.clone();
+            c.active.gear_ratio = i;
+            c.active.motor_torque_nominal_nm = t;
+            capability(&estimate(&c).expect("e"), ml)
+                .expect("c")
+                .accel_peak_rad_s2
+        };
+        let target = accel(i_base, t_base);
+        // branch of the baseline: sign of d a / d T_mn there
+        let falling = accel(i_base, 1.01 * t_base) < target;
+        let mut prev: Option<(f64, f64)> = None;
+        let mut seen_base = false;
+        for &i in ratios {
+            let (s, cfg) = size_motor(&b, i, SizingCriterion::Acceleration, ml).expect("size");
+            let t = s.motor_torque_nominal_nm;
+            seen_base |= i == i_base;
+            assert!(s.met, "({i_base}, {t_base}) at ratio {i}: {s:?}");
+            assert_eq!(cfg.active.motor_torque_nominal_nm, t);
+            let got = capability(&estimate(&cfg).expect("e"), ml)
+                .expect("c")
+                .accel_peak_rad_s2;
+            assert!(
+                ((got - target) / target).abs() <= SIZING_RTOL,
+                "({i_base}, {t_base}) at ratio {i}: {got} vs {target}"
+            );
+            // on the baseline's branch
+            assert_eq!(
+                accel(i, 1.01 * t) < got,
+                falling,
+                "({i_base}, {t_base}) at ratio {i}: T_mn = {t} off the baseline's branch"
+            );
+            // continuity: |d ln T / d ln i| is about 1 to 7 on these sweeps (it grows towards
+            // the fold where the target stops being reachable); a jump to the other branch is
+            // ln 2 or more for a ratio step of 0.25 %, i.e. a slope of several hundred
+            if let Some((ip, tp)) = prev {
+                let (dt, di) = ((t / tp).ln(), (i / ip).ln());
+                assert!(
+                    dt.abs() <= 12.0 * di.abs(),
+                    "({i_base}, {t_base}): T_mn {tp} -> {t} for ratio {ip} -> {i}"
+                );
+            }
+            prev = Some((i, t));
+        }
+        assert!(seen_base, "the sweep must cross the baseline ratio");
+    }
+
+    #[test]
+    fn acceleration_sizing_is_continuous_in_the_ratio_on_the_baselines_branch() {
+        let ratios: Vec<f64> = (0..=60).map(|k| 1.8 + 0.005 * k as f64).collect();
+        assert!(ratios.contains(&2.0));
+        // the evdp37kw gear-less baseline is on the falling branch, but ratios > 1 + 1e-9 have
+        // a gearhead (unreachable target) and ratios < 1 are not valid: geared baselines with
+        // the preset's pump, one on each branch (T*(2) = 0.213 N m), reachable over 1.8 .. 2.1
+        check_acceleration_sizing_sweep(2.0, 0.35, &ratios);
+        check_acceleration_sizing_sweep(2.0, 0.12, &ratios);
+        // the preset itself, just past ratio 1 (still without a gearbox)
+        check_acceleration_sizing_sweep(1.0, 0.386, &[1.0, 1.0 + 5e-10, 1.0 + 1e-9]);
+    }
+
+    #[test]
+    fn acceleration_sizing_unreachable_motor_is_continuous_in_the_ratio() {
+        // evdp37kw with a gearhead: unreachable at every ratio, the best motor varies smoothly
+        let b = base();
+        let ml = nominal_load_moment_nm(&estimate(&b).expect("e")).expect("m");
+        let mut prev: Option<(f64, f64)> = None;
+        for k in 0..=20 {
+            let i = 1.0 + 2e-9 + 0.005 * k as f64;
+            let (s, _) = size_motor(&b, i, SizingCriterion::Acceleration, ml).expect("size");
+            assert!(!s.met && s.note.contains("unreachable"), "{s:?}");
+            let t = s.motor_torque_nominal_nm;
+            if let Some((ip, tp)) = prev {
+                let (dt, di) = ((t / tp).ln(), (i / ip).ln());
+                assert!(
+                    dt.abs() <= 2.0 * di.abs(),
+                    "T_mn {tp} -> {t} for ratio {ip} -> {i}"
+                );
+            }
+            prev = Some((i, t));
         }
     }
 
@@ -1350,8 +1611,45 @@ mod tests {
             !r.met && (r.x - 3.0).abs() < 1e-4 && (r.f + 1.0).abs() < 1e-8,
             "{r:?}"
         );
+        // a feasible interval narrower than the grid step ([2.99, 3.01] between the grid
+        // points 2.51 and 3.98): found from the refined maximiser, the lower root
+        let bump = |x: f64| Ok::<f64, ()>(1e-4 - (x - 3.0) * (x - 3.0));
+        let r = lowest_crossing(bump, 0.01, 100.0, 41, 1e-13).expect("ok");
+        assert!(r.met && r.f >= 0.0 && (r.x - 2.99).abs() < 1e-10, "{r:?}");
+        // highest crossing: the upper root, the lower end of the final bracket
+        let r = highest_crossing(
+            |x| Ok::<f64, ()>(0.25 - (x - 1.0) * (x - 1.0)),
+            0.01,
+            100.0,
+            41,
+            1e-13,
+        )
+        .expect("ok");
+        assert!(r.met && r.f >= 0.0 && (r.x - 1.5).abs() < 1e-12, "{r:?}");
+        let r = highest_crossing(bump, 0.01, 100.0, 41, 1e-13).expect("ok");
+        assert!(r.met && r.f >= 0.0 && (r.x - 3.01).abs() < 1e-10, "{r:?}");
+        let r = highest_crossing(
+            |x| Ok::<f64, ()>(-(x - 3.0) * (x - 3.0) - 1.0),
+            0.01,
+            100.0,
+            41,
+            1e-10,
+        )
+        .expect("ok");
+        assert!(!r.met && (r.x - 3.0).abs() < 1e-4, "{r:?}");
+        // maximiser
+        let (x, v, n) = log_maximiser(
+            |x| Ok::<f64, ()>(-(x - 3.0) * (x - 3.0)),
+            0.01,
+            100.0,
+            41,
+            1e-10,
+        )
+        .expect("ok");
+        assert!((x - 3.0).abs() < 1e-4 && v <= 0.0 && n > 41, "{x} {v} {n}");
         // errors propagate
         assert!(lowest_crossing(|_| Err::<f64, &str>("boom"), 1.0, 2.0, 3, 1e-6).is_err());
+        assert!(highest_crossing(|_| Err::<f64, &str>("boom"), 1.0, 2.0, 3, 1e-6).is_err());
     }
 
     #[test]

@@ -290,7 +290,7 @@ fn closed_loop_angle_step_follows_the_designed_position_loop() {
     let inp0 = inputs(9.0, 28e6, 343.15, true);
     let mut st = m.initial_state(&inp0, 343.15);
     steady(&m, &mut st, &inp0, 0.2, 0.01);
-    let a0 = st.angle_rad;
+    let a0 = m.angle_of(st.motor_angle_rad);
     let step = 0.5f64.to_radians();
     let inp1 = Inputs {
         angle_cmd_rad: inp0.angle_cmd_rad + step,
@@ -326,7 +326,7 @@ fn closed_loop_angle_step_follows_the_designed_position_loop() {
     assert!(peak < 1.25, "overshoot {peak:.3}");
     // the slow closed-loop pole of the PI position loop (-0.146 wc) leaves ~1.6 % at 150 ms in
     // the closed form itself; the model must be as settled
-    let e = (st.angle_rad - inp1.angle_cmd_rad).abs();
+    let e = (m.angle_of(st.motor_angle_rad) - inp1.angle_cmd_rad).abs();
     assert!(
         e < 0.02 * step && e < (1.0 - x1).abs() + 0.01 * step,
         "settled error {e:e} rad, closed form {:e}",
