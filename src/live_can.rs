@@ -108,103 +108,18 @@ fn open_error(iface: &str, e: &std::io::Error) -> Failure {
 
 // ------------------------------------------------------------------------------ statistics
 
-/// Durations in a fixed-size histogram (1 us bins to 10 ms, 100 us bins to 1 s, 10 ms bins to
-/// 100 s): bounded memory whatever the run length.
-#[derive(Clone)]
-struct Hist {
-    fine: Vec<u64>,
-    coarse: Vec<u64>,
-    slow: Vec<u64>,
-    over: u64,
-    n: u64,
-    sum: f64,
-    max: f64,
-}
+type Hist = rig_io::stats::Durations;
 
-impl Hist {
-    fn new() -> Hist {
-        Hist {
-            fine: vec![0; 10_000],
-            coarse: vec![0; 10_000],
-            slow: vec![0; 10_000],
-            over: 0,
-            n: 0,
-            sum: 0.0,
-            max: 0.0,
-        }
-    }
-    fn add(&mut self, s: f64) {
-        if !s.is_finite() || s < 0.0 {
-            return;
-        }
-        self.n += 1;
-        self.sum += s;
-        self.max = self.max.max(s);
-        let us = s * 1e6;
-        if us < 10_000.0 {
-            self.fine[us as usize] += 1;
-        } else if us < 1_000_000.0 {
-            self.coarse[(us / 100.0) as usize] += 1;
-        } else if us < 100_000_000.0 {
-            self.slow[(us / 10_000.0) as usize] += 1;
+/// Count, mean, p50, p99 and max of `h` (s; null where undefined).
+fn hist_json(h: &Hist) -> serde_json::Value {
+    let f = |x: f64| {
+        if x.is_finite() {
+            json!(x)
         } else {
-            self.over += 1;
+            serde_json::Value::Null
         }
-    }
-    fn count(&self) -> u64 {
-        self.n
-    }
-    fn mean(&self) -> f64 {
-        if self.n == 0 {
-            f64::NAN
-        } else {
-            self.sum / self.n as f64
-        }
-    }
-    fn max(&self) -> f64 {
-        if self.n == 0 {
-            f64::NAN
-        } else {
-            self.max
-        }
-    }
-    /// Upper edge of the bin holding quantile `q`, s.
-    fn quantile(&self, q: f64) -> f64 {
-        if self.n == 0 {
-            return f64::NAN;
-        }
-        let target = ((q * self.n as f64).ceil() as u64).max(1);
-        let mut acc = 0u64;
-        for (i, c) in self.fine.iter().enumerate() {
-            acc += c;
-            if acc >= target {
-                return (i + 1) as f64 * 1e-6;
-            }
-        }
-        for (i, c) in self.coarse.iter().enumerate() {
-            acc += c;
-            if acc >= target {
-                return (i + 1) as f64 * 1e-4;
-            }
-        }
-        for (i, c) in self.slow.iter().enumerate() {
-            acc += c;
-            if acc >= target {
-                return (i + 1) as f64 * 1e-2;
-            }
-        }
-        self.max
-    }
-    fn json(&self) -> serde_json::Value {
-        let f = |x: f64| {
-            if x.is_finite() {
-                json!(x)
-            } else {
-                serde_json::Value::Null
-            }
-        };
-        json!({"count": self.n, "mean": f(self.mean()), "p50": f(self.quantile(0.5)), "p99": f(self.quantile(0.99)), "max": f(self.max())})
-    }
+    };
+    json!({"count": h.count(), "mean": f(h.mean_s()), "p50": f(h.quantile_s(0.5)), "p99": f(h.quantile_s(0.99)), "max": f(h.max_s())})
 }
 
 // ------------------------------------------------------------------------------ recorder thread
@@ -781,9 +696,9 @@ impl<'a> CanLive<'a> {
         } else {
             format!(
                 "frame-in to frame-out p50 {:.0} us, p99 {:.0} us, max {:.0} us",
-                self.latency.quantile(0.5) * 1e6,
-                self.latency.quantile(0.99) * 1e6,
-                self.latency.max() * 1e6
+                self.latency.quantile_s(0.5) * 1e6,
+                self.latency.quantile_s(0.99) * 1e6,
+                self.latency.max_s() * 1e6
             )
         }
     }
@@ -834,9 +749,9 @@ impl<'a> CanLive<'a> {
         let d = Diagnostics {
             header: Header::new(t, "evdp_twin"),
             steps: self.steps(),
-            step_time_mean_s: self.step_times.mean(),
-            step_time_max_s: self.step_times.max(),
-            step_time_p99_s: self.step_times.quantile(0.99),
+            step_time_mean_s: self.step_times.mean_s(),
+            step_time_max_s: self.step_times.max_s(),
+            step_time_p99_s: self.step_times.quantile_s(0.99),
             overruns: self.overruns,
             samples_received: self.asm.stats().samples,
             samples_dropped: self.dropped(),
@@ -886,9 +801,9 @@ impl<'a> CanLive<'a> {
             "late_samples": self.late,
             "alarms_raised": self.alarms(),
             "gaps": self.gaps.iter().map(|g| json!({"start_ns": g.start_ns, "duration_s": g.duration_s, "cause": g.cause, "samples_missed": g.samples_missed})).collect::<Vec<_>>(),
-            "latency_s": self.latency.json(),
-            "step_time_s": self.step_times.json(),
-            "compute_per_sample_s": self.compute.json(),
+            "latency_s": hist_json(&self.latency),
+            "step_time_s": hist_json(&self.step_times),
+            "compute_per_sample_s": hist_json(&self.compute),
             "period_s": self.asm.period_s(),
         })
     }
@@ -1050,9 +965,9 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         steps_before: 0,
         alarms_before: 0,
         warned: 0,
-        step_times: Hist::new(),
-        compute: Hist::new(),
-        latency: Hist::new(),
+        step_times: Hist::default(),
+        compute: Hist::default(),
+        latency: Hist::default(),
         period_sim_ns: 0,
         period_start: now,
         last_diag: now,
@@ -1153,9 +1068,9 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         if st.step_times.count() > 0 {
             eprintln!(
                 "live: twin step {:.2} us mean, {:.2} us p99, {:.2} us max (step size {:.0} us); {} overruns",
-                st.step_times.mean() * 1e6,
-                st.step_times.quantile(0.99) * 1e6,
-                st.step_times.max() * 1e6,
+                st.step_times.mean_s() * 1e6,
+                st.step_times.quantile_s(0.99) * 1e6,
+                st.step_times.max_s() * 1e6,
                 st.runner.dt() * 1e6,
                 st.overruns
             );
@@ -1536,26 +1451,6 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn histogram_quantiles() {
-        let mut h = Hist::new();
-        for i in 0..1000 {
-            h.add(i as f64 * 1e-6);
-        }
-        h.add(0.5);
-        h.add(3.0);
-        assert_eq!(h.count(), 1002);
-        assert!(
-            (h.quantile(0.5) - 501e-6).abs() < 2e-6,
-            "{}",
-            h.quantile(0.5)
-        );
-        assert!((h.quantile(0.99) - 991e-6).abs() < 2e-6);
-        assert_eq!(h.max(), 3.0);
-        assert!((h.quantile(1.0) - 3.0).abs() < 0.011);
-        assert!(Hist::new().quantile(0.5).is_nan());
-    }
 
     #[test]
     fn send_command_values() {

@@ -428,22 +428,45 @@ impl SensorModels {
         if !(0.0..1.0).contains(&self.dropout_probability) {
             return bad("dropout_probability", self.dropout_probability, "in [0, 1)");
         }
-        for (n, s) in [
-            ("swash_angle", self.swash_angle),
-            ("pressure", self.pressure),
-            ("flow", self.flow),
-            ("servo_current", self.servo_current),
-            ("case_temperature", self.case_temperature),
-        ] {
-            if !(s.noise_sd.is_finite()
-                && s.noise_sd >= 0.0
-                && s.resolution.is_finite()
-                && s.resolution >= 0.0)
-            {
-                return bad(n, s.noise_sd, "noise_sd and resolution >= 0");
+        for (n, s, expected) in self.sensors() {
+            for (field, v) in [("noise_sd", s.noise_sd), ("resolution", s.resolution)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return bad(&format!("{n}.{field}"), v, expected);
+                }
             }
         }
         Ok(())
+    }
+
+    /// Every sensor with its TOML name and the check of its noise and resolution (in its unit).
+    /// The struct is destructured without `..`, so a sensor added to it fails to compile until
+    /// it is listed here (and so validated).
+    fn sensors(&self) -> [(&'static str, Sensor, &'static str); 8] {
+        let SensorModels {
+            swash_angle,
+            shaft_speed,
+            shaft_torque,
+            has_torque_meter: _,
+            pressure,
+            flow,
+            servo_current,
+            servo_speed,
+            case_temperature,
+            rate_hz: _,
+            latency_s: _,
+            dropout_probability: _,
+            seed: _,
+        } = *self;
+        [
+            ("swash_angle", swash_angle, "finite and >= 0 rad"),
+            ("shaft_speed", shaft_speed, "finite and >= 0 rad/s"),
+            ("shaft_torque", shaft_torque, "finite and >= 0 N m"),
+            ("pressure", pressure, "finite and >= 0 Pa"),
+            ("flow", flow, "finite and >= 0 m^3/s"),
+            ("servo_current", servo_current, "finite and >= 0 A"),
+            ("servo_speed", servo_speed, "finite and >= 0 rad/s"),
+            ("case_temperature", case_temperature, "finite and >= 0 K"),
+        ]
     }
 }
 
@@ -504,6 +527,7 @@ impl Emulator {
         sensors: SensorModels,
         epoch_ns: u64,
     ) -> Result<Self, EmulatorError> {
+        sensors.validate("emulator")?;
         let model = Evdp::new(truth_params)?;
         let first = duties
             .first()
@@ -735,13 +759,86 @@ mod tests {
             dropout_probability: 0.1,
             ..SensorModels::default()
         };
-        let mut em =
-            Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0).expect("em");
-        for _ in 0..2000 {
-            em.next_sample().expect("s");
+        let duties = protocol_duties("flow-angle").expect("d");
+        // sample instants of the whole protocol at the rig rate, from its duration alone
+        let duration_s: f64 = duties.iter().map(|d| d.duration_s()).sum();
+        let instants = (duration_s * sensors.rate_hz).round() as u64;
+        assert_eq!(instants, 21_000, "flow-angle: 14 x 1.5 s at 1 kHz");
+        let period_ns = (1e9 / sensors.rate_hz).round() as u64;
+        let mut em = Emulator::new(&p, duties, sensors, 0).expect("em");
+        let mut delivered = 0u64;
+        while let Some(e) = em.next_sample().expect("s") {
+            delivered += 1;
+            let (prod, drop) = em.counts();
+            assert_eq!(prod, delivered, "produced = samples delivered");
+            // a delivered sample is stamped at the instant it was read, the (prod + drop)-th of
+            // the 1 kHz grid: the dropped samples are missing from the stream, not just counted
+            assert_eq!(
+                e.sample.header.stamp.to_nanos(),
+                (prod + drop) * period_ns,
+                "sample {delivered}: produced {prod}, dropped {drop}"
+            );
         }
         let (prod, drop) = em.counts();
-        assert_eq!(prod, 2000);
-        assert!(drop > 150 && drop < 300, "{drop}");
+        // every instant of the protocol is either delivered or counted as dropped
+        assert_eq!(prod + drop, instants, "produced {prod} + dropped {drop}");
+        // about 10 % of 21000 (binomial sd 43)
+        assert!(drop > 1900 && drop < 2300, "{drop}");
+    }
+
+    #[test]
+    fn every_sensor_noise_and_resolution_is_validated() {
+        let units = [
+            ("swash_angle", "rad"),
+            ("shaft_speed", "rad/s"),
+            ("shaft_torque", "N m"),
+            ("pressure", "Pa"),
+            ("flow", "m^3/s"),
+            ("servo_current", "A"),
+            ("servo_speed", "rad/s"),
+            ("case_temperature", "K"),
+        ];
+        for (sensor, unit) in units {
+            for (field, other) in [("noise_sd", "resolution"), ("resolution", "noise_sd")] {
+                for (text, shown) in [("-0.5", "-0.5"), ("nan", "NaN"), ("inf", "inf")] {
+                    let toml = format!("[sensors.{sensor}]\n{field} = {text}\n{other} = 0.0\n");
+                    let e = Truth::from_toml_str(&toml, "truth.toml")
+                        .expect_err(&toml)
+                        .to_string();
+                    assert_eq!(
+                        e,
+                        format!(
+                            "truth.toml: [sensors] \"{sensor}.{field}\" = {shown}: finite and >= 0 {unit}"
+                        ),
+                        "{toml}"
+                    );
+                }
+                let ok = format!("[sensors.{sensor}]\n{field} = 0.0\n{other} = 0.0\n");
+                Truth::from_toml_str(&ok, "truth.toml").expect(&ok);
+            }
+        }
+        // the emulator itself refuses sensors that were not read from a file
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let mut sensors = SensorModels::default();
+        sensors.servo_speed.noise_sd = -1.0;
+        let e = Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0)
+            .err()
+            .expect("negative noise")
+            .to_string();
+        assert!(
+            e.contains("servo_speed.noise_sd") && e.contains("rad/s"),
+            "{e}"
+        );
+        for r in [0.0, f64::NAN, 20_000.0] {
+            let sensors = SensorModels {
+                rate_hz: r,
+                ..SensorModels::default()
+            };
+            let e = Emulator::new(&p, protocol_duties("flow-angle").expect("d"), sensors, 0)
+                .err()
+                .expect("bad rate")
+                .to_string();
+            assert!(e.contains("\"rate_hz\"") && e.contains("Hz"), "{e}");
+        }
     }
 }

@@ -164,11 +164,16 @@ pub fn qos(depth: usize) -> QosProfile {
         })
 }
 
-/// Wall-clock time, ns since the Unix epoch.
-pub fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64)
+pub use crate::clock::now_ns;
+
+/// Publish `m` on `w`; a refusal, or no publisher (the node was shut down), is counted in
+/// `errors` and returns `false`, so every publish helper of both nodes behaves the same.
+fn publish_counted<M: serde::Serialize>(w: Option<&Publisher<M>>, m: M, errors: &mut u64) -> bool {
+    let ok = w.is_some_and(|w| w.publish(m).is_ok());
+    if !ok {
+        *errors += 1;
+    }
+    ok
 }
 
 /// Set by SIGINT or SIGTERM (watched from the moment the node starts).
@@ -513,38 +518,19 @@ impl TwinNode {
         }
     }
 
-    fn count<T>(&mut self, r: Result<(), T>) -> bool {
-        if r.is_err() {
-            self.publish_errors += 1;
-        }
-        r.is_ok()
-    }
-
-    /// Publish a prediction; `false` (and counted) when DDS refused it.
+    /// Publish a prediction; `false` (and counted) when DDS refused it or the node is shut down.
     pub fn publish_prediction(&mut self, p: TwinPrediction) -> bool {
-        let r = self
-            .prediction
-            .as_ref()
-            .map_or(Ok(()), |w| w.publish(p).map_err(|_| ()));
-        self.count(r)
+        publish_counted(self.prediction.as_ref(), p, &mut self.publish_errors)
     }
 
-    /// Publish a residual; `false` (and counted) when DDS refused it.
+    /// Publish a residual; `false` (and counted) when DDS refused it or the node is shut down.
     pub fn publish_residual(&mut self, r: Residual) -> bool {
-        let r = self
-            .residual
-            .as_ref()
-            .map_or(Ok(()), |w| w.publish(r).map_err(|_| ()));
-        self.count(r)
+        publish_counted(self.residual.as_ref(), r, &mut self.publish_errors)
     }
 
-    /// Publish diagnostics; `false` (and counted) when DDS refused it.
+    /// Publish diagnostics; `false` (and counted) when DDS refused it or the node is shut down.
     pub fn publish_diagnostics(&mut self, d: Diagnostics) -> bool {
-        let r = self
-            .diagnostics
-            .as_ref()
-            .map_or(Ok(()), |w| w.publish(d).map_err(|_| ()));
-        self.count(r)
+        publish_counted(self.diagnostics.as_ref(), d, &mut self.publish_errors)
     }
 
     /// Topic names in use.
@@ -655,13 +641,9 @@ impl RigNode {
         self.publish_errors
     }
 
-    /// Publish one sample; `false` (and counted) when DDS refused it.
+    /// Publish one sample; `false` (and counted) when DDS refused it or the node is shut down.
     pub fn publish_sample(&mut self, s: RigSample) -> bool {
-        let ok = self.samples.as_ref().is_some_and(|w| w.publish(s).is_ok());
-        if !ok {
-            self.publish_errors += 1;
-        }
-        ok
+        publish_counted(self.samples.as_ref(), s, &mut self.publish_errors)
     }
 
     /// A command received since the last call, without waiting.
@@ -715,74 +697,9 @@ impl Drop for RigNode {
     }
 }
 
-/// Per-step wall-time statistics for the diagnostics channel: a 1 us histogram up to 50 ms
-/// (longer steps land in the last bin; the maximum is exact), so percentiles cost no allocation.
-#[derive(Debug, Clone)]
-pub struct StepTimes {
-    bins: Vec<u64>,
-    count: u64,
-    sum_s: f64,
-    max_s: f64,
-}
-
-impl Default for StepTimes {
-    fn default() -> Self {
-        StepTimes {
-            bins: vec![0; 50_000],
-            count: 0,
-            sum_s: 0.0,
-            max_s: 0.0,
-        }
-    }
-}
-
-impl StepTimes {
-    pub fn add(&mut self, s: f64) {
-        if !s.is_finite() || s < 0.0 {
-            return;
-        }
-        let i = ((s * 1e6) as usize).min(self.bins.len() - 1);
-        self.bins[i] += 1;
-        self.count += 1;
-        self.sum_s += s;
-        self.max_s = self.max_s.max(s);
-    }
-    pub fn count(&self) -> u64 {
-        self.count
-    }
-    pub fn mean_s(&self) -> f64 {
-        if self.count == 0 {
-            f64::NAN
-        } else {
-            self.sum_s / self.count as f64
-        }
-    }
-    pub fn max_s(&self) -> f64 {
-        if self.count == 0 {
-            f64::NAN
-        } else {
-            self.max_s
-        }
-    }
-    /// The `q` quantile (0..=1), to the upper edge of its 1 us bin (capped by the maximum).
-    pub fn quantile_s(&self, q: f64) -> f64 {
-        if self.count == 0 {
-            return f64::NAN;
-        }
-        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (i, n) in self.bins.iter().enumerate() {
-            seen += n;
-            if seen >= rank {
-                if i + 1 == self.bins.len() {
-                    return self.max_s; // the overflow bin
-                }
-                return ((i + 1) as f64 * 1e-6).min(self.max_s);
-            }
-        }
-        self.max_s
-    }
-}
+/// Per-step wall-time statistics for the diagnostics channel (the one histogram type of both
+/// live paths).
+pub use crate::stats::Durations as StepTimes;
 
 #[cfg(test)]
 mod tests {
@@ -844,25 +761,5 @@ mod tests {
         ));
         assert_eq!(q.durability, Durability::Volatile);
         assert_eq!(q.history, History::KeepLast { depth: 100 });
-    }
-
-    #[test]
-    fn step_time_quantiles() {
-        let mut t = StepTimes::default();
-        assert!(t.quantile_s(0.99).is_nan());
-        for i in 1..=1000 {
-            t.add(i as f64 * 1e-6);
-        }
-        assert!(
-            (t.quantile_s(0.99) - 990e-6).abs() < 1.5e-6,
-            "{}",
-            t.quantile_s(0.99)
-        );
-        assert!((t.quantile_s(0.5) - 500e-6).abs() < 1.5e-6);
-        assert!((t.mean_s() - 500.5e-6).abs() < 1e-9);
-        assert_eq!(t.max_s(), 1e-3);
-        t.add(1.0);
-        assert_eq!(t.max_s(), 1.0);
-        assert_eq!(t.quantile_s(1.0), 1.0);
     }
 }

@@ -20,18 +20,9 @@ use socketcan::{
     CanFilter, CanFrame, EmbeddedFrame, ExtendedId, Frame, Id, Socket, SocketOptions, StandardId,
 };
 use std::io;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
-/// Nanoseconds since the Unix epoch of a system time (0 before the epoch).
-pub fn unix_ns(t: SystemTime) -> u64 {
-    t.duration_since(UNIX_EPOCH)
-        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX))
-}
-
-/// Now, in ns since the Unix epoch.
-pub fn now_ns() -> u64 {
-    unix_ns(SystemTime::now())
-}
+pub use crate::clock::{now_ns, unix_ns};
 
 /// Where receive timestamps come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
