@@ -307,11 +307,12 @@ pub struct Evdp {
     pub z: f64,
     pub d_max: f64,
     pub alpha_max: f64,
-    tan_alpha_max: f64,
     /// d_max / tan(alpha_max): displacement per unit tan(alpha), m^3/rev.
     d_per_tan: f64,
     /// 1 / dt, 1/s.
     inv_dt: f64,
+    /// d_max / (2 tan(alpha_max)) = z A_piston R_pitch (the pistons' area moment about the
+    /// shaft, from the kinematics of MODEL.md 3.2.3), m^3; the pressure term of the load moment.
     zapr: f64,
     piston_area: f64,
     piston_mass: f64,
@@ -556,7 +557,6 @@ impl Evdp {
             z,
             d_max,
             alpha_max,
-            tan_alpha_max: alpha_max.tan(),
             d_per_tan: d_max / alpha_max.tan(),
             inv_dt: 1.0 / dt,
             zapr: d_max / (2.0 * alpha_max.tan()),
@@ -673,10 +673,10 @@ impl Evdp {
         self.l_arm * angle_rad.tan() / self.k_lin
     }
 
-    /// Displacement (signed, over-centre), m^3/rev (MODEL.md 3.2.3 item 1).
+    /// Displacement (signed, over-centre), m^3/rev (MODEL.md 3.2.3 item 1); the step's formula.
     #[inline]
     pub fn displacement(&self, angle_rad: f64) -> f64 {
-        self.d_max * angle_rad.tan() / self.tan_alpha_max
+        self.d_per_tan * angle_rad.tan()
     }
 
     /// Steady pump characteristic (Eq. 4, Eq. 5, theoretical node) at displacement `d`
