@@ -253,12 +253,65 @@ pub fn replay_resampled(
     min_rate_hz: f64,
     what: &str,
 ) -> Result<Prediction, CalibError> {
+    replay_resampled_opts(params, samples, min_rate_hz, what, RunnerOptions::default())
+}
+
+/// [`replay_resampled`] with the runner's options (e.g. the initial node temperatures of a
+/// segment cut from a longer recording, [`thermal_state_after`]).
+pub fn replay_resampled_opts(
+    params: &ModelParams,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+    opts: RunnerOptions,
+) -> Result<Prediction, CalibError> {
     let mut out = Prediction::default();
-    replay_resampled_with(params, samples, min_rate_hz, what, &mut |_, p, _| {
+    let mut runner = new_runner(params, opts, what)?;
+    run_resampled(&mut runner, samples, min_rate_hz, what, &mut |_, p, _| {
         out.push(p);
         Ok(())
     })?;
     Ok(out)
+}
+
+/// The twin's node temperatures and ambient (the layout of
+/// [`RunnerOptions::initial_node_temperatures_k`]) after a replay of `samples`: the thermal
+/// state a replay of the whole recording has where a segment that follows them starts. The
+/// rig measures the case temperature only; a segment replayed on its own would start every
+/// node, the motor winding included, at that temperature.
+pub fn thermal_state_after(
+    params: &ModelParams,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+) -> Result<Option<([f64; 9], f64)>, CalibError> {
+    let mut runner = new_runner(params, RunnerOptions::default(), what)?;
+    // only the state is wanted: every sample just advances the twin
+    let mut rs = Resampler::new(min_rate_hz);
+    let mut ready: Vec<(RigSample, Option<usize>)> = Vec::with_capacity(16);
+    let mut last = 0usize;
+    for k in 0..=samples.len() {
+        ready.clear();
+        match samples.get(k) {
+            Some(s) => rs.push(s.clone(), k, &mut ready),
+            None => rs.finish(&mut ready),
+        }
+        for (s, tag) in ready.drain(..) {
+            last = tag.unwrap_or(last);
+            runner.advance(&s).map_err(|e| CalibError::Twin {
+                what: format!("{what}, sample {last}"),
+                message: e.to_string(),
+            })?;
+        }
+    }
+    Ok(runner.temperatures_k())
+}
+
+fn new_runner(params: &ModelParams, opts: RunnerOptions, what: &str) -> Result<Runner, CalibError> {
+    Runner::new(params, opts).map_err(|e| CalibError::Twin {
+        what: what.to_string(),
+        message: e.to_string(),
+    })
 }
 
 /// Like [`replay_resampled`], calling `sink(index of the recorded sample, prediction,
@@ -274,11 +327,21 @@ pub fn replay_resampled_with(
         &recordings::msgs::Residual,
     ) -> Result<(), CalibError>,
 ) -> Result<(), CalibError> {
-    let mut runner =
-        Runner::new(params, RunnerOptions::default()).map_err(|e| CalibError::Twin {
-            what: what.to_string(),
-            message: e.to_string(),
-        })?;
+    let mut runner = new_runner(params, RunnerOptions::default(), what)?;
+    run_resampled(&mut runner, samples, min_rate_hz, what, sink)
+}
+
+fn run_resampled(
+    runner: &mut Runner,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+    sink: &mut dyn FnMut(
+        usize,
+        &TwinPrediction,
+        &recordings::msgs::Residual,
+    ) -> Result<(), CalibError>,
+) -> Result<(), CalibError> {
     let twin_err = |i: usize, e: rig_io::runner::RunnerError| CalibError::Twin {
         what: format!("{what}, sample {i}"),
         message: e.to_string(),

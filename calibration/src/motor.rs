@@ -15,7 +15,9 @@
 //!   default 4.6-20.5 Hz: about 6 s of rig time) is replayed through the twin (the `replay`
 //!   code path, command resampled to 1 kHz) for each trial parameter set, starting
 //!   [`MotorFitOptions::lead_s`] before the first dwell so the twin's start-up transient has
-//!   died out;
+//!   died out, and with the node temperatures (the winding's sets the motor resistance) that
+//!   a replay of the recording up to the segment reaches, not the measured case temperature
+//!   everywhere;
 //! * residuals: the complex responses (first harmonic, correlated over the settled whole
 //!   periods) of the swash angle and the motor speed to the command, simulated minus measured,
 //!   relative to the measured magnitude;
@@ -26,13 +28,14 @@
 //!   two branches at some frequencies, so a local method alone could start on the wrong one),
 //!   then Levenberg-Marquardt with forward differences (steps of 1 %, evaluated in parallel).
 
-use crate::data::{replay_resampled, RigData, Signal};
+use crate::data::{replay_resampled_opts, thermal_state_after, RigData, Signal};
 use crate::error::CalibError;
 use crate::fit::{least_squares, rms, LsqOptions};
 use crate::frf::{
     detect_dwells, fit_sine, index_at, settle_periods, Dwell, FrfPoint, SteppedSineOptions,
 };
 use rayon::prelude::*;
+use rig_io::runner::RunnerOptions;
 use rustfft::num_complex::Complex64;
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -320,10 +323,30 @@ pub fn fit_motor(
         })
     };
     let (kt0, j0) = (g("motor.kt")?, g("motor.inertia_kgm2")?);
+    // the segment starts with the thermal state a replay of the recording up to it has: the
+    // rig measures only the case temperature, and a segment started with every node at it
+    // would put the winding (whose resistance shapes the drive's voltage limit) some 20 K too
+    // hot late in the prototype sweep, which the fit absorbs as a ~1 % lower Kt and J
+    let warm = if i0 > 0 {
+        thermal_state_after(
+            mp,
+            &d.samples[..i0],
+            opts.replay_rate_hz,
+            "motor fit (lead-up)",
+        )?
+    } else {
+        None
+    };
+    let runner_opts = RunnerOptions {
+        ambient_k: warm.map(|w| w.1),
+        initial_node_temperatures_k: warm.map(|w| w.0),
+        ..RunnerOptions::default()
+    };
     // simulated features, plus the angle's first-harmonic response per dwell
     let simulate = |th: &[f64]| -> Option<(Vec<Complex64>, Vec<Complex64>)> {
         let p = with_servo(mp, kt0 * th[0].exp(), j0 * th[1].exp(), th[2].exp()).ok()?;
-        let pred = replay_resampled(&p, seg, opts.replay_rate_hz, "motor fit").ok()?;
+        let pred =
+            replay_resampled_opts(&p, seg, opts.replay_rate_hz, "motor fit", runner_opts).ok()?;
         let sigs = [&pred.swash_angle, &pred.servo_speed, &pred.servo_current];
         let mut cache: Vec<[Option<(Complex64, Complex64)>; 3]> = vec![[None; 3]; dwells.len()];
         let mut out = Vec::with_capacity(feats.len());

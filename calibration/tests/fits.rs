@@ -136,6 +136,39 @@ fn flow_and_sweep_fits_recover_the_default_truth() {
 }
 
 #[test]
+fn the_whole_prototype_sweep_recovers_kt_and_inertia_within_half_a_percent() {
+    // the bundled sample's recording (`evdp rig emulate --protocol frequency-sweep --rate-hz
+    // 250`): its upper dwells, which the fit replays on their own, start after 181 s, when the
+    // measured case (drain) temperature is ~75 degC and the motor winding ~53 degC. Started
+    // with every node at the case temperature, the segment's winding resistance was ~8 % high
+    // and the fit returned Kt and J both ~1 % low (Kt/J right); the segment must start from
+    // the thermal state of a replay of the lead-up
+    let truth = Truth::default();
+    let (sweep, tp) = emulate(
+        "frequency-sweep",
+        "frequency-sweep",
+        &truth,
+        250.0,
+        20_221_105,
+    );
+    let (_, mp) = prototype();
+    let m =
+        calibration::motor::fit_motor(&sweep, &mp, &calibration::motor::MotorFitOptions::default())
+            .expect("motor fit");
+    assert!(m.segment_s[0] > 150.0, "a late segment: {:?}", m.segment_s);
+    let (kt, j) = (
+        tp.get("motor.kt").expect("kt"),
+        tp.get("motor.inertia_kgm2").expect("j"),
+    );
+    assert!(
+        rel(m.kt.value, kt) < 0.005 && rel(m.inertia.value, j) < 0.005,
+        "Kt {:+.2} %, J {:+.2} % against the truth",
+        100.0 * (m.kt.value / kt - 1.0),
+        100.0 * (m.inertia.value / j - 1.0)
+    );
+}
+
+#[test]
 fn a_250_hz_sweep_also_recovers_kt_and_inertia() {
     let truth = Truth::default();
     let (sweep, tp) = emulate("short-sweep", SHORT_SWEEP, &truth, 250.0, 17);

@@ -95,6 +95,10 @@ pub struct RunnerOptions {
     pub ambient_k: Option<f64>,
     /// Initial temperature of every node, K (None: the first sample's case temperature).
     pub initial_temperature_k: Option<f64>,
+    /// Initial temperature of each node, K: the six fluid nodes (`twin::model::FLUID_NODES`)
+    /// then the three solids (`twin::model::SOLID_NODES`), e.g. [`Runner::temperatures_k`] of
+    /// a run over the samples before the first one (overrides `initial_temperature_k`).
+    pub initial_node_temperatures_k: Option<[f64; 9]>,
 }
 
 impl Default for RunnerOptions {
@@ -103,6 +107,7 @@ impl Default for RunnerOptions {
             alarms: AlarmConfig::default(),
             ambient_k: None,
             initial_temperature_k: None,
+            initial_node_temperatures_k: None,
         }
     }
 }
@@ -220,6 +225,17 @@ impl Runner {
         self.state.as_ref()
     }
 
+    /// The twin's node temperatures after the last sample (fluid nodes, then solids, K; the
+    /// layout of [`RunnerOptions::initial_node_temperatures_k`]), and the ambient it used.
+    pub fn temperatures_k(&self) -> Option<([f64; 9], f64)> {
+        self.state.as_ref().map(|st| {
+            let mut t = [0.0; 9];
+            t[..6].copy_from_slice(&st.t_fluid_k);
+            t[6..].copy_from_slice(&st.t_solid_k);
+            (t, self.ambient_k)
+        })
+    }
+
     /// Step size of the twin, s.
     pub fn dt(&self) -> f64 {
         self.model.dt
@@ -305,9 +321,15 @@ impl Runner {
             };
             self.ambient_k = self.opts.ambient_k.unwrap_or(t_case);
             let inp = self.inputs(s, 0.0, stamp_ns)?;
-            let st = self
-                .model
-                .initial_state(&inp, self.opts.initial_temperature_k.unwrap_or(t_case));
+            let t_init = self.opts.initial_temperature_k.unwrap_or(t_case);
+            let st = match self.opts.initial_node_temperatures_k {
+                Some(t) => self.model.initial_state_with_temperatures(
+                    &inp,
+                    [t[0], t[1], t[2], t[3], t[4], t[5]],
+                    [t[6], t[7], t[8]],
+                ),
+                None => self.model.initial_state(&inp, t_init),
+            };
             self.state = Some(st);
         }
         if stamp_ns < self.last_ns {

@@ -769,6 +769,18 @@ impl Evdp {
     /// their quasi-steady values, all temperatures at `temperature_k`, controller integrators
     /// pre-loaded with the holding current (a warm start).
     pub fn initial_state(&self, inputs: &Inputs, temperature_k: f64) -> State {
+        self.initial_state_with_temperatures(inputs, [temperature_k; 6], [temperature_k; 3])
+    }
+
+    /// [`Evdp::initial_state`] with each node's temperature: fluid nodes in the order of
+    /// [`FLUID_NODES`], solids in that of [`SOLID_NODES`], K (e.g. the thermal state of an
+    /// earlier run, so that a replay of a late segment starts as warm as the rig was).
+    pub fn initial_state_with_temperatures(
+        &self,
+        inputs: &Inputs,
+        t_fluid_k: [f64; 6],
+        t_solid_k: [f64; 3],
+    ) -> State {
         let alpha = inputs.angle_cmd_rad.clamp(-self.alpha_max, self.alpha_max);
         let ps = inputs.boost_pressure_pa;
         let pset = inputs.load_pressure_pa.max(ps);
@@ -783,8 +795,8 @@ impl Evdp {
             shaft_angle_rad: 0.0,
             shaft_speed_prev_rad_s: inputs.shaft_speed_rad_s,
             p_pa: [pa, pb, ps + 0.1e6, ps + 0.05e6, ps + 0.02e6, ps],
-            t_fluid_k: [temperature_k; 6],
-            t_solid_k: [temperature_k; 3],
+            t_fluid_k,
+            t_solid_k,
             ctrl: ControllerState {
                 prev_angle_rad: alpha,
                 ..Default::default()
