@@ -537,7 +537,8 @@ impl Track {
 }
 
 /// A loaded, validated duty cycle. Cheap to query: [`DutyCycle::sample`] does a binary
-/// search per channel and allocates nothing.
+/// search per channel and allocates nothing; for a time stepping forward,
+/// [`DutyCycle::cursor`] gives the same values in O(1) amortised.
 #[derive(Debug, Clone)]
 pub struct DutyCycle {
     name: String,
@@ -1809,6 +1810,23 @@ impl DutyCycle {
         (t_s - (t_s / c).floor() * c).clamp(0.0, c)
     }
 
+    /// The five channels in [`DutySample`] order: angle, load, boost, speed, ambient.
+    fn tracks(&self) -> [&Track; 5] {
+        [
+            &self.angle,
+            &self.load,
+            &self.boost,
+            &self.speed,
+            &self.ambient,
+        ]
+    }
+
+    /// A [`DutyCursor`] on this duty: the same answers as [`DutyCycle::sample`] and
+    /// [`DutyCycle::in_window_id`], O(1) amortised for times that mostly move forward.
+    pub fn cursor(&self) -> DutyCursor<'_> {
+        DutyCursor::new(self)
+    }
+
     /// The inputs at time `t_s` of the run. Pure, allocation-free, O(log n) per channel.
     #[inline]
     pub fn sample(&self, t_s: f64) -> DutySample {
@@ -1922,6 +1940,332 @@ impl DutyCycle {
             max_abs_angle_rad: self.max_abs_angle_rad(),
             windows: self.windows.clone(),
         }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Cursor: the same lookups, remembered between calls
+// ---------------------------------------------------------------------------------------
+
+/// Whether `xs` is sorted (non-decreasing) and free of NaN, so that a remembered partition
+/// point can be proven right by comparing against its two neighbours only.
+fn sorted_no_nan(mut xs: impl Iterator<Item = f64>) -> bool {
+    let Some(mut prev) = xs.next() else {
+        return true;
+    };
+    if prev.is_nan() {
+        return false;
+    }
+    for x in xs {
+        if x.is_nan() || x < prev {
+            return false;
+        }
+        prev = x;
+    }
+    true
+}
+
+/// How a cursor evaluates one channel's current piece: a shaped piece through
+/// [`Piece::value`], otherwise a fixed value (the value of a `Shape::Const` piece whatever
+/// the time, or 0 for an empty track, as [`Track::value`]).
+#[derive(Debug, Clone, Copy)]
+struct PieceEval<'a> {
+    shaped: Option<&'a Piece>,
+    fixed: f64,
+}
+
+impl<'a> PieceEval<'a> {
+    const ZERO: PieceEval<'static> = PieceEval {
+        shaped: None,
+        fixed: 0.0,
+    };
+
+    fn of(piece: Option<&'a Piece>) -> PieceEval<'a> {
+        match piece {
+            None => PieceEval::ZERO,
+            Some(p) => match p.shape {
+                Shape::Const(v) => PieceEval {
+                    shaped: None,
+                    fixed: v,
+                },
+                _ => PieceEval {
+                    shaped: Some(p),
+                    fixed: 0.0,
+                },
+            },
+        }
+    }
+
+    /// [`Track::value`] of the remembered piece. The fixed case inlines; a shaped piece is
+    /// evaluated out of line (its trigonometry dwarfs the call).
+    #[inline(always)]
+    fn value(&self, tc: f64) -> f64 {
+        match self.shaped {
+            None => self.fixed,
+            Some(p) => Self::shaped(p, tc),
+        }
+    }
+
+    #[inline(never)]
+    fn shaped(p: &Piece, tc: f64) -> f64 {
+        p.value(tc)
+    }
+}
+
+/// One channel's remembered piece: [`Track::piece_index`] gives the piece of `eval` for
+/// every cycle time in `[lo, hi)` (an empty interval when the track's starts are not sorted,
+/// so that the cursor always searches).
+#[derive(Debug, Clone, Copy)]
+struct TrackPos<'a> {
+    lo: f64,
+    hi: f64,
+    eval: PieceEval<'a>,
+}
+
+impl<'a> TrackPos<'a> {
+    const UNSET: TrackPos<'static> = TrackPos {
+        lo: f64::INFINITY,
+        hi: f64::NEG_INFINITY,
+        eval: PieceEval::ZERO,
+    };
+
+    /// The reference search, and the interval over which its answer holds.
+    fn seek(track: &'a Track, sorted: bool, tc: f64) -> TrackPos<'a> {
+        let i = track.piece_index(tc);
+        let eval = PieceEval::of(track.pieces.get(i));
+        if !sorted || track.pieces.is_empty() {
+            return TrackPos {
+                eval,
+                ..TrackPos::UNSET
+            };
+        }
+        // piece_index = partition_point(s <= tc) - 1, saturating: index 0 for every tc below
+        // starts[1], index i > 0 for starts[i] <= tc < starts[i + 1] (the last one open above)
+        let lo = if i == 0 {
+            f64::NEG_INFINITY
+        } else {
+            track.starts[i]
+        };
+        let hi = track.starts.get(i + 1).copied().unwrap_or(f64::INFINITY);
+        TrackPos { lo, hi, eval }
+    }
+}
+
+/// One window name's remembered partition point `k` of its merged intervals (`iv.0 <= tc`
+/// for the first `k`): valid for every cycle time in `[lo, hi)`; `end` is the end of
+/// interval `k - 1` (-inf for `k = 0`).
+#[derive(Debug, Clone, Copy)]
+struct WindowPos {
+    lo: f64,
+    hi: f64,
+    end: f64,
+}
+
+impl WindowPos {
+    const UNSET: WindowPos = WindowPos {
+        lo: f64::INFINITY,
+        hi: f64::NEG_INFINITY,
+        end: f64::NEG_INFINITY,
+    };
+
+    /// The reference search and its answer, with the interval over which they hold.
+    fn seek(intervals: &[(f64, f64)], sorted: bool, tc: f64) -> (WindowPos, bool) {
+        let k = intervals.partition_point(|iv| iv.0 <= tc);
+        let inside = k > 0 && intervals.get(k - 1).is_some_and(|iv| tc < iv.1);
+        if !sorted {
+            return (WindowPos::UNSET, inside);
+        }
+        let (lo, end) = match k {
+            0 => (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            _ => intervals[k - 1],
+        };
+        let hi = intervals.get(k).map_or(f64::INFINITY, |iv| iv.0);
+        (WindowPos { lo, hi, end }, inside)
+    }
+}
+
+/// A position in a [`DutyCycle`] for a caller whose time mostly moves forward in small
+/// steps (the simulator): [`DutyCursor::sample`] and [`DutyCursor::in_window_id`] return
+/// exactly (bit for bit) what [`DutyCycle::sample`] and [`DutyCycle::in_window_id`] return
+/// for the same time, but remember the cycle, the piece of every channel and the interval of
+/// every window they found last. A remembered answer is used only where it is proven to hold
+/// (the time lies between the two neighbouring boundaries); otherwise, after a boundary, a
+/// backward step or a jump, the cursor runs the reference search again. So each lookup is
+/// O(1) amortised for a monotone time, and never different from the reference.
+#[derive(Debug, Clone)]
+pub struct DutyCursor<'a> {
+    duty: &'a DutyCycle,
+    /// Copies of the duty's cycle length and duration, s.
+    cycle_s: f64,
+    duration_s: f64,
+    /// The last time asked for (bits) and its cycle time.
+    t_bits: u64,
+    tc: f64,
+    /// For `t_s` in `[wrap_lo, wrap_hi)` the cycle time is `(t_s - wrap_nc).clamp(0, cycle)`
+    /// with `wrap_nc = floor(t_s / cycle) * cycle` of the reference (see `cycle_time_slow`).
+    wrap_lo: f64,
+    wrap_hi: f64,
+    wrap_nc: f64,
+    /// Whether the cycle length allows the division-free form (finite, far from underflow).
+    wrap_ok: bool,
+    /// angle, load, boost, speed, ambient.
+    tracks: [TrackPos<'a>; 5],
+    tracks_sorted: [bool; 5],
+    /// Intersection of the five tracks' intervals: all five pieces hold in `[lo, hi)`.
+    lo: f64,
+    hi: f64,
+    windows: Vec<WindowPos>,
+    windows_sorted: Vec<bool>,
+}
+
+impl<'a> DutyCursor<'a> {
+    /// A cursor at no position yet (the first lookup searches).
+    pub fn new(duty: &'a DutyCycle) -> Self {
+        let tracks_sorted = duty
+            .tracks()
+            .map(|t| sorted_no_nan(t.starts.iter().copied()));
+        let windows_sorted = duty
+            .window_index
+            .iter()
+            .map(|(_, v)| sorted_no_nan(v.iter().map(|iv| iv.0)))
+            .collect();
+        DutyCursor {
+            duty,
+            cycle_s: duty.cycle_s,
+            duration_s: duty.duration_s,
+            t_bits: 0.0f64.to_bits(),
+            tc: duty.cycle_time(0.0),
+            wrap_lo: f64::INFINITY,
+            wrap_hi: f64::NEG_INFINITY,
+            wrap_nc: 0.0,
+            wrap_ok: duty.cycle_s.is_finite() && duty.cycle_s > 1e-300,
+            tracks: [TrackPos::UNSET; 5],
+            tracks_sorted,
+            lo: f64::INFINITY,
+            hi: f64::NEG_INFINITY,
+            windows: vec![WindowPos::UNSET; duty.window_index.len()],
+            windows_sorted,
+        }
+    }
+
+    /// The duty cycle this cursor walks.
+    pub fn duty(&self) -> &'a DutyCycle {
+        self.duty
+    }
+
+    /// [`DutyCycle::cycle_time`], bit for bit.
+    #[inline(always)]
+    pub fn cycle_time(&mut self, t_s: f64) -> f64 {
+        let bits = t_s.to_bits();
+        if bits != self.t_bits {
+            self.t_bits = bits;
+            self.tc = if self.wrap_lo <= t_s && t_s < self.wrap_hi {
+                // same operations as the general branch of DutyCycle::cycle_time, with the
+                // same floor(t_s / cycle) (proven in cycle_time_slow)
+                (t_s - self.wrap_nc).clamp(0.0, self.cycle_s)
+            } else {
+                self.cycle_time_slow(t_s)
+            };
+        }
+        self.tc
+    }
+
+    /// The reference [`DutyCycle::cycle_time`], and the range of times over which the cycle
+    /// it found holds.
+    ///
+    /// In the first cycle (`0 < t < cycle`, `t < duration`) the reference returns `t`, which
+    /// is `(t - 0).clamp(0, cycle)`. Later (`cycle <= t < duration`) it returns
+    /// `(t - n * cycle).clamp(0, cycle)` with `n = floor(t / cycle)`. Correctly rounded
+    /// division is monotone, so every `t' >= t` has `floor(t' / cycle) >= n`; and every
+    /// `t' < h = fl(fl((n + 1) cycle) (1 - 1e-9))` has an exact quotient below
+    /// `(n + 1)(1 - 0.99e-9)`, which is more than one ulp below `n + 1` (for `n < 2^52`), so
+    /// it rounds below `n + 1` and its floor is at most `n`. Over `[t, min(h, duration))`
+    /// the reference therefore takes the same branch with the same `n`.
+    #[cold]
+    #[inline(never)]
+    fn cycle_time_slow(&mut self, t_s: f64) -> f64 {
+        let d = self.duty;
+        let c = d.cycle_s;
+        self.wrap_lo = f64::INFINITY;
+        self.wrap_hi = f64::NEG_INFINITY;
+        if self.wrap_ok && t_s > 0.0 && t_s < d.duration_s {
+            if t_s < c {
+                self.wrap_lo = f64::from_bits(1); // smallest positive: excludes +-0
+                self.wrap_hi = c;
+                self.wrap_nc = 0.0;
+            } else {
+                let n = (t_s / c).floor();
+                let h = ((n + 1.0) * c) * (1.0 - 1e-9);
+                if n < 4.0e15 && h.is_finite() {
+                    self.wrap_lo = t_s;
+                    self.wrap_hi = h.min(d.duration_s);
+                    self.wrap_nc = n * c;
+                }
+            }
+        }
+        d.cycle_time(t_s)
+    }
+
+    /// [`DutyCycle::sample`], bit for bit.
+    #[inline(always)]
+    pub fn sample(&mut self, t_s: f64) -> DutySample {
+        let tc = self.cycle_time(t_s);
+        if !(self.lo <= tc && tc < self.hi) {
+            self.seek_tracks(tc);
+        }
+        let [a, l, b, s, m] = &self.tracks;
+        DutySample {
+            angle_cmd_rad: a.eval.value(tc),
+            load_pressure_pa: l.eval.value(tc),
+            boost_pressure_pa: b.eval.value(tc),
+            shaft_speed_rad_s: s.eval.value(tc),
+            ambient_k: m.eval.value(tc),
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn seek_tracks(&mut self, tc: f64) {
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        for ((pos, track), &sorted) in self
+            .tracks
+            .iter_mut()
+            .zip(self.duty.tracks())
+            .zip(&self.tracks_sorted)
+        {
+            if !(pos.lo <= tc && tc < pos.hi) {
+                *pos = TrackPos::seek(track, sorted, tc);
+            }
+            lo = lo.max(pos.lo);
+            hi = hi.min(pos.hi);
+        }
+        self.lo = lo;
+        self.hi = hi;
+    }
+
+    /// [`DutyCycle::in_window_id`], bit for bit.
+    #[inline(always)]
+    pub fn in_window_id(&mut self, id: usize, t_s: f64) -> bool {
+        if !(t_s >= 0.0 && t_s <= self.duration_s) {
+            return false;
+        }
+        let tc = self.cycle_time(t_s);
+        let Some(pos) = self.windows.get(id) else {
+            return false;
+        };
+        if pos.lo <= tc && tc < pos.hi {
+            return tc < pos.end;
+        }
+        self.seek_window(id, tc)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn seek_window(&mut self, id: usize, tc: f64) -> bool {
+        let intervals = &self.duty.window_index[id].1;
+        let (pos, inside) = WindowPos::seek(intervals, self.windows_sorted[id], tc);
+        self.windows[id] = pos;
+        inside
     }
 }
 
@@ -2693,6 +3037,281 @@ angle = [
         }
         assert!(acc.is_finite());
         assert!(start.elapsed().as_secs_f64() < 5.0, "{:?}", start.elapsed());
+    }
+
+    // -----------------------------------------------------------------------------------
+    // DutyCursor: bit-identical to the reference lookups
+    // -----------------------------------------------------------------------------------
+
+    /// Every duty the cursor tests walk: the built-ins, the doc example and the base case.
+    fn cursor_duties() -> Vec<DutyCycle> {
+        let mut v: Vec<DutyCycle> = BUILTIN_NAMES
+            .iter()
+            .map(|n| DutyCycle::builtin(n).unwrap())
+            .collect();
+        v.push(DutyCycle::from_toml_str(&doc_example(), "doc").unwrap());
+        // a 13.95 s cycle repeated often: just below some (n + 1) * cycle, t / cycle
+        // rounds up to n + 1 (the first such n is 8)
+        let long = doc_example().replace("repeat_until_s = 60.0", "repeat_until_s = 2000.0");
+        assert_ne!(long, doc_example());
+        v.push(DutyCycle::from_toml_str(&long, "doc-long").unwrap());
+        v.push(DutyCycle::from_toml_str(BASE, "base").unwrap());
+        v
+    }
+
+    /// `x` moved by `n` ulps (up for n > 0).
+    fn ulps(mut x: f64, n: i32) -> f64 {
+        for _ in 0..n.unsigned_abs() {
+            x = if n > 0 { x.next_up() } else { x.next_down() };
+        }
+        x
+    }
+
+    /// Cycle times where some answer changes: every piece start and end of every channel,
+    /// every window edge, 0 and the cycle length.
+    fn cycle_boundaries(d: &DutyCycle) -> Vec<f64> {
+        let mut b = vec![0.0, d.cycle_s()];
+        for tr in d.tracks() {
+            for p in &tr.pieces {
+                b.extend([p.t0, p.t1]);
+            }
+        }
+        for (_, ivs) in &d.window_index {
+            for iv in ivs {
+                b.extend([iv.0, iv.1]);
+            }
+        }
+        b.sort_by(f64::total_cmp);
+        b.dedup_by(|a, b| a.to_bits() == b.to_bits());
+        b
+    }
+
+    /// Run times near every boundary, in the first cycles, the middle and the last ones, as
+    /// `m * cycle + b` and as the simulator's `k * dt` with `dt` of both presets, each
+    /// +- 0..=2 ulps; plus the ends of the duty. Sorted (total order), with repeats.
+    fn boundary_times(d: &DutyCycle) -> Vec<f64> {
+        let c = d.cycle_s();
+        let n_cycles = (d.duration_s() / c).ceil();
+        let mut cycles = vec![0.0, 1.0, 2.0, (n_cycles / 2.0).floor(), n_cycles - 1.0];
+        cycles.retain(|&m| m >= 0.0 && m < n_cycles);
+        let mut out = Vec::new();
+        for b in cycle_boundaries(d) {
+            for &m in &cycles {
+                let t = m * c + b;
+                let mut base = vec![t, (t / c).floor() * c + b];
+                for dt in [5e-5, 1e-4] {
+                    let k = (t / dt).round();
+                    base.extend([(k - 1.0) * dt, k * dt, (k + 1.0) * dt]);
+                }
+                for x in base {
+                    for j in -2..=2 {
+                        out.push(ulps(x, j));
+                    }
+                }
+            }
+        }
+        // every cycle start, computed both ways, +- 3 ulps (where floor(t / cycle) changes)
+        for m in 0..=(n_cycles as u32).min(2000) {
+            let m = f64::from(m);
+            for x in [m * c, (m - 1.0) * c + c] {
+                for j in -3..=3 {
+                    out.push(ulps(x, j));
+                }
+            }
+        }
+        let dur = d.duration_s();
+        for j in -3..=3 {
+            out.push(ulps(dur, j));
+            out.push(ulps(0.0, j));
+        }
+        out.extend([-0.0, -1.0, dur + 1.0, 2.0 * dur]);
+        out.sort_by(f64::total_cmp);
+        out
+    }
+
+    /// Compare the cursor with the reference at `t`; `order` varies which lookups are made
+    /// and in which order (so that the cached cycle time is exercised every way).
+    fn same_at(d: &DutyCycle, cur: &mut DutyCursor, t: f64, order: u32) -> Result<(), String> {
+        let n_ids = d.window_index.len() + 1; // one past the end: no such window
+        let check_sample = |cur: &mut DutyCursor| {
+            let (a, b) = (cur.sample(t), d.sample(t));
+            let fa = [
+                a.angle_cmd_rad,
+                a.load_pressure_pa,
+                a.boost_pressure_pa,
+                a.shaft_speed_rad_s,
+                a.ambient_k,
+            ];
+            let fb = [
+                b.angle_cmd_rad,
+                b.load_pressure_pa,
+                b.boost_pressure_pa,
+                b.shaft_speed_rad_s,
+                b.ambient_k,
+            ];
+            for (j, (x, y)) in fa.iter().zip(&fb).enumerate() {
+                if x.to_bits() != y.to_bits() {
+                    return Err(format!(
+                        "{}: channel {j} at t = {t:e} ({:#x}): cursor {x:e}, reference {y:e}",
+                        d.name(),
+                        t.to_bits()
+                    ));
+                }
+            }
+            Ok(())
+        };
+        let check_windows = |cur: &mut DutyCursor| {
+            for id in 0..n_ids {
+                let (x, y) = (cur.in_window_id(id, t), d.in_window_id(id, t));
+                if x != y {
+                    return Err(format!(
+                        "{}: window {id} at t = {t:e} ({:#x}): cursor {x}, reference {y}",
+                        d.name(),
+                        t.to_bits()
+                    ));
+                }
+            }
+            Ok(())
+        };
+        match order % 4 {
+            0 => {
+                check_sample(cur)?;
+                check_windows(cur)?;
+            }
+            1 => {
+                check_windows(cur)?;
+                check_sample(cur)?;
+            }
+            2 => check_sample(cur)?,
+            _ => check_windows(cur)?,
+        }
+        if order.is_multiple_of(5) {
+            let (x, y) = (cur.cycle_time(t), d.cycle_time(t));
+            if x.to_bits() != y.to_bits() {
+                return Err(format!(
+                    "{}: cycle time at t = {t:e}: cursor {x:e}, reference {y:e}",
+                    d.name()
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn walk(d: &DutyCycle, cur: &mut DutyCursor, times: impl IntoIterator<Item = f64>) {
+        for (i, t) in times.into_iter().enumerate() {
+            same_at(d, cur, t, i as u32).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+
+    #[test]
+    fn cursor_matches_reference_at_boundaries() {
+        for d in cursor_duties() {
+            let times = boundary_times(&d);
+            // monotone (with the repeats the list has), then backwards, then interleaved
+            // forward and backward jumps, each with a fresh and with a used cursor
+            let mut cur = d.cursor();
+            walk(&d, &mut cur, times.iter().copied());
+            walk(&d, &mut cur, times.iter().rev().copied());
+            let mut cur = d.cursor();
+            walk(&d, &mut cur, times.iter().rev().copied());
+            let n = times.len();
+            let mut cur = d.cursor();
+            walk(
+                &d,
+                &mut cur,
+                (0..n).map(|i| times[if i % 7 == 3 { (i * 31) % n } else { i }]),
+            );
+            // every time twice in a row, both orders of lookups
+            let mut cur = d.cursor();
+            walk(&d, &mut cur, times.iter().flat_map(|&t| [t, t, t]));
+            // special values, from a cursor somewhere in the run
+            walk(
+                &d,
+                &mut cur,
+                [
+                    f64::NAN,
+                    d.duration_s() * 0.5,
+                    f64::INFINITY,
+                    d.duration_s() * 0.5,
+                    f64::NEG_INFINITY,
+                    -0.0,
+                    0.0,
+                    f64::MIN_POSITIVE,
+                    f64::from_bits(1),
+                    f64::MAX,
+                    -f64::NAN,
+                    d.cycle_s(),
+                ],
+            );
+        }
+    }
+
+    #[test]
+    fn cursor_matches_reference_stepping_like_the_simulator() {
+        for d in cursor_duties() {
+            let dur = d.duration_s();
+            let c = d.cycle_s();
+            for dt in [5e-5, 1e-4] {
+                let n = (dur / dt).round() as u64;
+                // the first two cycles and the last two, at the simulator's step
+                let head = ((2.0 * c / dt).ceil() as u64 + 10).min(n + 10);
+                let tail = (n.saturating_sub((2.0 * c / dt).ceil() as u64)).max(head);
+                let mut cur = d.cursor();
+                walk(
+                    &d,
+                    &mut cur,
+                    (0..head).chain(tail..n + 10).map(|k| k as f64 * dt),
+                );
+            }
+            // the whole duty at a coarser step
+            let dt = dur / 400_000.0;
+            let mut cur = d.cursor();
+            walk(&d, &mut cur, (0..=400_010u64).map(|k| k as f64 * dt));
+        }
+    }
+
+    mod cursor_props {
+        use super::*;
+        use proptest::prelude::*;
+
+        proptest! {
+            #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+            /// Random walks mixing small forward steps, repeats, ulp nudges, snaps to piece
+            /// and window boundaries (+- ulps) of random cycles, backward steps and jumps.
+            #[test]
+            fn cursor_matches_reference_on_random_walks(
+                idx in 0usize..8,
+                u0 in 0.0f64..1.0,
+                ops in proptest::collection::vec((0u32..8, 0.0f64..1.0, -3i32..=3), 1..400),
+            ) {
+                let duties = cursor_duties();
+                let d = &duties[idx % duties.len()];
+                let (dur, c) = (d.duration_s(), d.cycle_s());
+                let bounds = cycle_boundaries(d);
+                let n_cycles = (dur / c).ceil();
+                let mut cur = d.cursor();
+                let mut t = u0 * dur;
+                for (i, &(kind, u, j)) in ops.iter().enumerate() {
+                    t = match kind {
+                        0 => t + 5e-5,
+                        1 => t + 1e-4 * (1.0 + (u * 20.0).floor()),
+                        2 => t,
+                        3 => ulps(t, j),
+                        4 | 5 => {
+                            let b = bounds[((u * bounds.len() as f64) as usize).min(bounds.len() - 1)];
+                            let m = ((u * 7919.0).fract() * n_cycles).floor();
+                            ulps(m * c + b, j)
+                        }
+                        6 => t - u * c,
+                        _ => u * dur * 1.1 - 0.05 * dur,
+                    };
+                    if let Err(e) = same_at(d, &mut cur, t, i as u32 + kind) {
+                        return Err(TestCaseError::fail(e));
+                    }
+                }
+            }
+        }
     }
 
     mod props {

@@ -2,7 +2,7 @@
 //! (efficiency, losses, peak temperatures, tracking accuracy, swept-sine response, life and
 //! reliability). Pure computation: the caller supplies callbacks for recording and progress.
 
-use crate::duty::{DutyCycle, DutyError, SteppedSineInfo};
+use crate::duty::{DutyCursor, DutyCycle, DutyError, DutySample, SteppedSineInfo};
 use crate::life::{self, BallScrewLife, LifeError, PumpWearLife};
 use crate::model::{Evdp, Inputs, ModelError, Outputs, State, FLUID_NODES, SOLID_NODES};
 use crate::params::{ModelParams, ParamError};
@@ -166,7 +166,18 @@ impl Default for RunOptions {
 
 /// Model inputs from a duty sample.
 pub fn inputs_at(duty: &DutyCycle, t_s: f64) -> Inputs {
-    let s = duty.sample(t_s);
+    inputs_of(duty, duty.sample(t_s))
+}
+
+/// [`inputs_at`] through a cursor (bit for bit the same, O(1) amortised for a forward time).
+#[inline]
+pub fn inputs_at_cursor(cursor: &mut DutyCursor, t_s: f64) -> Inputs {
+    let s = cursor.sample(t_s);
+    inputs_of(cursor.duty(), s)
+}
+
+#[inline]
+fn inputs_of(duty: &DutyCycle, s: DutySample) -> Inputs {
     Inputs {
         angle_cmd_rad: s.angle_cmd_rad,
         shaft_speed_rad_s: s.shaft_speed_rad_s,
@@ -344,10 +355,12 @@ pub fn simulate(
     // the outputs are written in place each step (no copy of the large struct)
     let mut o = Outputs::default();
     let (mut rec_countdown, mut prog_countdown) = (0u64, 0u64);
+    // the duty's piece and window lookups, remembered from step to step (same values)
+    let mut cursor = duty.cursor();
 
     for k in 0..n_steps {
         let t = k as f64 * dt;
-        let inp = inputs_at(duty, t);
+        let inp = inputs_at_cursor(&mut cursor, t);
         model.step_into(&inp, &mut st, &mut o)?;
         let t1 = o.t_s;
         // peaks (temperatures change only on thermal updates, which leave the accumulator empty)
@@ -362,12 +375,12 @@ pub fn simulate(
         let in_last = t >= last_cycle_start - 1e-12 && t < last_cycle_end - 1e-12;
         if in_last {
             if let Some(id) = id_full {
-                if duty.in_window_id(id, t) {
+                if cursor.in_window_id(id, t) {
                     acc_full.add(&o);
                 }
             }
             if let Some(id) = id_part {
-                if duty.in_window_id(id, t) {
+                if cursor.in_window_id(id, t) {
                     acc_part.add(&o);
                 }
             }
@@ -379,7 +392,7 @@ pub fn simulate(
             }
         }
         if let Some(id) = id_settled {
-            if duty.in_window_id(id, t) {
+            if cursor.in_window_id(id, t) {
                 let e = (o.angle_cmd_rad - o.angle_rad).abs();
                 trk_max = trk_max.max(e);
                 trk_sq += e * e;
