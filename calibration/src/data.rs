@@ -286,24 +286,11 @@ pub fn thermal_state_after(
     what: &str,
 ) -> Result<Option<([f64; 9], f64)>, CalibError> {
     let mut runner = new_runner(params, RunnerOptions::default(), what)?;
-    // only the state is wanted: every sample just advances the twin
-    let mut rs = Resampler::new(min_rate_hz);
-    let mut ready: Vec<(RigSample, Option<usize>)> = Vec::with_capacity(16);
-    let mut last = 0usize;
-    for k in 0..=samples.len() {
-        ready.clear();
-        match samples.get(k) {
-            Some(s) => rs.push(s.clone(), k, &mut ready),
-            None => rs.finish(&mut ready),
-        }
-        for (s, tag) in ready.drain(..) {
-            last = tag.unwrap_or(last);
-            runner.advance(&s).map_err(|e| CalibError::Twin {
-                what: format!("{what}, sample {last}"),
-                message: e.to_string(),
-            })?;
-        }
-    }
+    // the same replay as every other (a recorded sample's step computes its outputs, which
+    // leaves the state bit for bit as `advance` would)
+    run_resampled(&mut runner, samples, min_rate_hz, what, &mut |_, _, _| {
+        Ok(())
+    })?;
     Ok(runner.temperatures_k())
 }
 

@@ -343,6 +343,31 @@ fn refine_log_max<E>(
     Ok(bx)
 }
 
+/// Bisect in log x the bracket `a < b` with f(a) < 0 <= f(b) = `fb` to a relative width `rtol`;
+/// returns the upper end and f there (the smallest x found with f >= 0).
+fn bisect_log<E>(
+    eval: &mut impl FnMut(f64) -> Result<f64, E>,
+    mut a: f64,
+    mut b: f64,
+    mut fb: f64,
+    rtol: f64,
+) -> Result<(f64, f64), E> {
+    while (b - a) > rtol * b {
+        let m = (a.ln() + 0.5 * (b.ln() - a.ln())).exp();
+        if m <= a || m >= b {
+            break;
+        }
+        let fm = eval(m)?;
+        if fm >= 0.0 {
+            b = m;
+            fb = fm;
+        } else {
+            a = m;
+        }
+    }
+    Ok((b, fb))
+}
+
 /// Smallest `x` in `[lo, hi]` (logarithmic search, `0 < lo < hi`) with `f(x) >= 0`: scan `grid`
 /// log-spaced points, then bisect the first sign change to a relative bracket width `rtol` and
 /// return its upper end. When f < 0 at every grid point, refine the maximiser of f (golden
@@ -375,7 +400,7 @@ pub fn lowest_crossing<E>(
             best = (x, v, k);
         }
         if v >= 0.0 {
-            let (mut a, mut b, mut fb) = match prev {
+            let (a, b, fb) = match prev {
                 None => {
                     return Ok(LowestCrossing {
                         x,
@@ -386,23 +411,10 @@ pub fn lowest_crossing<E>(
                 }
                 Some((xp, _)) => (xp, x, v),
             };
-            // invariant: f(a) < 0 <= f(b)
-            while (b - a) > rtol * b {
-                let m = (a.ln() + 0.5 * (b.ln() - a.ln())).exp();
-                if m <= a || m >= b {
-                    break;
-                }
-                let fm = eval(m)?;
-                if fm >= 0.0 {
-                    b = m;
-                    fb = fm;
-                } else {
-                    a = m;
-                }
-            }
+            let (x, f) = bisect_log(&mut eval, a, b, fb, rtol)?;
             return Ok(LowestCrossing {
-                x: b,
-                f: fb,
+                x,
+                f,
                 met: true,
                 evaluations: evals,
             });
@@ -416,23 +428,10 @@ pub fn lowest_crossing<E>(
         // the maximum reaches 0 between two grid points (a feasible interval narrower than the
         // grid step, near a fold): bisect from the grid point below it, where f < 0
         if let Some(&xa) = xs.iter().rev().find(|&&g| g < x) {
-            let (mut a, mut b, mut fb) = (xa, x, v);
-            while (b - a) > rtol * b {
-                let m = (a.ln() + 0.5 * (b.ln() - a.ln())).exp();
-                if m <= a || m >= b {
-                    break;
-                }
-                let fm = eval(m)?;
-                if fm >= 0.0 {
-                    b = m;
-                    fb = fm;
-                } else {
-                    a = m;
-                }
-            }
+            let (x, f) = bisect_log(&mut eval, xa, x, v, rtol)?;
             return Ok(LowestCrossing {
-                x: b,
-                f: fb,
+                x,
+                f,
                 met: true,
                 evaluations: evals,
             });
