@@ -71,9 +71,38 @@ fn load_inputs(
     let first = inputs
         .first()
         .ok_or_else(|| bad_input(anyhow!("no input recordings")))?;
-    let (cfg, mp, _) = model_of_recording(first, model)?;
-    let mut data = Vec::new();
-    for p in inputs {
+    // each recording is read once; the model comes from the first one's params.toml
+    // attachment (as `model_of_recording` does) unless --preset/--config is given. On the
+    // error paths `model_of_recording` is asked for its diagnosis, so errors (and which one
+    // is reported first) stay those of looking up the model before loading.
+    let mut data = Vec::with_capacity(inputs.len());
+    match RigData::load(first, Some(topic)) {
+        Ok(d) => data.push(d),
+        Err(e) => {
+            model_of_recording(first, model)?;
+            return Err(fail(e));
+        }
+    }
+    let (cfg, mp) = if model.preset.is_some() || model.config.is_some() {
+        model.params()?
+    } else {
+        let Some(text) = data[0].params_toml.as_deref() else {
+            // missing or not UTF-8
+            model_of_recording(first, model)?;
+            return Err(bad_input(anyhow!(
+                "{}: no params.toml attachment (a recording made by another tool): give --preset or --config",
+                first.display()
+            )));
+        };
+        let cfg = Config::from_toml_str(
+            text,
+            &format!("{} (params.toml attachment)", first.display()),
+        )
+        .map_err(bad_input)?;
+        let mp = estimate(&cfg).map_err(bad_input)?;
+        (cfg, mp)
+    };
+    for p in &inputs[1..] {
         let d = RigData::load(p, Some(topic)).map_err(fail)?;
         data.push(d);
     }
@@ -450,16 +479,19 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
             }
         }
     };
-    let data: Vec<RigData> = replayed.iter().map(|r| r.data.clone()).collect();
-    let gen: Vec<Prediction> = replayed.iter().map(|r| r.pred.clone()).collect();
+    let (mut data, gen): (Vec<RigData>, Vec<Prediction>) =
+        replayed.into_iter().map(|r| (r.data, r.pred)).unzip();
+    // the refit replay takes the recordings and hands them back (in order) with its predictions
     let refit: Option<Vec<Prediction>> = match &refit_mp {
-        Some(p) => Some(
-            replay_all(data.clone(), p, REPLAY_RATE_HZ)
+        Some(p) => {
+            let (back, pred): (Vec<RigData>, Vec<Prediction>) = replay_all(data, p, REPLAY_RATE_HZ)
                 .map_err(fail)?
                 .into_iter()
-                .map(|r| r.pred)
-                .collect(),
-        ),
+                .map(|r| (r.data, r.pred))
+                .unzip();
+            data = back;
+            Some(pred)
+        }
         None => None,
     };
     let s = write_report(

@@ -452,13 +452,28 @@ pub fn stepped_sine_frf(
     dwells: &[Dwell],
     opts: &SteppedSineOptions,
 ) -> Vec<FrfPoint> {
+    stepped_sine_frf_settled(t, x, y, dwells, opts).0
+}
+
+/// [`stepped_sine_frf`], also returning the [`settle_periods`] of every dwell (one per entry of
+/// `dwells`, in order, including dwells that gave no point; 0 for a dwell without a period).
+pub fn stepped_sine_frf_settled(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    dwells: &[Dwell],
+    opts: &SteppedSineOptions,
+) -> (Vec<FrfPoint>, Vec<usize>) {
     let mut out = Vec::new();
+    let mut settle = Vec::with_capacity(dwells.len());
     for d in dwells {
         let np = d.periods();
         if np == 0 {
+            settle.push(0);
             continue;
         }
         let ns = settle_periods(t, x, y, d, opts);
+        settle.push(ns);
         let (t0, t1) = (d.crossings_s[ns], d.crossings_s[np]);
         let Some((h, coh)) = ratio(t, x, y, d.freq_hz, t0, t1) else {
             continue;
@@ -493,7 +508,7 @@ pub fn stepped_sine_frf(
         });
     }
     unwrap_phase(&mut out);
-    out
+    (out, settle)
 }
 
 /// Unwrap phases along frequency (starting near 0 deg at the lowest frequency).

@@ -32,7 +32,8 @@ use crate::data::{replay_resampled_opts, thermal_state_after, RigData, Signal};
 use crate::error::CalibError;
 use crate::fit::{least_squares, rms, LsqOptions};
 use crate::frf::{
-    detect_dwells, fit_sine, index_at, settle_periods, Dwell, FrfPoint, SteppedSineOptions,
+    detect_dwells, fit_sine, index_at, stepped_sine_frf_settled, Dwell, FrfPoint,
+    SteppedSineOptions,
 };
 use rayon::prelude::*;
 use rig_io::runner::RunnerOptions;
@@ -232,11 +233,11 @@ pub fn fit_motor(
     let i_lim = mp
         .get("controller.current_limit_a")
         .unwrap_or(f64::INFINITY);
-    let meas_frf = crate::frf::stepped_sine_frf(t, &cmd, &ang, &used, &so);
+    // the settling periods of each dwell come with the FRF (same signals and options)
+    let (meas_frf, settle) = stepped_sine_frf_settled(t, &cmd, &ang, &used, &so);
     let mut dwells: Vec<(Dwell, usize)> = Vec::new();
     let mut feats: Vec<Feature> = Vec::new();
-    for w in &used {
-        let ns = settle_periods(t, &cmd, &ang, w, &so);
+    for (w, &ns) in used.iter().zip(&settle) {
         let (Some(ra), Some(rs)) = (
             response3(t, &cmd, &ang, w, ns),
             response3(t, &cmd, &spd, w, ns),
