@@ -1839,6 +1839,7 @@ fn vcan_bench_latency_and_burst() {
             "groups_sent": sent_groups, "twin_samples": sm["samples"], "samples_missing_counted": sm["samples_missing"], "incomplete_groups": sm["incomplete_groups"],
             "frames_received": sm["frames_received"], "recording_dropped": sm["recording_dropped"], "recorded_samples": recorded,
             "rss_kb": {"start": rss0, "max": rss_max, "hwm": hwm}, "overruns": sm["overruns"],
+            "samples_late": sm["samples_late"],
         });
         println!("BENCH {figures}");
         assert!(
@@ -1846,11 +1847,14 @@ fn vcan_bench_latency_and_burst() {
             "memory bounded: VmHWM {hwm} kB ({figures})"
         );
         // drops are counted exactly (RigDrive's 16-bit SampleSequence), but for the groups
-        // still in flight or lost at the very end (nothing after them tells)
+        // still in flight or lost at the very end (nothing after them tells), and for groups
+        // that arrive after a newer one: those are counted late, taken off the missing count
+        // (they did arrive) and not turned into samples (rig_io::can::rig::AssemblerStats)
         let true_missing = sent_groups.saturating_sub(n(&sm, "samples"));
         let counted_missing = n(&sm, "samples_missing");
+        let late = n(&sm, "samples_late");
         assert!(
-            counted_missing <= true_missing && counted_missing + 100 >= true_missing,
+            counted_missing <= true_missing && counted_missing + late + 100 >= true_missing,
             "{figures}"
         );
         let _ = counted;
