@@ -670,10 +670,10 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
     ));
     // 2. calibrate (S-N from the bundled fatigue campaign)
     let t = Instant::now();
+    // moved in and out again below, not cloned (the recordings and predictions are MBs)
     let replayed: Vec<Replayed> = data
-        .iter()
-        .cloned()
-        .zip(gen.iter().cloned())
+        .into_iter()
+        .zip(gen)
         .map(|(data, pred)| Replayed { data, pred })
         .collect();
     let campaign = FatigueCampaign::from_toml_str(
@@ -696,6 +696,8 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
         Some(&out.join("calibration.json")),
         a.quiet,
     )?;
+    let (data, gen): (Vec<RigData>, Vec<Prediction>) =
+        replayed.into_iter().map(|r| (r.data, r.pred)).unzip();
     say(format!(
         "2. calibrate: {} and {} ({:.1} s)",
         fitted_path.display(),

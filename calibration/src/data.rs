@@ -274,8 +274,8 @@ pub fn replay_resampled_opts(
     Ok(out)
 }
 
-/// The twin's node temperatures and ambient (the layout of
-/// [`RunnerOptions::initial_node_temperatures_k`]) after a replay of `samples`: the thermal
+/// The twin's node temperatures and ambient ([`RunnerOptions::thermal_start`]) after a
+/// replay of `samples`: the thermal
 /// state a replay of the whole recording has where a segment that follows them starts. The
 /// rig measures the case temperature only; a segment replayed on its own would start every
 /// node, the motor winding included, at that temperature.
@@ -284,14 +284,14 @@ pub fn thermal_state_after(
     samples: &[RigSample],
     min_rate_hz: f64,
     what: &str,
-) -> Result<Option<([f64; 9], f64)>, CalibError> {
+) -> Result<Option<rig_io::runner::ThermalState>, CalibError> {
     let mut runner = new_runner(params, RunnerOptions::default(), what)?;
     // the same replay as every other (a recorded sample's step computes its outputs, which
     // leaves the state bit for bit as `advance` would)
     run_resampled(&mut runner, samples, min_rate_hz, what, &mut |_, _, _| {
         Ok(())
     })?;
-    Ok(runner.temperatures_k())
+    Ok(runner.thermal_state())
 }
 
 fn new_runner(params: &ModelParams, opts: RunnerOptions, what: &str) -> Result<Runner, CalibError> {

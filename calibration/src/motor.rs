@@ -339,8 +339,7 @@ pub fn fit_motor(
         None
     };
     let runner_opts = RunnerOptions {
-        ambient_k: warm.map(|w| w.1),
-        initial_node_temperatures_k: warm.map(|w| w.0),
+        thermal_start: warm,
         ..RunnerOptions::default()
     };
     // simulated features, plus the angle's first-harmonic response per dwell

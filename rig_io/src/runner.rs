@@ -95,10 +95,20 @@ pub struct RunnerOptions {
     pub ambient_k: Option<f64>,
     /// Initial temperature of every node, K (None: the first sample's case temperature).
     pub initial_temperature_k: Option<f64>,
-    /// Initial temperature of each node, K: the six fluid nodes (`twin::model::FLUID_NODES`)
-    /// then the three solids (`twin::model::SOLID_NODES`), e.g. [`Runner::temperatures_k`] of
-    /// a run over the samples before the first one (overrides `initial_temperature_k`).
-    pub initial_node_temperatures_k: Option<[f64; 9]>,
+    /// The thermal state to start from (each node's temperature and the ambient), e.g.
+    /// [`Runner::thermal_state`] of a run over the samples before the first one; overrides
+    /// `initial_temperature_k` and `ambient_k`.
+    pub thermal_start: Option<ThermalState>,
+}
+
+/// Node temperatures and ambient of a run (K), to start another run from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ThermalState {
+    /// Fluid nodes, in the order of `twin::model::FLUID_NODES`.
+    pub fluid_k: [f64; 6],
+    /// Solid nodes, in the order of `twin::model::SOLID_NODES`.
+    pub solid_k: [f64; 3],
+    pub ambient_k: f64,
 }
 
 impl Default for RunnerOptions {
@@ -107,7 +117,7 @@ impl Default for RunnerOptions {
             alarms: AlarmConfig::default(),
             ambient_k: None,
             initial_temperature_k: None,
-            initial_node_temperatures_k: None,
+            thermal_start: None,
         }
     }
 }
@@ -225,14 +235,12 @@ impl Runner {
         self.state.as_ref()
     }
 
-    /// The twin's node temperatures after the last sample (fluid nodes, then solids, K; the
-    /// layout of [`RunnerOptions::initial_node_temperatures_k`]), and the ambient it used.
-    pub fn temperatures_k(&self) -> Option<([f64; 9], f64)> {
-        self.state.as_ref().map(|st| {
-            let mut t = [0.0; 9];
-            t[..6].copy_from_slice(&st.t_fluid_k);
-            t[6..].copy_from_slice(&st.t_solid_k);
-            (t, self.ambient_k)
+    /// The twin's thermal state after the last sample (None before the first).
+    pub fn thermal_state(&self) -> Option<ThermalState> {
+        self.state.as_ref().map(|st| ThermalState {
+            fluid_k: st.t_fluid_k,
+            solid_k: st.t_solid_k,
+            ambient_k: self.ambient_k,
         })
     }
 
@@ -319,17 +327,19 @@ impl Runner {
             } else {
                 313.15
             };
-            self.ambient_k = self.opts.ambient_k.unwrap_or(t_case);
+            let start = self.opts.thermal_start.unwrap_or_else(|| {
+                let t = self.opts.initial_temperature_k.unwrap_or(t_case);
+                ThermalState {
+                    fluid_k: [t; 6],
+                    solid_k: [t; 3],
+                    ambient_k: self.opts.ambient_k.unwrap_or(t_case),
+                }
+            });
+            self.ambient_k = start.ambient_k;
             let inp = self.inputs(s, 0.0, stamp_ns)?;
-            let t_init = self.opts.initial_temperature_k.unwrap_or(t_case);
-            let st = match self.opts.initial_node_temperatures_k {
-                Some(t) => self.model.initial_state_with_temperatures(
-                    &inp,
-                    [t[0], t[1], t[2], t[3], t[4], t[5]],
-                    [t[6], t[7], t[8]],
-                ),
-                None => self.model.initial_state(&inp, t_init),
-            };
+            let st = self
+                .model
+                .initial_state_with_temperatures(&inp, start.fluid_k, start.solid_k);
             self.state = Some(st);
         }
         if stamp_ns < self.last_ns {
