@@ -1826,6 +1826,22 @@ fn vcan_bench_latency_and_burst() {
         }
         let wall = t0.elapsed().as_secs_f64();
         std::thread::sleep(Duration::from_millis(500));
+        // a slow tail after the burst: while the socket buffer was full the newest frames were
+        // dropped, and groups lost at the very end have nothing after them to reveal them as
+        // missing; a few groups 20 ms apart, once the backlog is drained, close the count (their
+        // frames are not part of the burst's frame rate)
+        for _ in 0..5 {
+            frames.clear();
+            codec.rig_group_frames(&sample, sent_groups, "Running", Some(0), &mut frames);
+            sent_groups += 1;
+            for f in &frames {
+                if tx.send(f).is_err() {
+                    send_errors += 1;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(300));
         let (r, h) = rss_kb(pid);
         rss_max = rss_max.max(r);
         hwm = hwm.max(h);
@@ -1846,10 +1862,11 @@ fn vcan_bench_latency_and_burst() {
             hwm < 400 * 1024,
             "memory bounded: VmHWM {hwm} kB ({figures})"
         );
-        // drops are counted exactly (RigDrive's 16-bit SampleSequence), but for the groups
-        // still in flight or lost at the very end (nothing after them tells), and for groups
-        // that arrive after a newer one: those are counted late, taken off the missing count
-        // (they did arrive) and not turned into samples (rig_io::can::rig::AssemblerStats)
+        // drops are counted exactly (RigDrive's 16-bit SampleSequence; the slow tail above
+        // reveals the groups lost at the end of the burst), but for a few still in flight, and
+        // for groups that arrive after a newer one: those are counted late, taken off the
+        // missing count (they did arrive) and not turned into samples
+        // (rig_io::can::rig::AssemblerStats)
         let true_missing = sent_groups.saturating_sub(n(&sm, "samples"));
         let counted_missing = n(&sm, "samples_missing");
         let late = n(&sm, "samples_late");
