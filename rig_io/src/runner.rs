@@ -686,7 +686,16 @@ mod tests {
         rate_hz: f64,
         resample_hz: Option<f64>,
     ) -> f64 {
-        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        // The drive's voltage limit is reached on this sine at 20.5 Hz: saturation with
+        // conditional-integration anti-windup is discontinuous, so there the residual measures
+        // how a tiny input difference is amplified (it moved from 0.013 to 0.024 deg when the
+        // twin's start moved by one ms), not the input path. These tests measure the input path,
+        // so the limits are lifted out of the way (on plant and twin alike).
+        let mut p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        for name in ["controller.current_limit_a", "controller.voltage_limit_v"] {
+            let v = p.get(name).expect("limit");
+            p.set(name, 100.0 * v, "test: out of the way").expect("set");
+        }
         let duty = twin::duty::DutyCycle::from_toml_str(
             &format!(
                 "name = \"sine\"\nlabel = \"test\"\ndescription = \"test\"\n\
@@ -743,9 +752,8 @@ mod tests {
         // A command held between samples (even with the hold centred) is a staircase: at
         // 250 Hz a 12.5 Hz, 2.5 deg sine moves up to 0.8 deg between two samples. The linear
         // interpolation follows the rig's own (10 kHz) command closely.
-        // Measured: 12.5 Hz 0.0009 / 0.015 deg RMS at 1 kHz / 250 Hz (held: 0.061 / 0.26);
-        // 20.5 Hz 0.014 / 0.036 (0.024 at 1 kHz when the twin's controller sampled at other
-        // instants than the rig's; see `controller_clock_is_aligned_to_unix_time`).
+        // Measured (drive limits lifted, see the helper): 12.5 Hz 0.0009 / 0.016 deg RMS at
+        // 1 kHz / 250 Hz (held, before the interpolation: 0.061 / 0.26); 20.5 Hz 0.0021 / 0.038.
         let (a, b) = (
             sine_angle_residual_rms_deg(12.5, 1000.0),
             sine_angle_residual_rms_deg(12.5, 250.0),
@@ -759,15 +767,17 @@ mod tests {
             sine_angle_residual_rms_deg(20.5, 250.0),
         );
         assert!(
-            a < 0.02 && b < 0.05,
+            a < 0.005 && b < 0.05,
             "20.5 Hz: {a} / {b} deg RMS at 1 kHz / 250 Hz"
         );
     }
 
     #[test]
     fn resampled_250_hz_replay_is_as_good_as_1_khz() {
-        // the cubic command between 250 Hz samples (replay only: one sample of look-ahead)
-        for (f, limit) in [(12.5, 0.005), (20.5, 0.02)] {
+        // the cubic command between 250 Hz samples (replay only: one sample of look-ahead).
+        // Measured: 12.5 Hz 0.0016, 20.5 Hz 0.0042 deg RMS (against 0.0009 / 0.0021 at 1 kHz
+        // and 0.016 / 0.038 linear at 250 Hz)
+        for (f, limit) in [(12.5, 0.005), (20.5, 0.008)] {
             let rms = sine_angle_residual_rms_deg_with(f, 250.0, Some(1000.0));
             assert!(rms < limit, "{f} Hz at 250 Hz resampled: {rms} deg RMS");
         }
@@ -830,9 +840,9 @@ mod tests {
 
     #[test]
     fn controller_clock_is_aligned_to_unix_time() {
-        // the twin's loops sample on whole multiples of their schedule period (1 ms at the
-        // default 10/5/2 kHz and 1 kHz thermal clock) in Unix time, wherever the first sample
-        // falls
+        // the twin's loops sample on whole multiples of their schedule period (2 ms at the
+        // default 10/5/2 kHz loops, 5 kHz mechanical and 500 Hz thermal clocks) in Unix time,
+        // wherever the first sample falls
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
         for first_ns in [
             DEFAULT_EPOCH_NS,
@@ -853,12 +863,14 @@ mod tests {
             r.on_sample(&s).expect("sample");
             let st = r.state().expect("state");
             // the sample's time is rounded to whole steps from the start
-            let off = (first_ns - st.step * 100_000) % 1_000_000;
+            // (lcm of 1, 2 and 5 steps for the loops, 2 for the mechanics, 20 for the thermal
+            // network = 20 steps of 100 us)
+            let off = (first_ns - st.step * 100_000) % 2_000_000;
             assert!(
-                off <= 50_000 || off >= 950_000,
-                "first sample {first_ns}: twin started {off} ns after a whole ms"
+                off <= 50_000 || off >= 1_950_000,
+                "first sample {first_ns}: twin started {off} ns after a whole 2 ms"
             );
-            assert!(st.step >= 1 && st.step <= 10, "{} steps", st.step);
+            assert!(st.step >= 1 && st.step <= 20, "{} steps", st.step);
         }
     }
 

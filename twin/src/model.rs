@@ -9,19 +9,29 @@
 //!
 //! # Integrator (why)
 //! Fixed step `dt` (default 100 us = the 10 kHz current-loop sample period, so one step = one drive
-//! interrupt). Multirate split:
-//! * fast clock (every step): controller, motor current by the exact exponential solution of
-//!   the RL circuit over the step (stable at any step), mechanics by semi-implicit Euler with
-//!   the viscous terms implicit, pressures by backward Euler solved exactly for the
-//!   piecewise-linear valve characteristics (check valves, load valve) and Gauss-Seidel along
-//!   the leakage path. Backward Euler makes the port volumes (time constants of 0.1-5 ms against
-//!   stiff valves) unconditionally stable at the real-time step; piecewise-exact solution avoids
-//!   chattering at the valve kinks.
-//! * slow clock (every `thermal.decimation` steps, default 1 ms): the thermal network, with
-//!   flows averaged over the interval (so mass and energy are consistent), each node implicit in
-//!   its own temperature (Gauss-Seidel along the flow path), then fluid properties, Eq. 9 heat
-//!   transfer and the winding resistance are refreshed. Properties are never evaluated on the
-//!   fast path.
+//! interrupt). Multirate split on three clocks:
+//! * fast clock (every step): controller and the motor current by the exact exponential solution
+//!   of the RL circuit over the step (stable at any step), with the motor speed held.
+//! * mechanical clock (every `numerics.mechanical_decimation` steps, default 2: h = 200 us, the
+//!   speed loop's 5 kHz sample period): mechanics by semi-implicit Euler with the viscous terms
+//!   implicit, driven by the mean motor torque of the interval's electrical steps; the pump node;
+//!   pressures by backward Euler solved exactly for the piecewise-linear valve characteristics
+//!   (check valves, load valve) and Gauss-Seidel along the leakage path. Backward Euler makes the
+//!   port volumes (time constants of 0.1-5 ms against stiff valves) unconditionally stable at
+//!   this step; piecewise-exact solution avoids chattering at the valve kinks. The steps in
+//!   between report the last mechanical step's flows, torques and losses ([`Held`]), so a loss
+//!   integrated over the reported steps is the energy the thermal network receives. Halving
+//!   either step moves the reference-duty and FRF figures by no more than halving `dt` does
+//!   (twin/tests/model.rs).
+//! * slow clock (every `thermal.decimation` steps, default 20 = 2 ms, a whole number of
+//!   mechanical steps): the thermal network, with flows averaged over the interval (so mass and
+//!   energy are consistent), each node implicit in its own temperature (Gauss-Seidel along the
+//!   flow path), then fluid properties, Eq. 9 heat transfer and the winding resistance are
+//!   refreshed. Properties are never evaluated on the fast path.
+//!
+//! Why the mechanics are not on the fast clock: they cost four times the electrical step, the
+//! twin must replay hundreds of times faster than real time (the replay goal is >= 500x), and
+//! nothing mechanical or hydraulic is faster than the 5 kHz speed loop that samples it.
 //!
 //! The step size is part of the model (`numerics.step_s`), not an argument of `step`: the
 //! integrator caches dt-dependent factors (RL decay, mass capacitances V rho / (B dt)) on the slow
@@ -178,11 +188,37 @@ pub struct Cache {
     pub inv_r: f64,
     /// Pressures at the last thermal update, Pa.
     pub p_prev: [f64; 6],
-    /// Mass capacitances V rho / (B dt) of the five dynamic volumes, kg/Pa.
+    /// Mass capacitances V rho / (B h) of the five dynamic volumes at the mechanical step `h`,
+    /// kg/Pa.
     pub c_mass: [f64; 5],
     /// Mass conductances rho E / mu: leakage A, leakage B (without g_v), drain->transmission,
     /// transmission->motor, motor->sink, kg/(s Pa).
     pub g_mass: [f64; 5],
+}
+
+/// The quantities of the last mechanical step (the slow half of the fast clock, see the module
+/// documentation): reported unchanged by the electrical-only steps in between, so that a loss
+/// held over its interval integrates to the energy the thermal network receives.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Held {
+    pub screw_force_n: f64,
+    pub load_moment_nm: f64,
+    pub displacement_m3_rev: f64,
+    pub shaft_speed_rad_s: f64,
+    pub shaft_torque_nm: f64,
+    pub flow_ideal_m3_s: f64,
+    pub flow_a_m3_s: f64,
+    pub flow_b_m3_s: f64,
+    pub flow_load_m3_s: f64,
+    pub flow_leak_m3_s: f64,
+    pub power_hydraulic_w: f64,
+    pub loss_rotor_w: f64,
+    pub loss_volumetric_w: f64,
+    pub loss_mechanical_w: f64,
+    pub loss_gear_w: f64,
+    pub loss_screw_w: f64,
+    pub loss_swash_w: f64,
+    pub loss_compression_w: f64,
 }
 
 /// The full model state (serde snapshot-able).
@@ -209,6 +245,13 @@ pub struct State {
     pub ctrl: ControllerState,
     pub acc: Accum,
     pub cache: Cache,
+    /// Fast steps until the next mechanical step (0 = this step ends a mechanical interval).
+    pub tick_mech: u64,
+    /// Sum of the motor torque over the electrical steps of the current mechanical interval,
+    /// N m (its mean drives the mechanics).
+    pub torque_e_sum_nm: f64,
+    /// Quantities of the last mechanical step.
+    pub held: Held,
 }
 
 /// What one step reports (SI). Powers in W; flows in m^3/s.
@@ -299,6 +342,12 @@ pub struct Evdp {
     pub motor_model: MotorModel,
     pub load_moment: LoadMomentModel,
     pub dt: f64,
+    /// Fast steps per mechanical step (`numerics.mechanical_decimation`).
+    n_mech: u64,
+    /// Mechanical step h = n_mech dt, s.
+    dt_mech: f64,
+    /// 1 / n_mech.
+    inv_n_mech: f64,
     n_cur: u64,
     n_spd: u64,
     n_pos: u64,
@@ -309,8 +358,8 @@ pub struct Evdp {
     pub alpha_max: f64,
     /// d_max / tan(alpha_max): displacement per unit tan(alpha), m^3/rev.
     d_per_tan: f64,
-    /// 1 / dt, 1/s.
-    inv_dt: f64,
+    /// 1 / h (the mechanical step), 1/s.
+    inv_dt_mech: f64,
     /// d_max / (2 tan(alpha_max)) = z A_piston R_pitch (the pistons' area moment about the
     /// shaft, from the kinematics of MODEL.md 3.2.3), m^3; the pressure term of the load moment.
     zapr: f64,
@@ -516,6 +565,27 @@ impl Evdp {
                 expected: "an integer from 1 to 100000".into(),
             });
         }
+        let n_mech_f = g("numerics.mechanical_decimation")?;
+        if !((1.0..=100.0).contains(&n_mech_f) && n_mech_f.fract() == 0.0) {
+            return Err(ModelError::BadParam {
+                name: "numerics.mechanical_decimation",
+                value: n_mech_f,
+                unit: "-",
+                expected: "an integer from 1 to 100".into(),
+            });
+        }
+        let n_mech = n_mech_f as u64;
+        if !(n_th_f as u64).is_multiple_of(n_mech) {
+            return Err(ModelError::BadParam {
+                name: "thermal.decimation",
+                value: n_th_f,
+                unit: "-",
+                expected: format!(
+                    "a whole multiple of numerics.mechanical_decimation = {n_mech} (the thermal \
+                     network takes the flows of whole mechanical steps)"
+                ),
+            });
+        }
         let z = g("pump.pistons")?;
         let d_max = g("pump.displacement_max_m3_per_rev")?;
         let alpha_max = g("pump.swash_angle_max_rad")?;
@@ -550,6 +620,9 @@ impl Evdp {
             motor_model: p.options.motor_model,
             load_moment: p.options.load_moment,
             dt,
+            n_mech,
+            dt_mech: n_mech as f64 * dt,
+            inv_n_mech: 1.0 / n_mech as f64,
             n_cur,
             n_spd,
             n_pos,
@@ -558,7 +631,7 @@ impl Evdp {
             d_max,
             alpha_max,
             d_per_tan: d_max / alpha_max.tan(),
-            inv_dt: 1.0 / dt,
+            inv_dt_mech: 1.0 / (n_mech as f64 * dt),
             zapr: d_max / (2.0 * alpha_max.tan()),
             piston_area: g("pump.piston_area_m2")?,
             piston_mass: g("pump.piston_mass_kg")?,
@@ -643,9 +716,27 @@ impl Evdp {
         self.n_th
     }
 
-    /// Steps after which the sampling pattern of the three control loops and the thermal
-    /// clock repeats (their least common multiple; 10 at the default rates). A twin started
-    /// from [`Evdp::initial_state`] samples every loop on its first step.
+    /// Number of fast steps per mechanical step (`numerics.mechanical_decimation`).
+    pub fn mechanical_decimation(&self) -> u64 {
+        self.n_mech
+    }
+
+    /// The mechanical step h = `mechanical_decimation` x `dt`, s.
+    pub fn mechanical_step_s(&self) -> f64 {
+        self.dt_mech
+    }
+
+    /// Whether the step that produced `st` ended a mechanical interval (its mechanical
+    /// outputs are new; on the other steps they repeat the last mechanical step's).
+    #[inline]
+    pub fn stepped_mechanics(&self, st: &State) -> bool {
+        st.tick_mech == self.n_mech - 1
+    }
+
+    /// Steps after which the sampling pattern of the three control loops, the mechanical and
+    /// the thermal clock repeats (their least common multiple; 20 at the default rates). A twin
+    /// started from [`Evdp::initial_state`] samples every loop on its first step and takes its
+    /// first mechanical step at the end of its first mechanical interval.
     pub fn schedule_period_steps(&self) -> u64 {
         fn gcd(a: u64, b: u64) -> u64 {
             if b == 0 {
@@ -654,7 +745,7 @@ impl Evdp {
                 gcd(b, a % b)
             }
         }
-        [self.n_spd, self.n_pos, self.n_th as u64]
+        [self.n_spd, self.n_pos, self.n_th as u64, self.n_mech]
             .iter()
             .fold(self.n_cur.max(1), |l, &n| {
                 let n = n.max(1);
@@ -803,6 +894,9 @@ impl Evdp {
             },
             acc: Accum::default(),
             cache: Cache::default(),
+            tick_mech: self.n_mech - 1,
+            torque_e_sum_nm: 0.0,
+            held: Held::default(),
         };
         self.refresh_cache(&mut st);
         st.cache.p_prev = st.p_pa;
@@ -857,7 +951,7 @@ impl Evdp {
         let c = &mut st.cache;
         c.inv_rho_ports = [1.0 / c.rho[A], 1.0 / c.rho[B]];
         for n in 0..5 {
-            c.c_mass[n] = self.vol[n] * c.rho[n] / (c.bulk_pa[n] * self.dt);
+            c.c_mass[n] = self.vol[n] * c.rho[n] / (c.bulk_pa[n] * self.dt_mech);
         }
         c.g_mass = [
             c.rho[A] * self.e_pv / c.mu_gap[0],
@@ -917,16 +1011,9 @@ impl Evdp {
             return Err(self.bad_input(inp));
         }
         let dt = self.dt;
-        let w_p = inp.shaft_speed_rad_s;
         let p_s = inp.boost_pressure_pa.max(self.p_min);
         let p_set = inp.load_pressure_pa.max(self.p_min);
         st.p_pa[SK] = p_s;
-
-        // ------------------------------------------------ kinematics (MODEL.md 3.2.2)
-        let x_nut = self.k_lin * st.motor_angle_rad;
-        let tan_a = x_nut / self.l_arm;
-        let cos2 = 1.0 / (1.0 + tan_a * tan_a);
-        let k_a = self.k_lin * cos2 / self.l_arm; // dalpha/dtheta_m
 
         // ------------------------------------------------ controller (MODEL.md 3.2.5)
         let c = &mut st.ctrl;
@@ -951,7 +1038,7 @@ impl Evdp {
             let ts = self.n_pos as f64 * dt;
             // angle sensor (quantised when sensor.angle_resolution_rad > 0); the angle is
             // derived when needed (here, every n_pos steps), not on every step
-            let alpha = tan_a.atan(); // = self.angle_of(st.motor_angle_rad)
+            let alpha = self.angle_of(st.motor_angle_rad);
             let a_meas = if self.angle_resolution > 0.0 {
                 (alpha / self.angle_resolution).round() * self.angle_resolution
             } else {
@@ -1066,6 +1153,91 @@ impl Evdp {
             }
         }
 
+        // the electrical energy of every fast step; the torque's mean drives the mechanics
+        st.acc.e_cu += q_cu * dt;
+        st.torque_e_sum_nm += torque_e;
+        let do_mech = st.tick_mech == 0;
+        st.tick_mech = if do_mech {
+            self.n_mech - 1
+        } else {
+            st.tick_mech - 1
+        };
+        if do_mech {
+            self.mechanical_step(inp, st, p_s, p_set);
+        }
+
+        st.acc.n += 1;
+        st.step += 1;
+        st.t_s = st.step as f64 * dt;
+        let thermal = st.acc.n >= self.n_th;
+        if thermal {
+            self.thermal_update(inp, st);
+        }
+        self.check_finite(inp, st, thermal)?;
+        let Some(out) = out else {
+            return Ok(());
+        };
+
+        let hd = &st.held;
+        *out = Outputs {
+            t_s: st.t_s,
+            angle_cmd_rad: inp.angle_cmd_rad,
+            angle_rad: self.angle_of(st.motor_angle_rad),
+            motor_speed_rad_s: st.motor_speed_rad_s,
+            current_a: i_out,
+            voltage_v: u,
+            nut_position_m: self.k_lin * st.motor_angle_rad,
+            screw_force_n: hd.screw_force_n,
+            load_moment_nm: hd.load_moment_nm,
+            displacement_m3_rev: hd.displacement_m3_rev,
+            shaft_speed_rad_s: hd.shaft_speed_rad_s,
+            shaft_torque_nm: hd.shaft_torque_nm,
+            p_a_pa: st.p_pa[A],
+            p_b_pa: st.p_pa[B],
+            p_drain_pa: st.p_pa[DR],
+            p_transmission_pa: st.p_pa[TR],
+            p_motor_volume_pa: st.p_pa[MV],
+            flow_ideal_m3_s: hd.flow_ideal_m3_s,
+            flow_a_m3_s: hd.flow_a_m3_s,
+            flow_b_m3_s: hd.flow_b_m3_s,
+            flow_load_m3_s: hd.flow_load_m3_s,
+            flow_leak_m3_s: hd.flow_leak_m3_s,
+            power_shaft_w: hd.shaft_torque_nm * hd.shaft_speed_rad_s,
+            power_electric_w: p_elec,
+            power_hydraulic_w: hd.power_hydraulic_w,
+            loss_copper_w: q_cu,
+            loss_rotor_w: hd.loss_rotor_w,
+            loss_volumetric_w: hd.loss_volumetric_w,
+            loss_mechanical_w: hd.loss_mechanical_w,
+            loss_gear_w: hd.loss_gear_w,
+            loss_screw_w: hd.loss_screw_w,
+            loss_swash_w: hd.loss_swash_w,
+            loss_compression_w: hd.loss_compression_w,
+            t_fluid_k: st.t_fluid_k,
+            t_solid_k: st.t_solid_k,
+        };
+        Ok(())
+    }
+
+    /// The mechanical step, every `n_mech` fast steps over h = n_mech dt: load moment,
+    /// mechanics (driven by the mean motor torque of the interval's electrical steps), the pump
+    /// node and the pressures; accumulates the interval's flows and losses for the thermal clock
+    /// and stores what the outputs report in [`State::held`]. `p_s` and `p_set` are the boost
+    /// and load-valve pressures (floored).
+    #[inline(always)]
+    fn mechanical_step(&self, inp: &Inputs, st: &mut State, p_s: f64, p_set: f64) {
+        // ------------------------------------------------ kinematics (MODEL.md 3.2.2)
+        let x_nut = self.k_lin * st.motor_angle_rad;
+        let tan_a = x_nut / self.l_arm;
+        let cos2 = 1.0 / (1.0 + tan_a * tan_a);
+        let k_a = self.k_lin * cos2 / self.l_arm; // dalpha/dtheta_m
+
+        let h = self.dt_mech;
+        let w_p = inp.shaft_speed_rad_s;
+        let torque_e = st.torque_e_sum_nm * self.inv_n_mech;
+        st.torque_e_sum_nm = 0.0;
+        let w_m = st.motor_speed_rad_s;
+
         // ------------------------------------------------ load moment and mechanics
         let p_a = st.p_pa[A];
         let p_b = st.p_pa[B];
@@ -1080,8 +1252,8 @@ impl Evdp {
         let t_rotor = self.t0 * smooth_sign(w_m * self.inv_w_smooth);
         let t_coul = self.m_c * k_a * smooth_sign(k_a * w_m * self.inv_sw_smooth);
         let drive = torque_e - t_rotor - t_coul + m_sw * k_a;
-        let mut w_new = (j_eff * w_m + dt * drive) / (j_eff + dt * b_lin);
-        let mut th_new = st.motor_angle_rad + dt * w_new;
+        let mut w_new = (j_eff * w_m + h * drive) / (j_eff + h * b_lin);
+        let mut th_new = st.motor_angle_rad + h * w_new;
         if th_new > self.theta_stop {
             th_new = self.theta_stop;
             w_new = w_new.min(0.0);
@@ -1100,7 +1272,7 @@ impl Evdp {
         let q_mr = t_rotor * w_new;
 
         // ------------------------------------------------ pump node (MODEL.md 3.2.3)
-        let mut phi = st.shaft_angle_rad + w_p * dt;
+        let mut phi = st.shaft_angle_rad + w_p * h;
         if !(0.0..2.0 * PI).contains(&phi) {
             phi = phi.rem_euclid(2.0 * PI);
         }
@@ -1111,11 +1283,10 @@ impl Evdp {
         let gv = self.leakage_factor(x);
         let mu_pm = st.cache.mu_gap[0].min(st.cache.mu_gap[1]);
         let t_pm = self.loss_torque_nm(x, d_p, w_p.abs(), (p_a - p_b).abs(), mu_pm);
-        let dwp = (w_p - st.shaft_speed_prev_rad_s) * self.inv_dt;
+        let dwp = (w_p - st.shaft_speed_prev_rad_s) * self.inv_dt_mech;
         st.shaft_speed_prev_rad_s = w_p;
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
         let q_pm = t_pm * w_p.abs();
-
         // ------------------------------------------------ pressures (Eq. 12 in mass flows, Eq. 4 orifices)
         // Every branch carries a mass flow rho_upstream * G * dp; node equations are
         // dp/dt = B/(rho V) (sum m_in - sum m_out), solved by backward Euler (densities frozen
@@ -1199,37 +1370,24 @@ impl Evdp {
 
         // ------------------------------------------------ accumulate for the thermal clock (kg, J)
         let ac = &mut st.acc;
-        ac.n += 1;
-        ac.v_th += m_th * dt;
-        ac.v_leak[0] += m_la * dt;
-        ac.v_leak[1] += m_lb * dt;
-        ac.v_cv[0] += m_cva * dt;
-        ac.v_cv[1] += m_cvb * dt;
-        ac.v_lv[0] += m_lva * dt;
-        ac.v_lv[1] += m_lvb * dt;
-        ac.v_dt += m_dt * dt;
-        ac.v_tm += m_tm * dt;
-        ac.v_ms += m_ms * dt;
-        ac.e_cu += q_cu * dt;
-        ac.e_mr += q_mr * dt;
-        ac.e_pm += q_pm * dt;
-        ac.e_g += q_g * dt;
-        ac.e_s += q_s * dt;
-        ac.e_sw += q_sw * dt;
-        ac.abs_motor_speed += w_new.abs() * dt;
-        ac.abs_nut_speed += v_nut.abs() * dt;
-        ac.shaft_speed += w_p.abs() * dt;
-
-        st.step += 1;
-        st.t_s = st.step as f64 * dt;
-        let thermal = st.acc.n >= self.n_th;
-        if thermal {
-            self.thermal_update(inp, st);
-        }
-        self.check_finite(inp, st, thermal)?;
-        let Some(out) = out else {
-            return Ok(());
-        };
+        ac.v_th += m_th * h;
+        ac.v_leak[0] += m_la * h;
+        ac.v_leak[1] += m_lb * h;
+        ac.v_cv[0] += m_cva * h;
+        ac.v_cv[1] += m_cvb * h;
+        ac.v_lv[0] += m_lva * h;
+        ac.v_lv[1] += m_lvb * h;
+        ac.v_dt += m_dt * h;
+        ac.v_tm += m_tm * h;
+        ac.v_ms += m_ms * h;
+        ac.e_mr += q_mr * h;
+        ac.e_pm += q_pm * h;
+        ac.e_g += q_g * h;
+        ac.e_s += q_s * h;
+        ac.e_sw += q_sw * h;
+        ac.abs_motor_speed += w_new.abs() * h;
+        ac.abs_nut_speed += v_nut.abs() * h;
+        ac.shaft_speed += w_p.abs() * h;
 
         let (p_del, p_suc) = if q_lva >= q_lvb {
             (pa1, pb1)
@@ -1237,33 +1395,18 @@ impl Evdp {
             (pb1, pa1)
         };
         let q_load = q_lva + q_lvb;
-        *out = Outputs {
-            t_s: st.t_s,
-            angle_cmd_rad: inp.angle_cmd_rad,
-            angle_rad: self.angle_of(th_new),
-            motor_speed_rad_s: w_new,
-            current_a: i_out,
-            voltage_v: u,
-            nut_position_m: self.k_lin * st.motor_angle_rad,
+        st.held = Held {
             screw_force_n: -(m_sw - self.c_sw * a_dot) * cos2 / self.l_arm,
             load_moment_nm: m_sw,
             displacement_m3_rev: d_p,
             shaft_speed_rad_s: w_p,
             shaft_torque_nm: t_shaft,
-            p_a_pa: pa1,
-            p_b_pa: pb1,
-            p_drain_pa: pd1,
-            p_transmission_pa: pt1,
-            p_motor_volume_pa: pm1,
             flow_ideal_m3_s: q_th,
             flow_a_m3_s: q_lva - q_cva,
             flow_b_m3_s: q_lvb - q_cvb,
             flow_load_m3_s: q_load,
             flow_leak_m3_s: q_la + q_lb,
-            power_shaft_w: t_shaft * w_p,
-            power_electric_w: p_elec,
             power_hydraulic_w: (p_del - p_suc) * q_load,
-            loss_copper_w: q_cu,
             loss_rotor_w: q_mr,
             loss_volumetric_w: q_pv,
             loss_mechanical_w: q_pm,
@@ -1271,10 +1414,7 @@ impl Evdp {
             loss_screw_w: q_s,
             loss_swash_w: q_sw,
             loss_compression_w: q_comp,
-            t_fluid_k: st.t_fluid_k,
-            t_solid_k: st.t_solid_k,
         };
-        Ok(())
     }
 
     #[cold]

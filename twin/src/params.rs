@@ -1392,7 +1392,7 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         Driven,
         "Eq. 8 (= motor.rth_winding_housing_k_w)",
     );
-    b.put("thermal.decimation", 10.0, "-", Empirical, "[assumption] thermal network updated every N fast steps (multirate split; 1 ms at the default step)");
+    b.put("thermal.decimation", 20.0, "-", Empirical, "[assumption] thermal network and fluid properties updated every N fast steps (multirate split; 2 ms at the default step, a whole number of mechanical steps)");
 
     // ---------------------------------------------------------------- mass (Step 3.1)
     let m_misc = b.put("mass.misc_kg", 0.8 * (d_max / 12.3e-6).powf(2.0 / 3.0), "kg", Empirical, "[estimate] housing extension, bearings, bar: 0.8 kg at 12.3 cc scaled D*^(2/3) (MODEL.md 3.1: 0.3-1.0 kg)");
@@ -1563,6 +1563,13 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         "s",
         Empirical,
         "fixed real-time step = current-loop sample period (10 kHz)",
+    );
+    b.put(
+        "numerics.mechanical_decimation",
+        2.0,
+        "-",
+        Empirical,
+        "[assumption] mechanics, pump node and pressures advance every N fast steps (multirate split: the current loop and the motor's electrical state every step)",
     );
 
     // ---------------------------------------------------------------- life (MODEL.md 3.7)

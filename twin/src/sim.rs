@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
 /// Integrator description written into summaries and recordings.
-pub const INTEGRATOR: &str = "fixed-step multirate: exact-exponential RL current, semi-implicit Euler mechanics, piecewise-exact backward Euler pressures (fast clock); implicit Gauss-Seidel thermal network (slow clock)";
+pub const INTEGRATOR: &str = "fixed-step multirate: controller and exact-exponential RL current (every step); semi-implicit Euler mechanics and piecewise-exact backward Euler pressures (every mechanical_decimation steps, on the interval's mean motor torque); implicit Gauss-Seidel thermal network and fluid properties (every thermal.decimation steps)";
 
 /// Errors of a run.
 #[derive(Debug, thiserror::Error)]
@@ -343,8 +343,11 @@ pub fn simulate(
     let mut correl: Vec<Correl> =
         vec![Correl::default(); sine.as_ref().map_or(0, |s| s.frequencies.len())];
     let mut f_idx = 0usize;
+    // the life histories hold one sample per mechanical step (the steps in between repeat the
+    // mechanical outputs, and a repeated sample would shift the rainflow reversals' indices)
+    let dt_life = model.mechanical_step_s();
     let hist_cap = if opts.life {
-        ((last_cycle_end - last_cycle_start) / dt).ceil() as usize + 2
+        ((last_cycle_end - last_cycle_start) / dt_life).ceil() as usize + 2
     } else {
         0
     };
@@ -384,7 +387,7 @@ pub fn simulate(
                     acc_part.add(&o);
                 }
             }
-            if opts.life {
+            if opts.life && model.stepped_mechanics(&st) {
                 h_force.push(o.screw_force_n);
                 h_pos.push(o.nut_position_m);
                 h_dp.push((o.p_a_pa - o.p_b_pa).abs());
@@ -485,7 +488,7 @@ pub fn simulate(
     };
 
     let (life_h, reliability, life_window) = if opts.life && h_force.len() >= 2 {
-        let (l, r) = evaluate_life(params, &h_force, &h_pos, &h_dp, &h_speed, dt)?;
+        let (l, r) = evaluate_life(params, &h_force, &h_pos, &h_dp, &h_speed, dt_life)?;
         (Some(l), Some(r), Some([last_cycle_start, last_cycle_end]))
     } else {
         (None, None, None)

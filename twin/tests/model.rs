@@ -345,14 +345,11 @@ fn run_summary(p: &ModelParams, duty: &str, secs: Option<f64>) -> twin::sim::Sum
     simulate(&m, p, &d, opts, &mut |_| {}, &mut |_, _| true).expect("run")
 }
 
-#[test]
-fn converged_at_the_real_time_step() {
-    // key outputs at dt and dt/2 differ by less than 0.5 %
-    let p1 = params("evdp37kw", &[]);
-    let p2 = params("evdp37kw", &[("numerics.step_s", 50e-6)]);
+/// The key outputs of two runs agree within 0.5 % (FRF gain within 0.043 dB = 0.5 %).
+fn assert_converged(coarse: &ModelParams, fine: &ModelParams, what_fine: &str) {
     let (s1, s2) = (
-        run_summary(&p1, "evdp37kw-reference", Some(60.0)),
-        run_summary(&p2, "evdp37kw-reference", Some(60.0)),
+        run_summary(coarse, "evdp37kw-reference", Some(60.0)),
+        run_summary(fine, "evdp37kw-reference", Some(60.0)),
     );
     let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
     let pairs = [
@@ -390,31 +387,102 @@ fn converged_at_the_real_time_step() {
     for (what, a, b) in pairs {
         assert!(
             rel(a, b) < 0.005,
-            "{what}: {a} at dt vs {b} at dt/2 ({:.3} %)",
+            "{what}: {a} at the defaults vs {b} with {what_fine} ({:.3} %)",
             100.0 * rel(a, b)
         );
     }
+    let (coarse_p, fine_p) = (
+        params_with_preset("prototype", coarse),
+        params_with_preset("prototype", fine),
+    );
     let (f1, f2) = (
-        run_summary(&p1, "sweep-8-20hz", None),
-        run_summary(&p2, "sweep-8-20hz", None),
+        run_summary(&coarse_p, "sweep-8-20hz", None),
+        run_summary(&fine_p, "sweep-8-20hz", None),
     );
     let (a, b) = (f1.frf.expect("frf"), f2.frf.expect("frf"));
     for (x, y) in a.points.iter().zip(&b.points) {
         // gain within 0.5 % (0.043 dB), phase within 0.5 % of the phase
         assert!(
             (x.gain_db - y.gain_db).abs() < 0.043,
-            "{} Hz gain {} vs {}",
+            "{} Hz gain {} vs {} with {what_fine}",
             x.freq_hz,
             x.gain_db,
             y.gain_db
         );
         assert!(
             rel(x.phase_deg, y.phase_deg) < 0.005,
-            "{} Hz phase {} vs {}",
+            "{} Hz phase {} vs {} with {what_fine}",
             x.freq_hz,
             x.phase_deg,
             y.phase_deg
         );
+    }
+}
+
+/// The sweep runs on the `prototype` preset with the same numerics overrides as `p`.
+fn params_with_preset(preset: &str, p: &ModelParams) -> ModelParams {
+    let keys = [
+        "numerics.step_s",
+        "numerics.mechanical_decimation",
+        "thermal.decimation",
+    ];
+    let o: Vec<(&str, f64)> = keys
+        .iter()
+        .map(|&k| (k, p.get(k).expect("numerics parameter")))
+        .collect();
+    params(preset, &o)
+}
+
+#[test]
+fn converged_at_the_real_time_step() {
+    // every clock at half its period: dt/2 (the decimations count steps)
+    let p1 = params("evdp37kw", &[]);
+    assert_converged(
+        &p1,
+        &params("evdp37kw", &[("numerics.step_s", 50e-6)]),
+        "dt/2",
+    );
+}
+
+#[test]
+fn multirate_clocks_agree_with_the_fast_clock() {
+    // the mechanics on every step instead of every second one, and the thermal network every
+    // 1 ms instead of 2 ms, each move the figures by no more than halving dt does
+    let p1 = params("evdp37kw", &[]);
+    assert_eq!(p1.get("numerics.mechanical_decimation").expect("m"), 2.0);
+    assert_eq!(p1.get("thermal.decimation").expect("t"), 20.0);
+    assert_converged(
+        &p1,
+        &params("evdp37kw", &[("numerics.mechanical_decimation", 1.0)]),
+        "the mechanics every step",
+    );
+    assert_converged(
+        &p1,
+        &params("evdp37kw", &[("thermal.decimation", 10.0)]),
+        "the thermal network every 1 ms",
+    );
+}
+
+#[test]
+fn thermal_clock_must_hold_whole_mechanical_steps() {
+    let p = params(
+        "evdp37kw",
+        &[
+            ("numerics.mechanical_decimation", 4.0),
+            ("thermal.decimation", 10.0),
+        ],
+    );
+    let e = Evdp::new(&p)
+        .expect_err("10 is not a multiple of 4")
+        .to_string();
+    assert!(
+        e.contains("thermal.decimation") && e.contains("10") && e.contains("= 4"),
+        "{e}"
+    );
+    for bad in [0.0, 1.5, 1000.0] {
+        let p = params("evdp37kw", &[("numerics.mechanical_decimation", bad)]);
+        let e = Evdp::new(&p).expect_err("bad decimation").to_string();
+        assert!(e.contains("numerics.mechanical_decimation"), "{bad}: {e}");
     }
 }
 
