@@ -447,7 +447,11 @@ pub fn replay_through(
             let mut batch: Vec<Item> = Vec::with_capacity(256);
             while let Some(item) = reader.next_message() {
                 let item = item.and_then(|m| {
-                    let s = m.decode::<RigSample>()?;
+                    let mut s = m.decode::<RigSample>()?;
+                    // the twin answers with its own frame_id: free the rig's here, on the
+                    // thread that allocated it (a free on the twin's thread cost it 1.5 % of its
+                    // instructions)
+                    drop(std::mem::take(&mut s.header.frame_id));
                     let meta = Recorded {
                         log_time: m.log_time,
                         publish_time: m.publish_time,
