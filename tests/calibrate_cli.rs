@@ -2,49 +2,15 @@
 //! fitted overlay is a configuration `--config` accepts, bad input exits 2 with a message that
 //! names what is missing and which data fixes it.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(args)
-        .output()
-        .expect("run evdp")
-}
+use common::{emulate, evdp, s};
+use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("evdp-calib-cli-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).expect("tmp");
     d
-}
-
-fn emulate(dir: &Path, protocol: &str, extra: &[&str]) -> PathBuf {
-    let f = dir.join(format!("{protocol}.mcap"));
-    let mut args = vec![
-        "rig",
-        "emulate",
-        "--preset",
-        "prototype",
-        "--bus",
-        "none",
-        "--protocol",
-        protocol,
-        "--record",
-        f.to_str().expect("path"),
-        "--quiet",
-    ];
-    args.extend_from_slice(extra);
-    let o = evdp(&args);
-    assert!(
-        o.status.success(),
-        "emulate {protocol}: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    f
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 #[test]

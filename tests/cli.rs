@@ -1,14 +1,10 @@
 //! End-to-end tests of the `evdp` binary: the CONTRACT.md commands and keys, and bad input.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(args)
-        .output()
-        .expect("run evdp")
-}
+use common::evdp;
+use std::path::PathBuf;
+use std::process::Output;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("evdp-cli-{}", std::process::id()));

@@ -5,24 +5,16 @@
 use recordings::msgs::{topics, Residual, RigSample, TwinPrediction};
 use recordings::reader::{read_all, ReadOptions, ReadStatus};
 use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
+mod common;
+
+use common::{emulate_to, evdp, s};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-
-fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(args)
-        .output()
-        .expect("run evdp")
-}
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("evdp-rec-{}-{name}", std::process::id()));
     std::fs::create_dir_all(&d).expect("tmp dir");
     d
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().expect("utf-8 path")
 }
 
 fn ok(o: &Output) {
@@ -84,19 +76,7 @@ fn simulate_emulate_replay_outputs_open_in_external_readers() {
         "--summary",
         s(&d.join("s.json")),
     ]));
-    ok(&evdp(&[
-        "rig",
-        "emulate",
-        "--preset",
-        "prototype",
-        "--protocol",
-        "flow-angle",
-        "--duration",
-        "3",
-        "--record",
-        s(&emu),
-        "--quiet",
-    ]));
+    emulate_to(&emu, "flow-angle", &["--duration", "3"]);
     ok(&evdp(&["replay", s(&emu), "--record", s(&rep), "--quiet"]));
     // our own reader: counts, metadata, attachments
     let r = read_all(&emu, ReadOptions::default()).expect("read emu");
@@ -169,19 +149,7 @@ fn simulate_emulate_replay_outputs_open_in_external_readers() {
 fn replay_is_byte_identical_twice_and_nominal_truth_gives_noise_level_residuals() {
     let d = dir("det");
     let emu = d.join("nominal.mcap");
-    ok(&evdp(&[
-        "rig",
-        "emulate",
-        "--preset",
-        "prototype",
-        "--protocol",
-        "flow-angle",
-        "--truth",
-        "nominal",
-        "--record",
-        s(&emu),
-        "--quiet",
-    ]));
+    emulate_to(&emu, "flow-angle", &["--truth", "nominal"]);
     let (a, b) = (dir("det-a").join("out.mcap"), dir("det-b").join("out.mcap"));
     let sum = d.join("sum.json");
     ok(&evdp(&[
@@ -211,17 +179,7 @@ fn replay_is_byte_identical_twice_and_nominal_truth_gives_noise_level_residuals(
     assert_eq!(v["alarms_raised"].as_u64(), Some(0));
     // the default (perturbed) truth gives a clearly larger flow residual
     let pert = d.join("pert.mcap");
-    ok(&evdp(&[
-        "rig",
-        "emulate",
-        "--preset",
-        "prototype",
-        "--protocol",
-        "flow-pressure",
-        "--record",
-        s(&pert),
-        "--quiet",
-    ]));
+    emulate_to(&pert, "flow-pressure", &[]);
     let sum2 = d.join("sum2.json");
     ok(&evdp(&[
         "replay",
@@ -240,19 +198,7 @@ fn sigkill_mid_recording_loses_at_most_the_last_second() {
     let d = dir("kill");
     let f = d.join("killed.mcap");
     let full = d.join("full.mcap");
-    ok(&evdp(&[
-        "rig",
-        "emulate",
-        "--preset",
-        "prototype",
-        "--protocol",
-        "all",
-        "--duration",
-        "40",
-        "--record",
-        s(&full),
-        "--quiet",
-    ]));
+    emulate_to(&full, "all", &["--duration", "40"]);
     // real-time pacing is not available offline, so throttle with replay --speed 4 (40 s of rig
     // time in 10 s) and kill it after 3 s of wall time: about 12 s of log time were written
     let mut child = Command::new(env!("CARGO_BIN_EXE_evdp"))
@@ -449,19 +395,7 @@ fn bundled_samples_are_reproduced_by_their_commands() {
         // same file name: the rosbag2 metadata record names the file
         let d = dir(&format!("sample-{name}"));
         let out = d.join(format!("{name}.mcap"));
-        ok(&evdp(&[
-            "rig",
-            "emulate",
-            "--preset",
-            "prototype",
-            "--bus",
-            "none",
-            "--protocol",
-            name,
-            "--record",
-            s(&out),
-            "--quiet",
-        ]));
+        emulate_to(&out, name, &[]);
         let want = std::fs::read(samples.join(format!("{name}.mcap"))).expect("bundled sample");
         let got = std::fs::read(&out).expect("regenerated");
         assert!(

@@ -1,16 +1,12 @@
 //! End-to-end tests of `evdp study` (the built binary). Each case runs a 7.4 s sweep and a 10 s
 //! reference cycle (about 0.1-0.3 s of CPU), so the studies here are kept to a few cases.
 
+mod common;
+
+use common::evdp;
 use serde_json::Value;
 use std::path::PathBuf;
-use std::process::{Command, Output};
-
-fn evdp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(args)
-        .output()
-        .expect("run evdp")
-}
+use std::process::Output;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("evdp-study-{}-{name}", std::process::id()));

@@ -368,6 +368,48 @@ fn bisect_log<E>(
     Ok((b, fb))
 }
 
+/// `f` with its calls counted and NaN mapped to -inf (a failed evaluation never wins a maximum
+/// nor counts as a crossing): the evaluation the log searches below share.
+struct Counted<F> {
+    f: F,
+    evaluations: u32,
+}
+
+impl<F> Counted<F> {
+    fn new(f: F) -> Self {
+        Counted { f, evaluations: 0 }
+    }
+
+    fn eval<E>(&mut self, x: f64) -> Result<f64, E>
+    where
+        F: FnMut(f64) -> Result<f64, E>,
+    {
+        self.evaluations += 1;
+        let v = (self.f)(x)?;
+        Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
+    }
+}
+
+/// Evaluate `eval` on the grid `xs` in order. Returns the best point `(x, f, index)` and, when
+/// `stop_at_crossing`, the first index with `f >= 0` (the scan stops there).
+fn scan_grid<E>(
+    eval: &mut impl FnMut(f64) -> Result<f64, E>,
+    xs: &[f64],
+    stop_at_crossing: bool,
+) -> Result<((f64, f64, usize), Option<(usize, f64)>), E> {
+    let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
+    for (k, &x) in xs.iter().enumerate() {
+        let v = eval(x)?;
+        if v > best.1 {
+            best = (x, v, k);
+        }
+        if stop_at_crossing && v >= 0.0 {
+            return Ok((best, Some((k, v))));
+        }
+    }
+    Ok((best, None))
+}
+
 /// Smallest `x` in `[lo, hi]` (logarithmic search, `0 < lo < hi`) with `f(x) >= 0`: scan `grid`
 /// log-spaced points, then bisect the first sign change to a relative bracket width `rtol` and
 /// return its upper end. When f < 0 at every grid point, refine the maximiser of f (golden
@@ -375,7 +417,7 @@ fn bisect_log<E>(
 /// narrower than the grid step, as near the fold where a target stops being reachable), bisect
 /// from the grid point below it as above; else return the maximiser with `met = false`.
 pub fn lowest_crossing<E>(
-    mut f: impl FnMut(f64) -> Result<f64, E>,
+    f: impl FnMut(f64) -> Result<f64, E>,
     lo: f64,
     hi: f64,
     grid: usize,
@@ -385,63 +427,36 @@ pub fn lowest_crossing<E>(
         lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
         "lowest_crossing: bad bracket"
     );
-    let mut evals = 0u32;
-    let mut eval = |x: f64| -> Result<f64, E> {
-        evals += 1;
-        let v = f(x)?;
-        Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
-    };
+    let mut c = Counted::new(f);
+    let mut eval = |x: f64| c.eval(x);
     let xs = log_grid(lo, hi, grid);
-    let mut prev: Option<(f64, f64)> = None;
-    let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
-    for (k, &x) in xs.iter().enumerate() {
-        let v = eval(x)?;
-        if v > best.1 {
-            best = (x, v, k);
+    let (best, crossing) = scan_grid(&mut eval, &xs, true)?;
+    let (x, f, met) = match crossing {
+        Some((0, v)) => (xs[0], v, true),
+        Some((k, v)) => {
+            let (x, f) = bisect_log(&mut eval, xs[k - 1], xs[k], v, rtol)?;
+            (x, f, true)
         }
-        if v >= 0.0 {
-            let (a, b, fb) = match prev {
-                None => {
-                    return Ok(LowestCrossing {
-                        x,
-                        f: v,
-                        met: true,
-                        evaluations: evals,
-                    })
+        None => {
+            // not met on the grid: refine the maximum by golden-section search between the
+            // grid neighbours
+            let (x, v) = refine_log_max(&mut eval, &xs, best, rtol)?;
+            // the maximum may reach 0 between two grid points (a feasible interval narrower
+            // than the grid step, near a fold): bisect from the grid point below it, where f < 0
+            match xs.iter().rev().find(|&&g| g < x) {
+                Some(&xa) if v >= 0.0 => {
+                    let (x, f) = bisect_log(&mut eval, xa, x, v, rtol)?;
+                    (x, f, true)
                 }
-                Some((xp, _)) => (xp, x, v),
-            };
-            let (x, f) = bisect_log(&mut eval, a, b, fb, rtol)?;
-            return Ok(LowestCrossing {
-                x,
-                f,
-                met: true,
-                evaluations: evals,
-            });
+                _ => (x, v, false),
+            }
         }
-        prev = Some((x, v));
-    }
-    // not met on the grid: refine the maximum by golden-section search between the grid
-    // neighbours
-    let (x, v) = refine_log_max(&mut eval, &xs, best, rtol)?;
-    if v >= 0.0 {
-        // the maximum reaches 0 between two grid points (a feasible interval narrower than the
-        // grid step, near a fold): bisect from the grid point below it, where f < 0
-        if let Some(&xa) = xs.iter().rev().find(|&&g| g < x) {
-            let (x, f) = bisect_log(&mut eval, xa, x, v, rtol)?;
-            return Ok(LowestCrossing {
-                x,
-                f,
-                met: true,
-                evaluations: evals,
-            });
-        }
-    }
+    };
     Ok(LowestCrossing {
         x,
-        f: v,
-        met: false,
-        evaluations: evals,
+        f,
+        met,
+        evaluations: c.evaluations,
     })
 }
 
@@ -468,7 +483,7 @@ pub fn highest_crossing<E>(
 /// by golden-section search in log x between its neighbours to a bracket width `rtol`. Returns
 /// `(x, f(x), evaluations)`.
 pub fn log_maximiser<E>(
-    mut f: impl FnMut(f64) -> Result<f64, E>,
+    f: impl FnMut(f64) -> Result<f64, E>,
     lo: f64,
     hi: f64,
     grid: usize,
@@ -478,22 +493,12 @@ pub fn log_maximiser<E>(
         lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
         "log_maximiser: bad bracket"
     );
-    let mut evals = 0u32;
-    let mut eval = |x: f64| -> Result<f64, E> {
-        evals += 1;
-        let v = f(x)?;
-        Ok(if v.is_nan() { f64::NEG_INFINITY } else { v })
-    };
+    let mut c = Counted::new(f);
+    let mut eval = |x: f64| c.eval(x);
     let xs = log_grid(lo, hi, grid);
-    let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
-    for (k, &x) in xs.iter().enumerate() {
-        let v = eval(x)?;
-        if v > best.1 {
-            best = (x, v, k);
-        }
-    }
+    let (best, _) = scan_grid(&mut eval, &xs, false)?;
     let (x, v) = refine_log_max(&mut eval, &xs, best, rtol)?;
-    Ok((x, v, evals))
+    Ok((x, v, c.evaluations))
 }
 
 /// Relative tolerance to which [`size_motor`] satisfies its criterion.
