@@ -303,7 +303,7 @@ fn log_grid(lo: f64, hi: f64, grid: usize) -> Vec<f64> {
 fn refine_log_max<E>(
     eval: &mut impl FnMut(f64) -> Result<f64, E>,
     xs: &[f64],
-    best: (f64, f64, usize),
+    best: GridPoint,
     rtol: f64,
 ) -> Result<(f64, f64), E> {
     let k = best.2;
@@ -390,13 +390,16 @@ impl<F> Counted<F> {
     }
 }
 
-/// Evaluate `eval` on the grid `xs` in order. Returns the best point `(x, f, index)` and, when
-/// `stop_at_crossing`, the first index with `f >= 0` (the scan stops there).
+/// A grid point `(x, f(x), index)`.
+type GridPoint = (f64, f64, usize);
+
+/// Evaluate `eval` on the grid `xs` in order. Returns the best point and, when
+/// `stop_at_crossing`, the first index with `f >= 0` and f there (the scan stops there).
 fn scan_grid<E>(
     eval: &mut impl FnMut(f64) -> Result<f64, E>,
     xs: &[f64],
     stop_at_crossing: bool,
-) -> Result<((f64, f64, usize), Option<(usize, f64)>), E> {
+) -> Result<(GridPoint, Option<(usize, f64)>), E> {
     let mut best = (xs[0], f64::NEG_INFINITY, 0usize);
     for (k, &x) in xs.iter().enumerate() {
         let v = eval(x)?;
