@@ -706,6 +706,25 @@ mod tests {
     use super::*;
 
     #[test]
+    fn a_publish_without_a_publisher_is_a_counted_failure() {
+        // `shutdown` drops every publisher (sets it to None): a publish after it must be
+        // reported and counted, never taken as sent. (With a live publisher the same helper
+        // runs in the namespace tests, tests/ros2_netns.rs.)
+        let mut errors = 0;
+        assert!(!publish_counted::<Diagnostics>(
+            None,
+            Diagnostics::default(),
+            &mut errors
+        ));
+        assert!(!publish_counted::<Residual>(
+            None,
+            Residual::default(),
+            &mut errors
+        ));
+        assert_eq!(errors, 2);
+    }
+
+    #[test]
     fn bus_spellings_give_domains() {
         assert_eq!(domain_for_bus("ros2", None).unwrap(), Some(0));
         assert_eq!(domain_for_bus("ros2", Some("")).unwrap(), Some(0));
