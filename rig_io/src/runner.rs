@@ -775,7 +775,7 @@ mod tests {
     #[test]
     fn resampled_250_hz_replay_is_as_good_as_1_khz() {
         // the cubic command between 250 Hz samples (replay only: one sample of look-ahead).
-        // Measured: 12.5 Hz 0.0016, 20.5 Hz 0.0042 deg RMS (against 0.0009 / 0.0021 at 1 kHz
+        // Measured: 12.5 Hz 0.0016, 20.5 Hz 0.0041 deg RMS (against 0.0009 / 0.0021 at 1 kHz
         // and 0.016 / 0.038 linear at 250 Hz)
         for (f, limit) in [(12.5, 0.005), (20.5, 0.008)] {
             let rms = sine_angle_residual_rms_deg_with(f, 250.0, Some(1000.0));

@@ -20,7 +20,13 @@ fn main() {
         .insert("thermal.h_sink_ambient_w_m2_k".into(), 0.0);
     cfg.overrides.insert("thermal.decimation".into(), dec);
     let p = estimate(&cfg).unwrap();
-    let m = Evdp::new(&p).unwrap();
+    let m = match Evdp::new(&p) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("energy: {e}");
+            std::process::exit(2);
+        }
+    };
     let inp = Inputs {
         angle_cmd_rad: ang.to_radians(),
         shaft_speed_rad_s: 733.04,

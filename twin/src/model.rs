@@ -13,16 +13,22 @@
 //! * fast clock (every step): controller and the motor current by the exact exponential solution
 //!   of the RL circuit over the step (stable at any step), with the motor speed held.
 //! * mechanical clock (every `numerics.mechanical_decimation` steps, default 2: h = 200 us, the
-//!   speed loop's 5 kHz sample period): mechanics by semi-implicit Euler with the viscous terms
-//!   implicit, driven by the mean motor torque of the interval's electrical steps; the pump node;
-//!   pressures by backward Euler solved exactly for the piecewise-linear valve characteristics
-//!   (check valves, load valve) and Gauss-Seidel along the leakage path. Backward Euler makes the
-//!   port volumes (time constants of 0.1-5 ms against stiff valves) unconditionally stable at
-//!   this step; piecewise-exact solution avoids chattering at the valve kinks. The steps in
-//!   between report the last mechanical step's flows, torques and losses ([`Held`]), so a loss
-//!   integrated over the reported steps is the energy the thermal network receives. Halving
-//!   either step moves the reference-duty and FRF figures by no more than halving `dt` does
-//!   (twin/tests/model.rs).
+//!   speed loop's 5 kHz sample period): mechanics driven by the mean motor torque of the
+//!   interval's electrical steps, the speed by backward Euler in the viscous terms, the angle by
+//!   the trapezoidal rule on the old and new speed (second order: with the first-order update
+//!   `theta += h w_new` the 20 Hz phase was 0.35 deg off at h = 200 us and 0.08 deg at 100 us);
+//!   the pump node; pressures by backward Euler solved exactly for the piecewise-linear valve
+//!   characteristics (check valves, load valve) and Gauss-Seidel along the leakage path.
+//!   Backward Euler makes the port volumes (time constants of 0.1-5 ms against stiff valves)
+//!   unconditionally stable at this step; piecewise-exact solution avoids chattering at the
+//!   valve kinks. On the steps in between, the angle sensor and the reported angle advance the
+//!   last mechanical step's angle at its speed ([`Evdp::motor_angle_now`]: the 2 kHz position
+//!   loop samples between mechanical steps on every other sample), and the outputs report that
+//!   step's flows, torques and losses ([`Held`]), so a loss integrated over the reported steps
+//!   is the energy the thermal network receives (up to one step's shift). The evdp37kw 8-20 Hz
+//!   FRF agrees to 0.0006 dB and 0.015 % of phase with the mechanics every step and at dt/2
+//!   (the prototype's, whose drive saturates above 14 Hz, to 0.003 dB and 0.25 %);
+//!   twin/tests/model.rs holds each clock within 0.5 % of its refinement.
 //! * slow clock (every `thermal.decimation` steps, default 20 = 2 ms, a whole number of
 //!   mechanical steps): the thermal network, with flows averaged over the interval (so mass and
 //!   energy are consistent), each node implicit in its own temperature (Gauss-Seidel along the
@@ -34,7 +40,7 @@
 //! nothing mechanical or hydraulic is faster than the 5 kHz speed loop that samples it.
 //!
 //! The step size is part of the model (`numerics.step_s`), not an argument of `step`: the
-//! integrator caches dt-dependent factors (RL decay, mass capacitances V rho / (B dt)) on the slow
+//! integrator caches step-dependent factors (RL decay over dt, mass capacitances V rho / (B h)) on the slow
 //! clock, and the controller's sample rates must be whole multiples of it. A run at another step
 //! is another [`Evdp`] (the convergence test builds one at dt/2).
 //!
@@ -726,6 +732,20 @@ impl Evdp {
         self.dt_mech
     }
 
+    /// The motor angle at the time of `st`, rad: the last mechanical step's, advanced at its
+    /// speed over the fast steps since (the same value on a mechanical step). What the angle
+    /// sensor reads and the outputs report between two mechanical steps, so that a position
+    /// loop sampling between them (2 kHz against 5 kHz) sees no stale angle.
+    #[inline]
+    pub fn motor_angle_now(&self, st: &State) -> f64 {
+        let since = (self.n_mech - 1).saturating_sub(st.tick_mech);
+        if since == 0 {
+            st.motor_angle_rad
+        } else {
+            st.motor_angle_rad + st.motor_speed_rad_s * (since as f64 * self.dt)
+        }
+    }
+
     /// Whether the step that produced `st` ended a mechanical interval (its mechanical
     /// outputs are new; on the other steps they repeat the last mechanical step's).
     #[inline]
@@ -923,6 +943,17 @@ impl Evdp {
             };
             st.ctrl.int_current = r_ctrl * i_hold / ki;
         }
+        // the steps before the first mechanical step report the initial operating point: the
+        // quantities of one mechanical step from this state on the holding torque (Kt i in
+        // both motor models), taken from a copy so the state itself does not advance
+        let mut probe = st;
+        probe.torque_e_sum_nm = self.kt * i_hold * self.n_mech as f64;
+        let (p_s, p_set) = (
+            inputs.boost_pressure_pa.max(self.p_min),
+            inputs.load_pressure_pa.max(self.p_min),
+        );
+        self.mechanical_step(inputs, &mut probe, p_s, p_set);
+        st.held = probe.held;
         st
     }
 
@@ -987,8 +1018,9 @@ impl Evdp {
     }
 
     /// [`Evdp::step`] without outputs: the state advances exactly as with `step` (bit for bit),
-    /// but the quantities only reported (powers, shaft torque, the output record) are not
-    /// computed. For the steps between two rig samples, whose outputs nobody reads.
+    /// but the output record is not written (the mechanical step's reported quantities are
+    /// still kept in [`State::held`], since a later step may report them). For the steps between
+    /// two rig samples, whose outputs nobody reads.
     pub fn advance(&self, inp: &Inputs, st: &mut State) -> Result<(), ModelError> {
         self.step_impl(inp, st, None)
     }
@@ -1016,6 +1048,8 @@ impl Evdp {
         st.p_pa[SK] = p_s;
 
         // ------------------------------------------------ controller (MODEL.md 3.2.5)
+        // what the angle sensor reads now (between mechanical steps: advanced at their speed)
+        let theta_now = self.motor_angle_now(st);
         let c = &mut st.ctrl;
         // sample-rate counters (count down; 0 = this step samples), cheaper than a modulo
         let (do_pos, do_spd, do_cur) = (c.tick_pos == 0, c.tick_spd == 0, c.tick_cur == 0);
@@ -1038,7 +1072,7 @@ impl Evdp {
             let ts = self.n_pos as f64 * dt;
             // angle sensor (quantised when sensor.angle_resolution_rad > 0); the angle is
             // derived when needed (here, every n_pos steps), not on every step
-            let alpha = self.angle_of(st.motor_angle_rad);
+            let alpha = self.angle_of(theta_now);
             let a_meas = if self.angle_resolution > 0.0 {
                 (alpha / self.angle_resolution).round() * self.angle_resolution
             } else {
@@ -1179,14 +1213,15 @@ impl Evdp {
         };
 
         let hd = &st.held;
+        let theta = self.motor_angle_now(st);
         *out = Outputs {
             t_s: st.t_s,
             angle_cmd_rad: inp.angle_cmd_rad,
-            angle_rad: self.angle_of(st.motor_angle_rad),
+            angle_rad: self.angle_of(theta),
             motor_speed_rad_s: st.motor_speed_rad_s,
             current_a: i_out,
             voltage_v: u,
-            nut_position_m: self.k_lin * st.motor_angle_rad,
+            nut_position_m: self.k_lin * theta,
             screw_force_n: hd.screw_force_n,
             load_moment_nm: hd.load_moment_nm,
             displacement_m3_rev: hd.displacement_m3_rev,
@@ -1253,7 +1288,7 @@ impl Evdp {
         let t_coul = self.m_c * k_a * smooth_sign(k_a * w_m * self.inv_sw_smooth);
         let drive = torque_e - t_rotor - t_coul + m_sw * k_a;
         let mut w_new = (j_eff * w_m + h * drive) / (j_eff + h * b_lin);
-        let mut th_new = st.motor_angle_rad + h * w_new;
+        let mut th_new = st.motor_angle_rad + 0.5 * h * (w_m + w_new);
         if th_new > self.theta_stop {
             th_new = self.theta_stop;
             w_new = w_new.min(0.0);

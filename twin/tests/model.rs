@@ -391,13 +391,9 @@ fn assert_converged(coarse: &ModelParams, fine: &ModelParams, what_fine: &str) {
             100.0 * rel(a, b)
         );
     }
-    let (coarse_p, fine_p) = (
-        params_with_preset("prototype", coarse),
-        params_with_preset("prototype", fine),
-    );
     let (f1, f2) = (
-        run_summary(&coarse_p, "sweep-8-20hz", None),
-        run_summary(&fine_p, "sweep-8-20hz", None),
+        run_summary(coarse, "sweep-8-20hz", None),
+        run_summary(fine, "sweep-8-20hz", None),
     );
     let (a, b) = (f1.frf.expect("frf"), f2.frf.expect("frf"));
     for (x, y) in a.points.iter().zip(&b.points) {
@@ -417,20 +413,6 @@ fn assert_converged(coarse: &ModelParams, fine: &ModelParams, what_fine: &str) {
             y.phase_deg
         );
     }
-}
-
-/// The sweep runs on the `prototype` preset with the same numerics overrides as `p`.
-fn params_with_preset(preset: &str, p: &ModelParams) -> ModelParams {
-    let keys = [
-        "numerics.step_s",
-        "numerics.mechanical_decimation",
-        "thermal.decimation",
-    ];
-    let o: Vec<(&str, f64)> = keys
-        .iter()
-        .map(|&k| (k, p.get(k).expect("numerics parameter")))
-        .collect();
-    params(preset, &o)
 }
 
 #[test]
@@ -464,6 +446,43 @@ fn multirate_clocks_agree_with_the_fast_clock() {
 }
 
 #[test]
+fn steps_before_the_first_mechanical_step_report_the_operating_point() {
+    // the first step is electrical only: it reports the initial operating point (flows,
+    // torques, losses), not zeros, and the first mechanical step agrees with it
+    let p = params("evdp37kw", &[]);
+    let m = Evdp::new(&p).expect("model");
+    assert_eq!(m.mechanical_decimation(), 2);
+    let inp = inputs(18.0, 28e6, 343.15, true);
+    let mut st = m.initial_state(&inp, 343.15);
+    let o1 = m.step(&inp, &mut st).expect("step 1");
+    assert!(!m.stepped_mechanics(&st), "step 1 is electrical only");
+    let o2 = m.step(&inp, &mut st).expect("step 2");
+    assert!(m.stepped_mechanics(&st), "step 2 is mechanical");
+    let close = |what: &str, a: f64, b: f64, tol: f64| {
+        assert!(
+            a != 0.0 && (a - b).abs() <= tol * b.abs(),
+            "{what}: step 1 {a} vs step 2 {b}"
+        );
+    };
+    close(
+        "displacement",
+        o1.displacement_m3_rev,
+        o2.displacement_m3_rev,
+        1e-6,
+    );
+    close("ideal flow", o1.flow_ideal_m3_s, o2.flow_ideal_m3_s, 1e-6);
+    close("flow A", o1.flow_a_m3_s, o2.flow_a_m3_s, 0.02);
+    close("shaft torque", o1.shaft_torque_nm, o2.shaft_torque_nm, 0.02);
+    close("screw force", o1.screw_force_n, o2.screw_force_n, 0.02);
+    close(
+        "friction loss",
+        o1.loss_mechanical_w,
+        o2.loss_mechanical_w,
+        0.02,
+    );
+}
+
+#[test]
 fn thermal_clock_must_hold_whole_mechanical_steps() {
     let p = params(
         "evdp37kw",
@@ -482,7 +501,10 @@ fn thermal_clock_must_hold_whole_mechanical_steps() {
     for bad in [0.0, 1.5, 1000.0] {
         let p = params("evdp37kw", &[("numerics.mechanical_decimation", bad)]);
         let e = Evdp::new(&p).expect_err("bad decimation").to_string();
-        assert!(e.contains("numerics.mechanical_decimation"), "{bad}: {e}");
+        assert!(
+            e.contains("parameter `numerics.mechanical_decimation`") && e.contains("1 to 100"),
+            "{bad}: {e}"
+        );
     }
 }
 
@@ -558,14 +580,22 @@ fn bitwise_deterministic_and_snapshot_resumable() {
     let ra = run(60_000, &mut a, 0);
     let rb = run(60_000, &mut b, 0);
     assert_eq!(ra, rb, "two runs differ");
-    // snapshot at 30000 steps through JSON, resume, compare with the uninterrupted run
-    let mut c = s0;
-    let _ = run(30_000, &mut c, 0);
-    let json = serde_json::to_string(&c).expect("ser");
-    let mut d: State = serde_json::from_str(&json).expect("de");
-    assert_eq!(c, d);
-    let rd = run(30_000, &mut d, 30_000);
-    assert_eq!(&ra[30_000..], &rd[..], "resumed run differs");
+    // snapshot through JSON, resume, compare with the uninterrupted run: at 30000 steps (every
+    // clock just ticked) and at 30007 (inside a mechanical and a thermal interval: the torque
+    // sum, the held outputs and the accumulators are mid-way)
+    for k in [30_000usize, 30_007] {
+        let mut c = s0;
+        let _ = run(k, &mut c, 0);
+        assert!(
+            c.acc.n != 0 || k == 30_000,
+            "step {k} is inside a thermal interval"
+        );
+        let json = serde_json::to_string(&c).expect("ser");
+        let mut d: State = serde_json::from_str(&json).expect("de");
+        assert_eq!(c, d);
+        let rd = run(60_000 - k, &mut d, k);
+        assert_eq!(&ra[k..], &rd[..], "run resumed at step {k} differs");
+    }
 }
 
 #[test]
