@@ -17,7 +17,9 @@
 //!   interval's electrical steps, the speed by backward Euler in the viscous terms, the angle by
 //!   the trapezoidal rule on the old and new speed (second order: with the first-order update
 //!   `theta += h w_new` the 20 Hz phase was 0.35 deg off at h = 200 us and 0.08 deg at 100 us);
-//!   the pump node; pressures by backward Euler solved exactly for the piecewise-linear valve
+//!   the pump node at the interval's new angle (where backward Euler takes the pressures; the
+//!   old angle made the displacement lag the angle by h); pressures by backward Euler solved
+//!   exactly for the piecewise-linear valve
 //!   characteristics (check valves, load valve) and Gauss-Seidel along the leakage path.
 //!   Backward Euler makes the port volumes (time constants of 0.1-5 ms against stiff valves)
 //!   unconditionally stable at this step; piecewise-exact solution avoids chattering at the
@@ -733,7 +735,8 @@ impl Evdp {
     }
 
     /// The motor angle at the time of `st`, rad: the last mechanical step's, advanced at its
-    /// speed over the fast steps since (the same value on a mechanical step). What the angle
+    /// speed over the fast steps since and kept within the end stops (the same value on a
+    /// mechanical step). What the angle
     /// sensor reads and the outputs report between two mechanical steps, so that a position
     /// loop sampling between them (2 kHz against 5 kHz) sees no stale angle.
     #[inline]
@@ -742,7 +745,8 @@ impl Evdp {
         if since == 0 {
             st.motor_angle_rad
         } else {
-            st.motor_angle_rad + st.motor_speed_rad_s * (since as f64 * self.dt)
+            (st.motor_angle_rad + st.motor_speed_rad_s * (since as f64 * self.dt))
+                .clamp(-self.theta_stop, self.theta_stop)
         }
     }
 
@@ -1312,7 +1316,9 @@ impl Evdp {
             phi = phi.rem_euclid(2.0 * PI);
         }
         st.shaft_angle_rad = phi;
-        let d_p = self.d_per_tan * tan_a;
+        // the displacement at the end of the interval, where backward Euler takes the pressures
+        // (the start's would lag the angle by h)
+        let d_p = self.d_per_tan * (self.k_lin * th_new / self.l_arm);
         let q_th = d_p * w_p / (2.0 * PI);
         let x = (d_p / self.d_max).abs();
         let gv = self.leakage_factor(x);

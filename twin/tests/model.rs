@@ -345,7 +345,10 @@ fn run_summary(p: &ModelParams, duty: &str, secs: Option<f64>) -> twin::sim::Sum
     simulate(&m, p, &d, opts, &mut |_| {}, &mut |_, _| true).expect("run")
 }
 
-/// The key outputs of two runs agree within 0.5 % (FRF gain within 0.043 dB = 0.5 %).
+/// The key outputs of two runs agree within 0.5 %, the 8-20 Hz FRF within 0.005 dB and 0.05 % of
+/// the phase (measured: 0.0006 dB and 0.015 % at dt/2, less with the mechanics every step; the
+/// first multirate version, with a first-order angle and a stale angle sensor between mechanical
+/// steps, was 0.2-0.33 % off in phase, which the former 0.5 % limit let through).
 fn assert_converged(coarse: &ModelParams, fine: &ModelParams, what_fine: &str) {
     let (s1, s2) = (
         run_summary(coarse, "evdp37kw-reference", Some(60.0)),
@@ -397,16 +400,15 @@ fn assert_converged(coarse: &ModelParams, fine: &ModelParams, what_fine: &str) {
     );
     let (a, b) = (f1.frf.expect("frf"), f2.frf.expect("frf"));
     for (x, y) in a.points.iter().zip(&b.points) {
-        // gain within 0.5 % (0.043 dB), phase within 0.5 % of the phase
         assert!(
-            (x.gain_db - y.gain_db).abs() < 0.043,
+            (x.gain_db - y.gain_db).abs() < 0.005,
             "{} Hz gain {} vs {} with {what_fine}",
             x.freq_hz,
             x.gain_db,
             y.gain_db
         );
         assert!(
-            rel(x.phase_deg, y.phase_deg) < 0.005,
+            rel(x.phase_deg, y.phase_deg) < 0.0005,
             "{} Hz phase {} vs {} with {what_fine}",
             x.freq_hz,
             x.phase_deg,
@@ -454,6 +456,11 @@ fn steps_before_the_first_mechanical_step_report_the_operating_point() {
     assert_eq!(m.mechanical_decimation(), 2);
     let inp = inputs(18.0, 28e6, 343.15, true);
     let mut st = m.initial_state(&inp, 343.15);
+    // the initial state's reported quantities come from a mechanical step on a copy: nothing
+    // else of that step may reach the state
+    assert_eq!(st.acc, twin::model::Accum::default());
+    assert_eq!(st.torque_e_sum_nm, 0.0);
+    assert_eq!(st.step, 0);
     let o1 = m.step(&inp, &mut st).expect("step 1");
     assert!(!m.stepped_mechanics(&st), "step 1 is electrical only");
     let o2 = m.step(&inp, &mut st).expect("step 2");
@@ -468,9 +475,9 @@ fn steps_before_the_first_mechanical_step_report_the_operating_point() {
         "displacement",
         o1.displacement_m3_rev,
         o2.displacement_m3_rev,
-        1e-6,
+        1e-4,
     );
-    close("ideal flow", o1.flow_ideal_m3_s, o2.flow_ideal_m3_s, 1e-6);
+    close("ideal flow", o1.flow_ideal_m3_s, o2.flow_ideal_m3_s, 1e-4);
     close("flow A", o1.flow_a_m3_s, o2.flow_a_m3_s, 0.02);
     close("shaft torque", o1.shaft_torque_nm, o2.shaft_torque_nm, 0.02);
     close("screw force", o1.screw_force_n, o2.screw_force_n, 0.02);
@@ -586,10 +593,12 @@ fn bitwise_deterministic_and_snapshot_resumable() {
     for k in [30_000usize, 30_007] {
         let mut c = s0;
         let _ = run(k, &mut c, 0);
-        assert!(
-            c.acc.n != 0 || k == 30_000,
-            "step {k} is inside a thermal interval"
-        );
+        if k != 30_000 {
+            assert!(
+                c.acc.n != 0 && !m.stepped_mechanics(&c),
+                "step {k} is inside a thermal and a mechanical interval"
+            );
+        }
         let json = serde_json::to_string(&c).expect("ser");
         let mut d: State = serde_json::from_str(&json).expect("de");
         assert_eq!(c, d);
