@@ -1,7 +1,9 @@
 //! `evdp calibrate`, `evdp report` and `evdp demo` (issue 5): refits from recorded sweeps,
 //! the validation report, and the one-command demonstration on the bundled samples.
 
-use crate::cli_rig::{finish_recorder, model_of_recording, open_recorder, run_info};
+use crate::cli_rig::{
+    finish_recorder, model_of_params_toml, model_of_recording, open_recorder, run_info,
+};
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::{anyhow, Context};
 use calibration::calibrate::{
@@ -94,13 +96,7 @@ fn load_inputs(
                 first.display()
             )));
         };
-        let cfg = Config::from_toml_str(
-            text,
-            &format!("{} (params.toml attachment)", first.display()),
-        )
-        .map_err(bad_input)?;
-        let mp = estimate(&cfg).map_err(bad_input)?;
-        (cfg, mp)
+        model_of_params_toml(text, first)?
     };
     for p in &inputs[1..] {
         let d = RigData::load(p, Some(topic)).map_err(fail)?;

@@ -362,13 +362,20 @@ pub fn model_of_recording(
             input.display()
         ))
     })?;
+    let (cfg, mp) = model_of_params_toml(&text, input)?;
+    Ok((cfg, mp, synthetic))
+}
+
+/// The configuration and generated parameters of a recording's `params.toml` attachment
+/// (`text`), errors naming the recording `origin`.
+pub fn model_of_params_toml(text: &str, origin: &Path) -> CliResult<(Config, ModelParams)> {
     let cfg = Config::from_toml_str(
-        &text,
-        &format!("{} (params.toml attachment)", input.display()),
+        text,
+        &format!("{} (params.toml attachment)", origin.display()),
     )
     .map_err(bad_input)?;
     let mp = params::estimate(&cfg).map_err(bad_input)?;
-    Ok((cfg, mp, synthetic))
+    Ok((cfg, mp))
 }
 
 /// Per-signal residual statistics of a replay.
@@ -384,10 +391,6 @@ pub struct ResidualStats {
 /// calibration does.
 pub const RESAMPLE_MIN_RATE_HZ: f64 = 1000.0;
 
-/// Replay `input` through a runner on `mp`, calling `sink` for every recorded (sample,
-/// prediction, residual). Used by `evdp replay`; `calibrate`, `report` and `demo` replay
-/// loaded recordings through `calibration::data::replay_resampled_with`, with the same
-/// [`Resampler`].
 /// Times of one recorded RigSample message, ns (what the sinks need of it besides its payload).
 #[derive(Debug, Clone, Copy)]
 pub struct Recorded {
@@ -395,6 +398,10 @@ pub struct Recorded {
     pub publish_time: u64,
 }
 
+/// Replay `input` through a runner on `mp`, calling `sink` for every recorded (sample,
+/// prediction, residual). Used by `evdp replay`; `calibrate`, `report` and `demo` replay
+/// loaded recordings through `calibration::data::replay_resampled_with`, with the same
+/// [`Resampler`].
 pub fn replay_through(
     input: &Path,
     topic: &str,
@@ -692,7 +699,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                 let d = Diagnostics {
                     header: Header {
                         stamp: pred.header.stamp,
-                        frame_id: "evdp_twin".into(),
+                        frame_id: rig_io::runner::TWIN_FRAME_ID.into(),
                     },
                     steps: n,
                     step_time_mean_s: if timing {

@@ -220,7 +220,7 @@ pub fn run_duty_recorded(
                 let t_ns = epoch_ns + (o.t_s * 1e9).round() as u64;
                 let pred = rig_io::runner::prediction_from(
                     o,
-                    recordings::msgs::Header::new(t_ns, "evdp_twin"),
+                    recordings::msgs::Header::new(t_ns, rig_io::runner::TWIN_FRAME_ID),
                     o.angle_cmd_rad,
                 );
                 if let Err(e) =

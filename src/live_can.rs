@@ -66,6 +66,7 @@ use rig_io::can::{
 };
 use rig_io::emulator::{protocol_duties, Emulator};
 use rig_io::runner::{AlarmConfig, Runner, RunnerError, RunnerOptions};
+use rig_io::stats::Durations;
 use serde_json::json;
 use std::fs::File;
 use std::io::BufWriter;
@@ -108,10 +109,8 @@ fn open_error(iface: &str, e: &std::io::Error) -> Failure {
 
 // ------------------------------------------------------------------------------ statistics
 
-type Hist = rig_io::stats::Durations;
-
 /// Count, mean, p50, p99 and max of `h` (s; null where undefined).
-fn hist_json(h: &Hist) -> serde_json::Value {
+fn hist_json(h: &Durations) -> serde_json::Value {
     let f = |x: f64| {
         if x.is_finite() {
             json!(x)
@@ -236,9 +235,9 @@ struct CanLive<'a> {
     alarms_before: u32,
     warned: u32,
     // timing
-    step_times: Hist,
-    compute: Hist,
-    latency: Hist,
+    step_times: Durations,
+    compute: Durations,
+    latency: Durations,
     period_sim_ns: u64,
     period_start: Instant,
     last_diag: Instant,
@@ -747,7 +746,7 @@ impl<'a> CanLive<'a> {
         };
         let t = self.clock.now();
         let d = Diagnostics {
-            header: Header::new(t, "evdp_twin"),
+            header: Header::new(t, rig_io::runner::TWIN_FRAME_ID),
             steps: self.steps(),
             step_time_mean_s: self.step_times.mean_s(),
             step_time_max_s: self.step_times.max_s(),
@@ -965,9 +964,9 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         steps_before: 0,
         alarms_before: 0,
         warned: 0,
-        step_times: Hist::default(),
-        compute: Hist::default(),
-        latency: Hist::default(),
+        step_times: Durations::default(),
+        compute: Durations::default(),
+        latency: Durations::default(),
         period_sim_ns: 0,
         period_start: now,
         last_diag: now,

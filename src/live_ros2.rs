@@ -30,8 +30,9 @@ use recordings::msgs::{topics, Diagnostics, Header};
 use recordings::writer::Recorder;
 use recordings::ThreadedRecorder;
 use rig_io::emulator::{protocol_duties, Emulator};
-use rig_io::ros2::{now_ns, Received, RigCommand, RigNode, Ros2Options, StepTimes, TwinNode};
+use rig_io::ros2::{now_ns, Received, RigCommand, RigNode, Ros2Options, TwinNode};
 use rig_io::runner::{Runner, RunnerError, RunnerOptions};
+use rig_io::stats::Durations;
 use std::fs::File;
 use std::io::BufWriter;
 use std::time::{Duration, Instant};
@@ -92,8 +93,8 @@ struct Live<'a> {
     resyncs: u64,
     overruns: u64,
     reported: u32,
-    step_times: StepTimes,
-    latency: StepTimes,
+    step_times: Durations,
+    latency: Durations,
     period_sim_ns: u64,
     period_start: Instant,
     last_diag: Instant,
@@ -247,7 +248,7 @@ impl<'a> Live<'a> {
         };
         let t = now_ns();
         let d = Diagnostics {
-            header: Header::new(t, "evdp_twin"),
+            header: Header::new(t, rig_io::runner::TWIN_FRAME_ID),
             steps: self.steps(),
             step_time_mean_s: self.step_times.mean_s(),
             step_time_max_s: self.step_times.max_s(),
@@ -324,8 +325,8 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
         resyncs: 0,
         overruns: 0,
         reported: 0,
-        step_times: StepTimes::default(),
-        latency: StepTimes::default(),
+        step_times: Durations::default(),
+        latency: Durations::default(),
         period_sim_ns: 0,
         period_start: now,
         last_diag: now,

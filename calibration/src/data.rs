@@ -301,18 +301,18 @@ fn new_runner(params: &ModelParams, opts: RunnerOptions, what: &str) -> Result<R
     })
 }
 
-/// Like [`replay_resampled`], calling `sink(index of the recorded sample, prediction,
-/// residual)` at every recorded sample.
+/// What a resampled replay calls at every recorded sample: `(index of the recorded sample,
+/// prediction, residual)`.
+pub type SampleSink<'a> =
+    dyn FnMut(usize, &TwinPrediction, &recordings::msgs::Residual) -> Result<(), CalibError> + 'a;
+
+/// Like [`replay_resampled`], calling `sink` at every recorded sample.
 pub fn replay_resampled_with(
     params: &ModelParams,
     samples: &[RigSample],
     min_rate_hz: f64,
     what: &str,
-    sink: &mut dyn FnMut(
-        usize,
-        &TwinPrediction,
-        &recordings::msgs::Residual,
-    ) -> Result<(), CalibError>,
+    sink: &mut SampleSink<'_>,
 ) -> Result<(), CalibError> {
     let mut runner = new_runner(params, RunnerOptions::default(), what)?;
     run_resampled(&mut runner, samples, min_rate_hz, what, sink)
@@ -323,11 +323,7 @@ fn run_resampled(
     samples: &[RigSample],
     min_rate_hz: f64,
     what: &str,
-    sink: &mut dyn FnMut(
-        usize,
-        &TwinPrediction,
-        &recordings::msgs::Residual,
-    ) -> Result<(), CalibError>,
+    sink: &mut SampleSink<'_>,
 ) -> Result<(), CalibError> {
     let twin_err = |i: usize, e: rig_io::runner::RunnerError| CalibError::Twin {
         what: format!("{what}, sample {i}"),
@@ -338,16 +334,24 @@ fn run_resampled(
     let mut rs = Resampler::new(min_rate_hz);
     let mut ready: Vec<(RigSample, Option<usize>)> = Vec::with_capacity(16);
     let mut last = 0usize;
+    // one prediction and residual message, reused (no allocation per sample)
+    let (mut p, mut r) = (
+        TwinPrediction::default(),
+        recordings::msgs::Residual::default(),
+    );
     for k in 0..=samples.len() {
         ready.clear();
         match samples.get(k) {
-            Some(s) => rs.push(s.clone(), k, &mut ready),
+            // (the twin needs the values, not the rig's frame name: no allocation per sample)
+            Some(s) => rs.push(s.without_frame_id(), k, &mut ready),
             None => rs.finish(&mut ready),
         }
         for (s, tag) in ready.drain(..) {
             match tag {
                 Some(i) => {
-                    let (p, r) = runner.on_sample(&s).map_err(|e| twin_err(i, e))?;
+                    runner
+                        .on_sample_into(&s, &mut p, &mut r)
+                        .map_err(|e| twin_err(i, e))?;
                     sink(i, &p, &r)?;
                     last = i;
                 }

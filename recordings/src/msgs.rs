@@ -259,6 +259,20 @@ pub struct RigSample {
     pub case_temperature: f64,
 }
 
+impl RigSample {
+    /// The same values without the `frame_id` (no allocation), for code that keeps a sample's
+    /// values but not its name (the replay resampler, the calibration replays).
+    pub fn without_frame_id(&self) -> RigSample {
+        RigSample {
+            header: Header {
+                stamp: self.header.stamp,
+                frame_id: String::new(),
+            },
+            ..*self
+        }
+    }
+}
+
 impl RosMessage for RigSample {
     const TYPE_NAME: &'static str = "evdp_msgs/msg/RigSample";
     const FIELDS: &'static [(&'static str, &'static str)] = &[

@@ -697,10 +697,6 @@ impl Drop for RigNode {
     }
 }
 
-/// Per-step wall-time statistics for the diagnostics channel (the one histogram type of both
-/// live paths).
-pub use crate::stats::Durations as StepTimes;
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -91,13 +91,9 @@ impl Default for AlarmConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct RunnerOptions {
     pub alarms: AlarmConfig,
-    /// Ambient temperature, K (None: the first sample's case temperature).
-    pub ambient_k: Option<f64>,
-    /// Initial temperature of every node, K (None: the first sample's case temperature).
-    pub initial_temperature_k: Option<f64>,
     /// The thermal state to start from (each node's temperature and the ambient), e.g.
-    /// [`Runner::thermal_state`] of a run over the samples before the first one; overrides
-    /// `initial_temperature_k` and `ambient_k`.
+    /// [`Runner::thermal_state`] of a run over the samples before the first one. None: every
+    /// node and the ambient at the first sample's case temperature.
     pub thermal_start: Option<ThermalState>,
 }
 
@@ -115,8 +111,6 @@ impl Default for RunnerOptions {
     fn default() -> Self {
         RunnerOptions {
             alarms: AlarmConfig::default(),
-            ambient_k: None,
-            initial_temperature_k: None,
             thermal_start: None,
         }
     }
@@ -327,13 +321,10 @@ impl Runner {
             } else {
                 313.15
             };
-            let start = self.opts.thermal_start.unwrap_or_else(|| {
-                let t = self.opts.initial_temperature_k.unwrap_or(t_case);
-                ThermalState {
-                    fluid_k: [t; 6],
-                    solid_k: [t; 3],
-                    ambient_k: self.opts.ambient_k.unwrap_or(t_case),
-                }
+            let start = self.opts.thermal_start.unwrap_or(ThermalState {
+                fluid_k: [t_case; 6],
+                solid_k: [t_case; 3],
+                ambient_k: t_case,
             });
             self.ambient_k = start.ambient_k;
             let inp = self.inputs(s, 0.0, stamp_ns)?;
@@ -552,16 +543,7 @@ impl<T> Resampler<T> {
         // hand out the pending sample and its tag; keep its values (without the frame_id, which
         // interpolation does not use: no allocation per sample) for the next interval
         let tag = self.win[k].1.take();
-        let kept = {
-            let s = &self.win[k].0;
-            RigSample {
-                header: Header {
-                    stamp: s.header.stamp,
-                    frame_id: String::new(),
-                },
-                ..*s
-            }
-        };
+        let kept = self.win[k].0.without_frame_id();
         out.push((std::mem::replace(&mut self.win[k].0, kept), tag));
         while self.win.len() > 3 {
             self.win.pop_front();
@@ -773,13 +755,18 @@ mod tests {
     }
 
     #[test]
-    fn resampled_250_hz_replay_is_as_good_as_1_khz() {
+    fn resampled_250_hz_replay_comes_within_twice_of_1_khz() {
         // the cubic command between 250 Hz samples (replay only: one sample of look-ahead).
         // Measured: 12.5 Hz 0.0016, 20.5 Hz 0.0041 deg RMS (against 0.0009 / 0.0021 at 1 kHz
         // and 0.016 / 0.038 linear at 250 Hz)
         for (f, limit) in [(12.5, 0.005), (20.5, 0.008)] {
             let rms = sine_angle_residual_rms_deg_with(f, 250.0, Some(1000.0));
             assert!(rms < limit, "{f} Hz at 250 Hz resampled: {rms} deg RMS");
+            let at_1khz = sine_angle_residual_rms_deg(f, 1000.0);
+            assert!(
+                rms < 2.2 * at_1khz,
+                "{f} Hz: {rms} deg RMS resampled from 250 Hz, {at_1khz} at 1 kHz"
+            );
         }
     }
 

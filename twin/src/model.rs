@@ -736,16 +736,23 @@ impl Evdp {
 
     /// The motor angle at the time of `st`, rad: the last mechanical step's, advanced at its
     /// speed over the fast steps since and kept within the end stops (the same value on a
-    /// mechanical step). What the angle
-    /// sensor reads and the outputs report between two mechanical steps, so that a position
-    /// loop sampling between them (2 kHz against 5 kHz) sees no stale angle.
+    /// mechanical step). What the angle sensor reads and the outputs report between two
+    /// mechanical steps, so that a position loop sampling between them (2 kHz against 5 kHz)
+    /// sees no stale angle.
     #[inline]
     pub fn motor_angle_now(&self, st: &State) -> f64 {
-        let since = (self.n_mech - 1).saturating_sub(st.tick_mech);
+        self.angle_advanced(st.motor_angle_rad, st.motor_speed_rad_s, st.tick_mech)
+    }
+
+    /// [`Evdp::motor_angle_now`] from the state's fields (so the step can call it while it
+    /// holds the controller state mutably).
+    #[inline]
+    fn angle_advanced(&self, motor_angle_rad: f64, motor_speed_rad_s: f64, tick_mech: u64) -> f64 {
+        let since = (self.n_mech - 1).saturating_sub(tick_mech);
         if since == 0 {
-            st.motor_angle_rad
+            motor_angle_rad
         } else {
-            (st.motor_angle_rad + st.motor_speed_rad_s * (since as f64 * self.dt))
+            (motor_angle_rad + motor_speed_rad_s * (since as f64 * self.dt))
                 .clamp(-self.theta_stop, self.theta_stop)
         }
     }
@@ -1052,8 +1059,6 @@ impl Evdp {
         st.p_pa[SK] = p_s;
 
         // ------------------------------------------------ controller (MODEL.md 3.2.5)
-        // what the angle sensor reads now (between mechanical steps: advanced at their speed)
-        let theta_now = self.motor_angle_now(st);
         let c = &mut st.ctrl;
         // sample-rate counters (count down; 0 = this step samples), cheaper than a modulo
         let (do_pos, do_spd, do_cur) = (c.tick_pos == 0, c.tick_spd == 0, c.tick_cur == 0);
@@ -1076,7 +1081,9 @@ impl Evdp {
             let ts = self.n_pos as f64 * dt;
             // angle sensor (quantised when sensor.angle_resolution_rad > 0); the angle is
             // derived when needed (here, every n_pos steps), not on every step
-            let alpha = self.angle_of(theta_now);
+            // (between mechanical steps: the last one's angle advanced at its speed)
+            let theta = self.angle_advanced(st.motor_angle_rad, st.motor_speed_rad_s, st.tick_mech);
+            let alpha = self.angle_of(theta);
             let a_meas = if self.angle_resolution > 0.0 {
                 (alpha / self.angle_resolution).round() * self.angle_resolution
             } else {

@@ -413,6 +413,15 @@ fn scan_grid<E>(
     Ok((best, None))
 }
 
+/// The log searches' precondition (their callers pass constants and sizing bounds, never user
+/// input): `0 < lo < hi`, at least two grid points, a positive tolerance.
+fn check_bracket(search: &str, lo: f64, hi: f64, grid: usize, rtol: f64) {
+    assert!(
+        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
+        "{search}: bad bracket [{lo}, {hi}], grid {grid}, rtol {rtol}"
+    );
+}
+
 /// Smallest `x` in `[lo, hi]` (logarithmic search, `0 < lo < hi`) with `f(x) >= 0`: scan `grid`
 /// log-spaced points, then bisect the first sign change to a relative bracket width `rtol` and
 /// return its upper end. When f < 0 at every grid point, refine the maximiser of f (golden
@@ -426,10 +435,7 @@ pub fn lowest_crossing<E>(
     grid: usize,
     rtol: f64,
 ) -> Result<LowestCrossing, E> {
-    assert!(
-        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
-        "lowest_crossing: bad bracket"
-    );
+    check_bracket("lowest_crossing", lo, hi, grid, rtol);
     let mut c = Counted::new(f);
     let mut eval = |x: f64| c.eval(x);
     let xs = log_grid(lo, hi, grid);
@@ -474,10 +480,7 @@ pub fn highest_crossing<E>(
     grid: usize,
     rtol: f64,
 ) -> Result<LowestCrossing, E> {
-    assert!(
-        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
-        "highest_crossing: bad bracket"
-    );
+    check_bracket("highest_crossing", lo, hi, grid, rtol);
     let r = lowest_crossing(|y| f(1.0 / y), 1.0 / hi, 1.0 / lo, grid, rtol)?;
     Ok(LowestCrossing { x: 1.0 / r.x, ..r })
 }
@@ -492,10 +495,7 @@ pub fn log_maximiser<E>(
     grid: usize,
     rtol: f64,
 ) -> Result<(f64, f64, u32), E> {
-    assert!(
-        lo > 0.0 && hi > lo && grid >= 2 && rtol > 0.0,
-        "log_maximiser: bad bracket"
-    );
+    check_bracket("log_maximiser", lo, hi, grid, rtol);
     let mut c = Counted::new(f);
     let mut eval = |x: f64| c.eval(x);
     let xs = log_grid(lo, hi, grid);
@@ -540,6 +540,12 @@ pub fn size_motor(
     criterion: SizingCriterion,
     load_moment_nm: f64,
 ) -> Result<(Sizing, Config), StudyError> {
+    if !(gear_ratio.is_finite() && gear_ratio > 0.0) {
+        // (the search brackets below are built from it: reject it before they are)
+        return Err(StudyError::Input(format!(
+            "gear ratio {gear_ratio} (-): must be a finite number > 0"
+        )));
+    }
     let i_base = base.active.gear_ratio;
     let t_base = base.active.motor_torque_nominal_nm;
     let with = |t: f64| {
@@ -1588,6 +1594,63 @@ mod tests {
         let (s, _) = size_motor(&b, 1.5, SizingCriterion::Acceleration, ml).expect("size");
         assert!(s.met, "{s:?}");
         assert!(s.rel_error.abs() <= 1e-6);
+    }
+
+    #[test]
+    fn the_module_docs_evdp37kw_branch_figures_hold() {
+        // module docs: T_mn = 0.386 N m on the falling branch, T* = 0.254 N m reaches 1.04
+        // times its acceleration, the rising-branch motor with the same acceleration is
+        // 0.179 N m (54 % smaller), and 17 % less acceleration at ratio 1 + 2e-9
+        let b = base();
+        let t0 = b.active.motor_torque_nominal_nm;
+        assert!((t0 - 0.386).abs() < 5e-4, "{t0}");
+        let ml = nominal_load_moment_nm(&estimate(&b).expect("e")).expect("m");
+        let accel = |t: f64, i: f64| -> Result<f64, StudyError> {
+            let mut c = b.clone();
+            c.active.motor_torque_nominal_nm = t;
+            c.active.gear_ratio = i;
+            Ok(capability(&estimate(&c)?, ml)?.accel_peak_rad_s2)
+        };
+        let a0 = accel(t0, 1.0).expect("a0");
+        let (t_star, a_star, _) =
+            log_maximiser(|t| accel(t, 1.0), t0 / 30.0, t0 * 30.0, 41, 1e-9).expect("max");
+        assert!((t_star - 0.254).abs() < 5e-4, "T* = {t_star}");
+        assert!(((a_star / a0) - 1.04).abs() < 5e-3, "{}", a_star / a0);
+        let r = lowest_crossing(
+            |t| Ok::<f64, StudyError>(accel(t, 1.0)? / a0 - 1.0),
+            t0 / 30.0,
+            t0,
+            41,
+            1e-12,
+        )
+        .expect("rising");
+        assert!(
+            r.met && (r.x - 0.179).abs() < 5e-4,
+            "rising-branch motor {}",
+            r.x
+        );
+        assert!(((1.0 - r.x / t0) - 0.54).abs() < 5e-3);
+        let (_, a_geared, _) =
+            log_maximiser(|t| accel(t, 1.0 + 2e-9), t0 / 30.0, t0 * 30.0, 41, 1e-9).expect("max");
+        assert!(
+            ((1.0 - a_geared / a0) - 0.17).abs() < 5e-3,
+            "{}",
+            1.0 - a_geared / a0
+        );
+    }
+
+    #[test]
+    fn sizing_rejects_a_bad_gear_ratio_instead_of_panicking() {
+        // before the check, ratio 0 made an infinite search bracket and the search's
+        // precondition panicked
+        let b = base();
+        let ml = nominal_load_moment_nm(&estimate(&b).expect("e")).expect("m");
+        for bad in [0.0, -2.0, f64::NAN, f64::INFINITY] {
+            for c in [SizingCriterion::Acceleration, SizingCriterion::Moment] {
+                let e = size_motor(&b, bad, c, ml).expect_err("bad ratio");
+                assert!(e.to_string().contains("gear ratio"), "{bad}: {e}");
+            }
+        }
     }
 
     #[test]
