@@ -93,6 +93,11 @@ pub enum Error {
     #[error("{file}: recorder thread: {detail}")]
     Thread { file: String, detail: String },
 
+    /// An output path is the same file as an input (same device and inode: also through a
+    /// hard link or a symlink); writing it would destroy the input.
+    #[error("output {output} is the input {input}: choose another output path (the input is left untouched)")]
+    OutputIsInput { output: String, input: String },
+
     /// The recorder was used after `finish()`.
     #[error("{file}: recorder already finished")]
     Finished { file: String },

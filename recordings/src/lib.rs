@@ -10,6 +10,7 @@
 
 pub mod error;
 pub mod msgs;
+pub mod output;
 pub mod reader;
 pub mod schema;
 pub mod threaded;
