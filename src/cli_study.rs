@@ -20,6 +20,8 @@ use clap::{Args, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
+use recordings::output::write_atomic;
+use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -48,6 +50,25 @@ pub enum StudyKind {
     /// Perturb generated plant parameters around the nominal with the controller kept (seed
     /// Table 5): corners, or a Monte Carlo with --samples.
     Uncertainty(UncertaintyArgs),
+    /// Combine the case files of a sharded study (`--shard I/N --out DIR`) into the same
+    /// summary, byte for byte, as the unsharded run's `--json` (and the same page with --out).
+    Merge(MergeArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct MergeArgs {
+    /// The --out directories of the shards (one, or several when shards wrote apart).
+    #[arg(required = true, value_name = "DIR")]
+    pub dirs: Vec<PathBuf>,
+    /// Write the JSON summary (SI units) to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write DIR2/index.html (table and SVG plots) and DIR2/summary.json.
+    #[arg(long, value_name = "DIR2")]
+    pub out: Option<PathBuf>,
+    /// No timing line.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// Options shared by both studies.
@@ -70,9 +91,12 @@ pub struct CommonArgs {
     /// Do not probe beyond 20 Hz for the bandwidth (faster; bandwidth then n/a).
     #[arg(long)]
     pub no_bandwidth_probe: bool,
+    #[arg(long, value_name = "I/N", long_help = crate::shard::SHARD_HELP, requires = "out", conflicts_with = "json")]
+    pub shard: Option<String>,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum SizingArg {
     /// Equal peak actuator moment at the swashplate (default for gear_ratio).
     Moment,
@@ -143,8 +167,30 @@ fn study_err(e: study::StudyError) -> Failure {
 
 pub fn cmd_study(a: &StudyArgs) -> CliResult<()> {
     match &a.kind {
-        StudyKind::Sensitivity(s) => cmd_sensitivity(s),
-        StudyKind::Uncertainty(u) => cmd_uncertainty(u),
+        StudyKind::Sensitivity(s) => {
+            let shard = parse_shard_arg(&s.common)?;
+            let (cfg, record) = model_record(&s.common.model)?;
+            let p = prepare_sensitivity(s, cfg)?;
+            let spec = Spec::Sensitivity {
+                param: s.param.clone(),
+                values: s.values.clone(),
+                sizing: s.sizing,
+            };
+            execute(&s.common, shard, p, &spec, record)
+        }
+        StudyKind::Uncertainty(u) => {
+            let shard = parse_shard_arg(&u.common)?;
+            let (cfg, record) = model_record(&u.common.model)?;
+            let p = prepare_uncertainty(u, cfg)?;
+            let spec = Spec::Uncertainty {
+                param: u.param.clone(),
+                spread: u.spread,
+                samples: u.samples,
+                seed: u.seed,
+            };
+            execute(&u.common, shard, p, &spec, record)
+        }
+        StudyKind::Merge(m) => cmd_merge(m),
     }
 }
 
@@ -189,7 +235,7 @@ fn case_runs_text(probe: bool) -> String {
     )
 }
 
-fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
+fn prepare_sensitivity(a: &SensitivityArgs, cfg: Config) -> CliResult<Prepared> {
     let key = a.param.trim();
     if !study::ACTIVE_KEYS.contains(&key) {
         return Err(input_err(format!(
@@ -209,7 +255,6 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
             "--sizing applies to --param gear_ratio only (got --param {key})"
         )));
     }
-    let cfg = a.common.model.config()?;
     let mp0 = estimate(&cfg).map_err(bad_input)?;
     let load_moment = study::nominal_load_moment_nm(&mp0).map_err(study_err)?;
     let d = duties()?;
@@ -292,21 +337,22 @@ fn cmd_sensitivity(a: &SensitivityArgs) -> CliResult<()> {
         "baseline_value": base_value,
         "sizing_criterion": if key == "gear_ratio" { json!({"name": criterion, "statement": criterion.statement()}) } else { Value::Null },
     });
-    run_and_report(
-        &a.common,
-        &cfg,
-        &mp0,
+    let probe = runs.probe_bandwidth;
+    Ok(Prepared {
+        cfg,
+        mp0,
         load_moment,
-        &runs,
+        duties: d,
+        probe,
         cases,
-        baseline,
+        reference: baseline,
         meta,
         notes,
-        None,
-    )
+        uncertainty: None,
+    })
 }
 
-fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
+fn prepare_uncertainty(a: &UncertaintyArgs, cfg: Config) -> CliResult<Prepared> {
     if !(a.spread.is_finite() && a.spread > 0.0 && a.spread < 1.0) {
         return Err(input_err(format!(
             "--spread {}: must be a fraction with 0 < spread < 1 (0.2 = +-20 %)",
@@ -318,7 +364,6 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
             "--samples 0: give at least 1 sample (or omit --samples for the corners)".into(),
         ));
     }
-    let cfg = a.common.model.config()?;
     let mp0 = estimate(&cfg).map_err(bad_input)?;
     let mut names: Vec<String> = Vec::new();
     for raw in a.param.split(',') {
@@ -423,42 +468,65 @@ fn cmd_uncertainty(a: &UncertaintyArgs) -> CliResult<()> {
         "seed": if mode == "monte_carlo" { json!(a.seed) } else { Value::Null },
         "distribution": if mode == "monte_carlo" { json!("uniform in [1 - spread, 1 + spread], independent per parameter") } else { Value::Null },
     });
-    run_and_report(
-        &a.common,
-        &cfg,
-        &mp0,
+    let probe = runs.probe_bandwidth;
+    Ok(Prepared {
+        cfg,
+        mp0,
         load_moment,
-        &runs,
+        duties: d,
+        probe,
         cases,
-        Some(0),
+        reference: Some(0),
         meta,
         notes,
-        Some((names, perts)),
-    )
+        uncertainty: Some((names, perts)),
+    })
 }
 
 fn accuracy_note() -> String {
     "accuracy: the settled-window error has no sensor noise or quantisation to limit it and is numerically ~0 with the integrating position loop; the whole-cycle rms (dominated by the 5 Hz square-wave steps at 2-3 s), the sweep gain/phase and the time at the current limit carry the dynamic differences".into()
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_and_report(
-    common: &CommonArgs,
-    cfg: &Config,
-    mp0: &ModelParams,
+/// A study set up and ready to run: its cases and everything its report needs.
+struct Prepared {
+    cfg: Config,
+    mp0: ModelParams,
     load_moment: f64,
-    runs: &CaseRuns,
+    duties: Duties,
+    probe: bool,
     cases: Vec<Case>,
     reference: Option<usize>,
     meta: Value,
-    mut notes: Vec<String>,
+    notes: Vec<String>,
     uncertainty: Option<(Vec<String>, Vec<Perturbation>)>,
-) -> CliResult<()> {
-    let t0 = std::time::Instant::now();
-    let pb = if common.quiet {
+}
+
+impl Prepared {
+    fn runs(&self) -> CaseRuns<'_> {
+        CaseRuns {
+            sweep: &self.duties.sweep,
+            reference: &self.duties.reference,
+            reference_time_s: REFERENCE_TIME_S,
+            probe_bandwidth: self.probe,
+        }
+    }
+}
+
+type CaseResult = Result<CaseMetrics, String>;
+
+/// Run the cases `which` of `p` in parallel behind one progress bar; `done` is called for
+/// each result as it is ready (the sharded run writes its case file there).
+fn compute_cases(
+    p: &Prepared,
+    which: &[usize],
+    jobs: Option<usize>,
+    quiet: bool,
+    done: &(dyn Fn(usize, &CaseResult) -> CliResult<()> + Sync),
+) -> CliResult<Vec<CaseResult>> {
+    let pb = if quiet {
         ProgressBar::hidden()
     } else {
-        let pb = ProgressBar::new(cases.len() as u64);
+        let pb = ProgressBar::new(which.len() as u64);
         pb.set_style(
             ProgressStyle::with_template(
                 "{msg} [{bar:40}] {pos}/{len} cases, {elapsed} elapsed, eta {eta}",
@@ -466,20 +534,23 @@ fn run_and_report(
             .unwrap_or_else(|_| ProgressStyle::default_bar())
             .progress_chars("=> "),
         );
-        pb.set_message(format!("study {}", meta["study"].as_str().unwrap_or("")));
+        pb.set_message(format!("study {}", p.meta["study"].as_str().unwrap_or("")));
         pb
     };
-    let work = || -> Vec<Result<CaseMetrics, String>> {
-        cases
+    let runs = p.runs();
+    let work = || -> CliResult<Vec<CaseResult>> {
+        which
             .par_iter()
-            .map(|c| {
-                let r = study::run_case(&c.mp, runs, load_moment).map_err(|e| format!("{e}"));
+            .map(|&i| {
+                let r = study::run_case(&p.cases[i].mp, &runs, p.load_moment)
+                    .map_err(|e| format!("{e}"));
+                done(i, &r)?;
                 pb.inc(1);
-                r
+                Ok(r)
             })
             .collect()
     };
-    let results = match common.jobs {
+    let results = match jobs {
         Some(0) => return Err(input_err("--jobs 0: give at least 1 worker thread".into())),
         Some(n) => rayon::ThreadPoolBuilder::new()
             .num_threads(n)
@@ -489,8 +560,277 @@ fn run_and_report(
         None => work(),
     };
     pb.finish_and_clear();
-    let wall = t0.elapsed().as_secs_f64();
+    results
+}
 
+/// Where the model came from, as the shard manifest records it, and the configuration.
+fn model_record(m: &ModelSource) -> CliResult<(Config, Value)> {
+    let record = match (&m.preset, &m.config) {
+        (Some(p), _) => json!({ "preset": p }),
+        (None, Some(path)) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read configuration file {}", path.display()))
+                .map_err(bad_input)?;
+            json!({ "config_origin": path.display().to_string(), "config_toml": text })
+        }
+        (None, None) => json!({ "preset": Value::Null }),
+    };
+    Ok((config_of_record(&record)?, record))
+}
+
+/// The configuration of a [`model_record`] (as `ModelSource::config` loads it).
+fn config_of_record(r: &Value) -> CliResult<Config> {
+    match (r["preset"].as_str(), r["config_toml"].as_str()) {
+        (Some(p), _) => Config::preset(p).map_err(bad_input),
+        (None, Some(text)) => {
+            Config::from_toml_str(text, r["config_origin"].as_str().unwrap_or(""))
+                .map_err(bad_input)
+        }
+        (None, None) => Config::preset("evdp37kw").map_err(bad_input),
+    }
+}
+
+/// The study's options as the shard manifest records them (what `merge` rebuilds it from).
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+#[serde(tag = "study", rename_all = "snake_case")]
+enum Spec {
+    Sensitivity {
+        param: String,
+        values: String,
+        sizing: Option<SizingArg>,
+    },
+    Uncertainty {
+        param: String,
+        spread: f64,
+        samples: Option<u64>,
+        seed: u64,
+    },
+}
+
+const MANIFEST: &str = "study.json";
+
+fn manifest(p: &Prepared, spec: &Spec, record: Value) -> CliResult<Value> {
+    let toml = twin::params::config_toml(&p.cfg, &p.mp0);
+    Ok(json!({
+        "format": "evdp-study-shards/1",
+        "program": format!("evdp {}", env!("CARGO_PKG_VERSION")),
+        "spec": serde_json::to_value(spec).context("study options")?,
+        "no_bandwidth_probe": !p.probe,
+        "model": record,
+        "parameter_set": p.mp0.name,
+        "parameter_set_sha256": crate::shard::sha256_hex(toml.as_bytes()),
+        "cases": p.cases.len(),
+    }))
+}
+
+fn case_result_json(r: &CaseResult) -> Value {
+    match r {
+        Ok(m) => json!({ "metrics": m }),
+        Err(e) => json!({ "error": e }),
+    }
+}
+
+fn case_result_of_json(v: &Value, i: usize) -> CliResult<CaseResult> {
+    if let Some(e) = v.get("error").and_then(Value::as_str) {
+        return Ok(Err(e.to_string()));
+    }
+    serde_json::from_value::<CaseMetrics>(v["metrics"].clone())
+        .map(Ok)
+        .map_err(|e| input_err(format!("case {i}: damaged metrics in its case file ({e})")))
+}
+
+fn parse_shard_arg(c: &CommonArgs) -> CliResult<Option<crate::shard::Shard>> {
+    c.shard
+        .as_deref()
+        .map(|t| crate::shard::parse_shard(t, |n| std::env::var(n).ok()))
+        .transpose()
+}
+
+/// Run a prepared study: all of it (and report), or one shard (case files only).
+fn execute(
+    common: &CommonArgs,
+    shard: Option<crate::shard::Shard>,
+    p: Prepared,
+    spec: &Spec,
+    record: Value,
+) -> CliResult<()> {
+    use crate::shard::{read_case, write_case, write_manifest, CaseState, ShardTally};
+    let Some(shard) = shard else {
+        let t0 = std::time::Instant::now();
+        let all: Vec<usize> = (0..p.cases.len()).collect();
+        let results = compute_cases(&p, &all, common.jobs, common.quiet, &|_, _| Ok(()))?;
+        let wall = t0.elapsed().as_secs_f64();
+        let threads = common.jobs.unwrap_or_else(rayon::current_num_threads);
+        return report(
+            &p,
+            results,
+            common.json.as_deref(),
+            common.out.as_deref(),
+            common.quiet,
+            &format!(
+                "{} cases in {wall:.2} s wall on {threads} threads",
+                p.cases.len()
+            ),
+        );
+    };
+    let dir = common
+        .out
+        .as_deref()
+        .ok_or_else(|| input_err("--shard needs --out DIR (where the case files go)".into()))?;
+    let id = write_manifest(dir, MANIFEST, &manifest(&p, spec, record)?)?;
+    let mut tally = ShardTally::default();
+    let mut todo = Vec::new();
+    for i in (0..p.cases.len()).filter(|&i| shard.owns(i)) {
+        tally.owned += 1;
+        match read_case(dir, &id, i) {
+            CaseState::Done(_) => tally.already_done += 1,
+            CaseState::Missing => todo.push(i),
+            CaseState::Damaged(why) => {
+                eprintln!(
+                    "{}: damaged ({why}): computing case {i} again",
+                    crate::shard::case_path(dir, i).display()
+                );
+                tally.damaged_redone += 1;
+                todo.push(i);
+            }
+        }
+    }
+    let t0 = std::time::Instant::now();
+    let results = compute_cases(&p, &todo, common.jobs, common.quiet, &|i, r| {
+        write_case(dir, &id, i, &case_result_json(r))
+    })?;
+    tally.computed = results.len();
+    tally.failed = results.iter().filter(|r| r.is_err()).count();
+    if !common.quiet {
+        eprintln!(
+            "{} in {:.2} s wall",
+            tally.line(&shard, dir),
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    if tally.failed > 0 {
+        return Err(Failure::from(anyhow::anyhow!(
+            "{} of {} cases of shard {}/{} failed (their errors are in the case files and the merged summary)",
+            tally.failed,
+            results.len(),
+            shard.index,
+            shard.count
+        )));
+    }
+    Ok(())
+}
+
+/// `evdp study merge`: rebuild the study from the manifest, take the results from the case files.
+fn cmd_merge(m: &MergeArgs) -> CliResult<()> {
+    let (man, id) = crate::shard::read_manifests(&m.dirs, MANIFEST)?;
+    if man["format"] != "evdp-study-shards/1" {
+        return Err(input_err(format!(
+            "{}: not a study shard manifest (format {})",
+            m.dirs[0].join(MANIFEST).display(),
+            man["format"]
+        )));
+    }
+    let spec: Spec = serde_json::from_value(man["spec"].clone()).map_err(|e| {
+        input_err(format!(
+            "{}: damaged study options ({e})",
+            m.dirs[0].join(MANIFEST).display()
+        ))
+    })?;
+    let cfg = config_of_record(&man["model"])?;
+    let common = CommonArgs {
+        model: ModelSource {
+            preset: None,
+            config: None,
+        },
+        out: None,
+        json: None,
+        quiet: true,
+        jobs: None,
+        no_bandwidth_probe: man["no_bandwidth_probe"].as_bool().unwrap_or(false),
+        shard: None,
+    };
+    let p = match spec.clone() {
+        Spec::Sensitivity {
+            param,
+            values,
+            sizing,
+        } => prepare_sensitivity(
+            &SensitivityArgs {
+                common,
+                param,
+                values,
+                sizing,
+            },
+            cfg,
+        )?,
+        Spec::Uncertainty {
+            param,
+            spread,
+            samples,
+            seed,
+        } => prepare_uncertainty(
+            &UncertaintyArgs {
+                common,
+                param,
+                spread,
+                samples,
+                seed,
+            },
+            cfg,
+        )?,
+    };
+    let rebuilt = manifest(&p, &spec, man["model"].clone())?;
+    if crate::shard::study_id(&rebuilt) != id {
+        return Err(input_err(format!(
+            "{}: the study rebuilt from this manifest differs from the one the shards ran (another program version or parameter generation: parameter_set_sha256 {} vs {}); rerun the shards with this program",
+            m.dirs[0].join(MANIFEST).display(),
+            man["parameter_set_sha256"],
+            rebuilt["parameter_set_sha256"]
+        )));
+    }
+    let values = crate::shard::collect_cases(&m.dirs, &id, p.cases.len())?;
+    let results = values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| case_result_of_json(v, i))
+        .collect::<CliResult<Vec<_>>>()?;
+    report(
+        &p,
+        results,
+        m.json.as_deref(),
+        m.out.as_deref(),
+        m.quiet,
+        &format!(
+            "merged {} cases from {} director{}",
+            p.cases.len(),
+            m.dirs.len(),
+            if m.dirs.len() == 1 { "y" } else { "ies" }
+        ),
+    )
+}
+
+/// The study's summary: JSON, the table on standard output, and the page.
+fn report(
+    p: &Prepared,
+    results: Vec<CaseResult>,
+    json_path: Option<&Path>,
+    out_dir: Option<&Path>,
+    quiet: bool,
+    timing: &str,
+) -> CliResult<()> {
+    let Prepared {
+        cfg,
+        mp0,
+        load_moment,
+        cases,
+        reference,
+        meta,
+        uncertainty,
+        ..
+    } = p;
+    let (load_moment, reference) = (*load_moment, *reference);
+    let mut notes = p.notes.clone();
+    let runs = p.runs();
     if let Some(demand) = study::sweep_accel_demand_rad_s2(runs.sweep) {
         notes.push(format!(
             "the sweep's peak angular acceleration demand is {demand:.0} rad/s^2 (2.5 deg at 20 Hz); compare with each case's peak swash acceleration capability against the nominal load moment of {load_moment:.2} N m"
@@ -570,8 +910,8 @@ fn run_and_report(
         }
     }
     let json_text = serde_json::to_string_pretty(&doc).context("serialising the study")? + "\n";
-    if let Some(p) = &common.json {
-        std::fs::write(p, &json_text)
+    if let Some(p) = json_path {
+        write_atomic(p, &json_text)
             .with_context(|| format!("cannot write {}", p.display()))
             .map_err(bad_input)?;
     }
@@ -592,11 +932,11 @@ fn run_and_report(
     }
 
     // ------------------------------------------------------------------ HTML
-    if let Some(dir) = &common.out {
+    if let Some(dir) = out_dir {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create directory {}", dir.display()))
             .map_err(bad_input)?;
-        std::fs::write(dir.join("summary.json"), &json_text)
+        write_atomic(dir.join("summary.json"), &json_text)
             .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
         let html = html_page(
             &meta,
@@ -610,16 +950,13 @@ fn run_and_report(
             is_mc,
             uncertainty.as_ref(),
         )?;
-        std::fs::write(dir.join("index.html"), html)
+        write_atomic(dir.join("index.html"), html)
             .with_context(|| format!("cannot write {}", dir.join("index.html").display()))?;
     }
-    if !common.quiet {
+    if !quiet {
         eprintln!(
-            "{} cases in {:.2} s wall on {} threads{}",
-            cases.len(),
-            wall,
-            common.jobs.unwrap_or_else(rayon::current_num_threads),
-            common.out.as_ref().map_or(String::new(), |d| format!(
+            "{timing}{}",
+            out_dir.map_or(String::new(), |d| format!(
                 "; wrote {}",
                 Path::new(d).join("index.html").display()
             ))

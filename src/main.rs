@@ -11,6 +11,7 @@ mod cli_study;
 mod live_can;
 mod live_ros2;
 mod seed_table;
+mod shard;
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand, ValueEnum};
