@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use twin::params::{estimate, Config, ModelParams};
 
-fn fail(e: CalibError) -> Failure {
+pub(crate) fn fail(e: CalibError) -> Failure {
     Failure {
         code: e.exit_code(),
         err: anyhow::Error::from(e),
@@ -29,7 +29,7 @@ fn fail(e: CalibError) -> Failure {
 
 /// Resampling rate of every replay here, Hz (the command is interpolated, see
 /// `rig_io::runner::Resampler`).
-const REPLAY_RATE_HZ: f64 = 1000.0;
+pub(crate) const REPLAY_RATE_HZ: f64 = 1000.0;
 
 // ------------------------------------------------------------------------------ calibrate
 
@@ -65,7 +65,7 @@ pub struct CalibrateArgs {
 }
 
 /// Load the recordings and the model they were made with.
-fn load_inputs(
+pub(crate) fn load_inputs(
     inputs: &[PathBuf],
     model: &ModelSource,
     topic: &str,
@@ -133,7 +133,7 @@ fn load_inputs(
     Ok((data, cfg, mp))
 }
 
-fn load_options(
+pub(crate) fn load_options(
     fit: &str,
     fatigue: Option<&Path>,
     wear: Option<&Path>,
@@ -169,7 +169,7 @@ fn load_options(
     Ok(o)
 }
 
-fn header<'a>(origins: impl Iterator<Item = &'a str>, c: &Calibration) -> String {
+pub(crate) fn header<'a>(origins: impl Iterator<Item = &'a str>, c: &Calibration) -> String {
     let mut h = String::from("# evdp calibrate: fitted configuration (an overlay for --config; the recording's configuration\n# with the fitted values under [overrides], and every value the generator would re-derive from a\n# fitted one pinned at its recorded value).\n");
     h.push_str(&format!(
         "# inputs: {}\n",

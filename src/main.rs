@@ -3,6 +3,7 @@
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
 //! the expected unit or range), 1 runtime failure.
 
+mod cli_batch;
 mod cli_calib;
 mod cli_live;
 mod cli_rig;
@@ -116,6 +117,9 @@ enum Cmd {
     /// Design studies: gear-ratio sensitivity with motor re-sizing (seed Table 4) and Kt/J
     /// uncertainty corners or Monte Carlo (seed Table 5).
     Study(cli_study::StudyArgs),
+    /// Replay or calibrate many recordings, all at once or as shards of a Slurm array or a
+    /// Kubernetes Indexed Job (--shard I/N), and merge the shards.
+    Batch(cli_batch::BatchArgs),
     /// The virtual prototype rig (emulator).
     Rig {
         #[command(subcommand)]
@@ -194,6 +198,7 @@ fn run(cli: Cli) -> CliResult<()> {
         Cmd::Params { model, format } => cmd_params(&model, format),
         Cmd::Simulate(a) => cli_sim::cmd_simulate(&a),
         Cmd::Study(a) => cli_study::cmd_study(&a),
+        Cmd::Batch(a) => cli_batch::cmd_batch(&a),
         Cmd::Rig {
             cmd: RigCmd::Emulate(a),
         } => cli_rig::cmd_emulate(&a),
