@@ -25,6 +25,7 @@ export EVDP_PYTHON="$PWD/$VENV/bin/python"
 export EVDP_REQUIRE_PYTHON=1   # a missing oracle is a failure here, not a skip
 export EVDP_REQUIRE_NETNS=1    # DDS tests run in network namespaces they create (needs root)
 export EVDP_REQUIRE_VCAN=1     # vcan tests run directly where AF_CAN exists, else in a qemu VM
+export EVDP_REQUIRE_SLURM=1    # sharded runs under a real single-node Slurm (slurmctld+slurmd+munged the test starts) and GNU parallel
 
 # --- Rust tests -------------------------------------------------------------------------
 cargo test --release --workspace --locked "$@"
