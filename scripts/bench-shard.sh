@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Sharded studies (issue 18): overhead per case of a shard task (process start-up, study set-up,
+# reading and writing case files) and the scaling of wall time with the shard count, with GNU
+# parallel as the runner (every shard one process with --jobs 1, at most `nproc` at a time).
+#   ./scripts/bench-shard.sh [SAMPLES]   (default 40; needs GNU parallel: scripts/deps/60-slurm.sh)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release -q -p evdp
+E=$PWD/target/release/evdp
+S=${1:-40}
+W=$(mktemp -d)
+trap 'rm -rf "$W"' EXIT
+STUDY=(study uncertainty --param motor.kt,motor.inertia --samples "$S" --quiet)
+now() { date +%s.%N; }
+el() { awk -v a="$1" -v b="$2" 'BEGIN { print b - a }'; }
+n=$((S + 1))
+
+# 1) overhead per case: every case its own process (the worst case: one case per array task).
+# Wall and CPU (user+sys) time; CPU time is the less disturbed by other load on a shared machine.
+TIMEFORMAT='%R %U %S'
+tm() { { time "$@" >/dev/null 2>/dev/null; } 2>&1; }
+each_case() { for i in $(seq 0 $((n - 1))); do "$E" "${STUDY[@]}" --jobs 1 --shard "$i/$n" --out "$W/each"; done; }
+read -r one_w one_u one_s < <(tm "$E" "${STUDY[@]}" --jobs 1 --json "$W/whole.json")
+read -r each_w each_u each_s < <(tm each_case)
+read -r re_w re_u re_s < <(tm each_case)
+read -r m_w _ _ < <(tm "$E" study merge "$W/each" --json "$W/m.json" --quiet)
+cmp "$W/whole.json" "$W/m.json"
+calc() { awk "BEGIN { printf \"%.1f\", $1 }"; }
+echo "$n cases, 1 thread: unsharded $one_w s wall, $(calc "$one_u+$one_s") s CPU ($(calc "1000*($one_u+$one_s)/$n") ms CPU/case)"
+echo "one process per case: $each_w s wall, $(calc "$each_u+$each_s") s CPU"
+echo "overhead per case (start-up, set-up, writing the case file): $(calc "1000*($each_w-$one_w)/$n") ms wall, $(calc "1000*($each_u+$each_s-$one_u-$one_s)/$n") ms CPU"
+echo "rerun with every case done (start-up, set-up, reading the case file): $(calc "1000*$re_w/$n") ms wall per task"
+echo "merge of $n case files: $m_w s wall"
+
+# 2) scaling with the shard count (GNU parallel, -j nproc), wall of all shards + merge
+printf 'shards  wall_s (best of 3)  (unsharded, rayon on %d threads: ' "$(nproc)"
+t0=$(now); "$E" "${STUDY[@]}" --json "$W/w2.json" >/dev/null; t1=$(now)
+printf '%.2f s)\n' "$(el "$t0" "$t1")"
+# best of 3 (the machine is shared: the minimum is the least disturbed)
+for N in 1 2 4 8 16; do
+  best=
+  for rep in 1 2 3; do
+    rm -rf "$W/s$N"
+    t0=$(now)
+    parallel --will-cite -j "$(nproc)" "$E" "${STUDY[@]}" --jobs 1 --shard {}/"$N" --out "$W/s$N" ::: $(seq 0 $((N - 1)))
+    "$E" study merge "$W/s$N" --json "$W/s$N.json" --quiet >/dev/null
+    t1=$(now)
+    cmp "$W/whole.json" "$W/s$N.json"
+    t=$(el "$t0" "$t1")
+    best=$(awk -v a="${best:-1e9}" -v b="$t" 'BEGIN { print (b < a) ? b : a }')
+  done
+  printf '%6d  %6.2f\n' "$N" "$best"
+done
