@@ -13,6 +13,11 @@
 //! bar; results are in case order whatever the scheduling. Output: a table on standard output
 //! (engineering units), JSON (`--json FILE` and/or `--out DIR/summary.json`, SI units) and, with
 //! `--out DIR`, `DIR/index.html` with SVG plots.
+//!
+//! `--shard I/N --out DIR` runs one shard of the cases and writes one case file each (see
+//! `crate::shard`); `evdp study merge DIR...` rebuilds the study from the manifest
+//! `DIR/study.json` (options, model, parameter-set hash), takes the results from the case
+//! files and writes the same JSON, table and page as the unsharded run.
 
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::Context;
@@ -76,7 +81,8 @@ pub struct MergeArgs {
 pub struct CommonArgs {
     #[command(flatten)]
     pub model: ModelSource,
-    /// Write DIR/index.html (table and SVG plots) and DIR/summary.json.
+    /// Write DIR/index.html (table and SVG plots) and DIR/summary.json; with --shard, the
+    /// directory of the case files (DIR/case-NNNNNN.json and the manifest DIR/study.json).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
     /// Write the JSON summary (SI units) to this file.
@@ -919,9 +925,9 @@ fn report(
     // ------------------------------------------------------------------ table
     let headers: Vec<String> = cases.iter().map(|c| c.header.clone()).collect();
     let table = if is_mc {
-        stats_table(&meta, &cases, &metrics, &agg)
+        stats_table(meta, cases, &metrics, &agg)
     } else {
-        case_table(&meta, &cases, &headers, &metrics, &failed)
+        case_table(meta, cases, &headers, &metrics, &failed)
     };
     {
         use std::io::Write;
@@ -939,9 +945,9 @@ fn report(
         write_atomic(dir.join("summary.json"), &json_text)
             .with_context(|| format!("cannot write {}", dir.join("summary.json").display()))?;
         let html = html_page(
-            &meta,
+            meta,
             cfg,
-            &cases,
+            cases,
             &headers,
             &metrics,
             &agg,

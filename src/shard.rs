@@ -358,7 +358,9 @@ mod tests {
         for bad_text in ["4/4", "0/0", "x/3", "1/", "/3", "-1/3", "1/2/3", "", "3"] {
             assert!(parse_shard(bad_text, none).is_err(), "{bad_text} accepted");
         }
-        let e = parse_shard("4/4", none).err().expect("4/4");
+        let Err(e) = parse_shard("4/4", none) else {
+            panic!("4/4 accepted")
+        };
         assert!(e.err.to_string().contains("0-based"), "{}", e.err);
         let slurm = |n: &str| (n == "SLURM_ARRAY_TASK_ID").then(|| "2".to_string());
         let s = parse_shard("3", slurm).ok().expect("env");
@@ -369,7 +371,9 @@ mod tests {
         let k8s = |n: &str| (n == "JOB_COMPLETION_INDEX").then(|| "0".to_string());
         assert_eq!(parse_shard("2", k8s).ok().expect("k8s").index, 0);
         let junk = |n: &str| (n == "SLURM_ARRAY_TASK_ID").then(|| "1-3".to_string());
-        let e = parse_shard("3", junk).err().expect("junk");
+        let Err(e) = parse_shard("3", junk) else {
+            panic!("junk accepted")
+        };
         assert!(
             e.err.to_string().contains("SLURM_ARRAY_TASK_ID=`1-3`"),
             "{}",
