@@ -32,22 +32,25 @@ echo "overhead per case (start-up, set-up, writing the case file): $(calc "1000*
 echo "rerun with every case done (start-up, set-up, reading the case file): $(calc "1000*$re_w/$n") ms wall per task"
 echo "merge of $n case files: $m_w s wall"
 
-# 2) scaling with the shard count (GNU parallel, -j nproc), wall of all shards + merge
-printf 'shards  wall_s (best of 3)  (unsharded, rayon on %d threads: ' "$(nproc)"
-t0=$(now); "$E" "${STUDY[@]}" --json "$W/w2.json" >/dev/null; t1=$(now)
-printf '%.2f s)\n' "$(el "$t0" "$t1")"
+# 2) scaling with the shard count (GNU parallel, -j nproc): wall and CPU of all shards + merge,
 # best of 3 (the machine is shared: the minimum is the least disturbed)
-for N in 1 2 4 8 16; do
-  best=
+echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+read -r w u s_ < <(tm "$E" "${STUDY[@]}" --json "$W/w2.json")
+echo "unsharded, rayon on $(nproc) threads: $w s wall, $(calc "$u+$s_") s CPU"
+shards() {
+  rm -rf "$W/s$1"
+  parallel --will-cite -j "$(nproc)" "$E" "${STUDY[@]}" --jobs 1 --shard {}/"$1" --out "$W/s$1" ::: $(seq 0 $(($1 - 1)))
+  "$E" study merge "$W/s$1" --json "$W/s$1.json" --quiet
+  cmp "$W/whole.json" "$W/s$1.json"
+}
+echo "shards  wall_s  cpu_s  (best of 3)"
+for N in 1 2 4 8 16 32; do
+  bw=1e9; bc=1e9
   for rep in 1 2 3; do
-    rm -rf "$W/s$N"
-    t0=$(now)
-    parallel --will-cite -j "$(nproc)" "$E" "${STUDY[@]}" --jobs 1 --shard {}/"$N" --out "$W/s$N" ::: $(seq 0 $((N - 1)))
-    "$E" study merge "$W/s$N" --json "$W/s$N.json" --quiet >/dev/null
-    t1=$(now)
-    cmp "$W/whole.json" "$W/s$N.json"
-    t=$(el "$t0" "$t1")
-    best=$(awk -v a="${best:-1e9}" -v b="$t" 'BEGIN { print (b < a) ? b : a }')
+    read -r w u s_ < <(tm shards "$N")
+    bw=$(awk -v a="$bw" -v b="$w" 'BEGIN { print (b < a) ? b : a }')
+    bc=$(awk -v a="$bc" -v b="$(calc "$u+$s_")" 'BEGIN { print (b < a) ? b : a }')
   done
-  printf '%6d  %6.2f\n' "$N" "$best"
+  printf '%6d  %6.2f  %5.2f\n' "$N" "$bw" "$bc"
 done
+echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"

@@ -754,3 +754,55 @@ fn slurm_job_arrays_of_a_study_and_a_batch_calibration() {
     drop(cluster);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn sensitivity_shards_with_a_config_file_merge_byte_for_byte() {
+    let d = tmp("sens");
+    let cfg = d.join("design.toml");
+    let p = evdp(&["params", "--preset", "evdp37kw", "--format", "toml"]);
+    ok(&p, "params");
+    std::fs::write(&cfg, &p.stdout).expect("config");
+    let base = [
+        "study",
+        "sensitivity",
+        "--config",
+        s(&cfg),
+        "--param",
+        "gear_ratio",
+        "--values",
+        "2,3,4",
+        "--no-bandwidth-probe",
+        "--quiet",
+    ];
+    let (j, o) = (d.join("whole.json"), d.join("whole"));
+    let whole = evdp(&with(&base, &["--json", s(&j), "--out", s(&o)]));
+    ok(&whole, "unsharded sensitivity");
+    let sh = d.join("shards");
+    for i in 0..2 {
+        ok(
+            &evdp(&with(
+                &base,
+                &["--shard", &format!("{i}/2"), "--out", s(&sh)],
+            )),
+            "shard",
+        );
+    }
+    // the manifest keeps the configuration's text: the merge needs no access to the file
+    std::fs::remove_file(&cfg).expect("rm config");
+    let (mj, mo) = (d.join("merged.json"), d.join("merged"));
+    let m = evdp(&[
+        "study",
+        "merge",
+        s(&sh),
+        "--json",
+        s(&mj),
+        "--out",
+        s(&mo),
+        "--quiet",
+    ]);
+    ok(&m, "merge");
+    assert!(read(&mj) == read(&j), "merged sensitivity JSON differs");
+    assert!(read(&mo.join("index.html")) == read(&o.join("index.html")));
+    assert!(m.stdout == whole.stdout);
+    let _ = std::fs::remove_dir_all(&d);
+}
