@@ -54,3 +54,15 @@ for N in 1 2 4 8 16 32; do
   printf '%6d  %6.2f  %5.2f\n' "$N" "$bw" "$bc"
 done
 echo "load average: $(cut -d' ' -f1-3 /proc/loadavg)"
+
+# 3) batch replay: overhead per case (one process per recording) against one process for all
+mkdir -p "$W/rec"
+"$E" rig emulate --preset prototype --bus none --protocol flow-angle --record "$W/rec/fa.mcap" --quiet
+: > "$W/list.txt"; for i in $(seq 1 16); do echo "$W/rec/fa.mcap" >> "$W/list.txt"; done
+read -r bw bu bs < <(tm "$E" batch replay --list "$W/list.txt" --jobs 1 --json "$W/b.json" --quiet)
+each_rec() { for i in $(seq 0 15); do "$E" batch replay --list "$W/list.txt" --jobs 1 --shard "$i/16" --out "$W/bs" --quiet; done; }
+read -r ew eu es < <(tm each_rec)
+"$E" batch merge "$W/bs" --json "$W/bm.json" --quiet >/dev/null
+cmp "$W/b.json" "$W/bm.json"
+echo "batch replay, 16 cases of a 21 s 1 kHz recording, 1 thread: one process $bw s wall, $(calc "$bu+$bs") s CPU; one process per case $ew s wall, $(calc "$eu+$es") s CPU"
+echo "batch overhead per case: $(calc "1000*($ew-$bw)/16") ms wall, $(calc "1000*($eu+$es-$bu-$bs)/16") ms CPU"

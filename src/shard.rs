@@ -320,11 +320,12 @@ pub struct ShardTally {
 impl ShardTally {
     pub fn line(&self, shard: &Shard, dir: &Path) -> String {
         format!(
-            "shard {}/{} (index from {}): {} cases, {} computed, {} already done{}{}; case files in {}",
+            "shard {}/{} (index from {}): {} case{}, {} computed, {} already done{}{}; case files in {}",
             shard.index,
             shard.count,
             shard.source,
             self.owned,
+            if self.owned == 1 { "" } else { "s" },
             self.computed,
             self.already_done,
             if self.damaged_redone > 0 {
