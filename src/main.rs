@@ -4,6 +4,7 @@
 //! the expected unit or range), 1 runtime failure.
 
 mod cli_calib;
+mod cli_fmu;
 mod cli_live;
 mod cli_rig;
 mod cli_sim;
@@ -151,6 +152,11 @@ enum Cmd {
         #[arg(long, value_enum, default_value = "half-cycles")]
         residue: Residue,
     },
+    /// The twin as an FMU (co-simulation, FMI 2.0) for HIL and simulation tools.
+    Fmu {
+        #[command(subcommand)]
+        cmd: cli_fmu::FmuCmd,
+    },
     /// Print the seed's published results next to this twin's (README table): runs the
     /// reference duty, the 8-20 Hz sweep and the prototype flow test.
     SeedTable {
@@ -211,6 +217,7 @@ fn run(cli: Cli) -> CliResult<()> {
             reference_duration,
             json,
         } => seed_table::cmd_seed_table(reference_duration, json.as_deref()),
+        Cmd::Fmu { cmd } => cli_fmu::cmd_fmu(&cmd),
     }
 }
 

@@ -26,7 +26,9 @@ pub enum Phase {
 /// What went wrong in a call (the FMI layer logs it and returns fmi2Error).
 #[derive(Debug, thiserror::Error)]
 pub enum FmuError {
-    #[error("configuration {origin}: {source}")]
+    /// The message of [`ParamError`] names the origin (the configuration in the FMU, or
+    /// "FMU parameters over" it when parameters were changed).
+    #[error("{source}")]
     Config {
         origin: String,
         #[source]
@@ -307,6 +309,14 @@ impl Instance {
         if self.phase != Phase::InitializationMode {
             return Err(self.wrong("fmi2ExitInitializationMode"));
         }
+        self.build()?;
+        self.phase = Phase::StepMode;
+        Ok(())
+    }
+
+    /// The model, its initial state and the first outputs (also the preview of the outputs
+    /// that an importer may read in initialisation mode).
+    fn build(&mut self) -> Result<(), FmuError> {
         let (cfg, mp) = self.effective_params()?;
         let model = Evdp::new(&mp).map_err(FmuError::Model)?;
         let inp = self.twin_inputs();
@@ -329,8 +339,14 @@ impl Instance {
             out,
             key,
         });
-        self.phase = Phase::StepMode;
         Ok(())
+    }
+
+    /// A set in initialisation mode invalidates the preview of the outputs.
+    fn touched(&mut self) {
+        if self.phase == Phase::InitializationMode {
+            self.run = None;
+        }
     }
 
     pub fn terminate(&mut self) -> Result<(), FmuError> {
@@ -434,6 +450,7 @@ impl Instance {
                     });
                 }
                 self.inputs[i] = value;
+                self.touched();
                 return Ok(());
             }
         }
@@ -455,6 +472,7 @@ impl Instance {
                     });
                 }
                 self.real_params[i] = value;
+                self.touched();
                 return Ok(());
             }
         }
@@ -464,11 +482,15 @@ impl Instance {
         })
     }
 
-    /// fmi2GetReal for one variable.
+    /// fmi2GetReal for one variable (outputs in initialisation mode: a preview computed
+    /// from the current parameters and inputs).
     #[inline]
-    pub fn get_real(&self, vr: u32) -> Result<f64, FmuError> {
+    pub fn get_real(&mut self, vr: u32) -> Result<f64, FmuError> {
         if let Some(i) = vr.checked_sub(OUTPUT_VR0).map(|i| i as usize) {
             if i < OUTPUTS.len() {
+                if self.run.is_none() && self.phase == Phase::InitializationMode {
+                    self.build()?;
+                }
                 let Some(run) = self.run.as_ref() else {
                     return Err(FmuError::WrongPhase {
                         call: "fmi2GetReal of an output",
@@ -500,6 +522,7 @@ impl Instance {
         }
         self.param_settable("active.pistons")?;
         self.pistons = value;
+        self.touched();
         Ok(())
     }
 
@@ -522,6 +545,7 @@ impl Instance {
         }
         self.param_settable("hold_temperatures")?;
         self.hold_temperatures = value;
+        self.touched();
         Ok(())
     }
 
