@@ -134,7 +134,6 @@ where
     }
     // SAFETY: a non-null component is one fmi2Instantiate returned (the FMI contract)
     let comp = unsafe { &mut *(c as *mut Component) };
-    let (logger, env, name) = (comp.logger, comp.env, comp.name.clone());
     match catch_unwind(AssertUnwindSafe(|| f(comp))) {
         Ok(s) => s,
         Err(p) => {
@@ -143,10 +142,12 @@ where
                 .map(|s| s.to_string())
                 .or_else(|| p.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
+            // SAFETY: as above; the closure that panicked no longer borrows the component
+            let comp = unsafe { &*(c as *const Component) };
             log_to(
-                logger,
-                env,
-                &name,
+                comp.logger,
+                comp.env,
+                &comp.name,
                 fmi2Fatal,
                 "logStatusFatal",
                 &format!("{call}: internal error (panic): {what}"),

@@ -85,6 +85,8 @@ struct Running {
     model: Evdp,
     state: State,
     out: Outputs,
+    /// 1 / the twin's step, 1/s (a multiplication per doStep instead of a division).
+    inv_dt: f64,
     /// Key of the parameter set (FMU states are only valid for the same set).
     key: String,
 }
@@ -333,10 +335,12 @@ impl Instance {
             })?;
         out.t_s = state.t_s;
         let key = crate::guid_of(&params::config_toml(&cfg, &mp));
+        let model_dt = model.dt;
         self.run = Some(Running {
             model,
             state,
             out,
+            inv_dt: 1.0 / model_dt,
             key,
         });
         Ok(())
@@ -380,9 +384,11 @@ impl Instance {
             });
         };
         let dt = run.model.dt;
-        let n_f = h_s / dt;
-        let n = n_f.round();
-        if !(h_s.is_finite() && n >= 1.0 && (n_f - n).abs() <= 1e-6 && n < 1e15) {
+        let n_f = h_s * run.inv_dt;
+        // one twin step per doStep is the common case: no rounding or conversion then
+        let single = (n_f - 1.0).abs() <= 1e-6;
+        let n = if single { 1.0 } else { n_f.round() };
+        if !single && !(h_s.is_finite() && n >= 1.0 && (n_f - n).abs() <= 1e-6 && n < 1e15) {
             return Err(FmuError::StepNotMultiple { h_s, dt_s: dt });
         }
         if !t_s.is_finite() || (t_s - fmu_t).abs() > 1e-9 * fmu_t.abs().max(1.0) + 0.5 * dt * 1e-3 {
@@ -399,24 +405,26 @@ impl Instance {
             ambient_k: self.inputs[4],
             hold_temperatures: self.hold_temperatures,
         };
-        let n = n as u64;
-        // the state advances on a copy: a failed step leaves the last good state and outputs
-        let mut st = run.state;
-        let res = (|| {
-            for _ in 1..n {
-                run.model.advance(&inp, &mut st)?;
-            }
-            run.model.step_into(&inp, &mut st, &mut run.out)
-        })();
+        // in place: a failed step leaves the instance in the Failed phase (its state is not
+        // used again unless an earlier FMU state is restored)
+        let st = &mut run.state;
+        let res = if single {
+            run.model.step_into(&inp, st, &mut run.out)
+        } else {
+            let n = n as u64;
+            (|| {
+                for _ in 1..n {
+                    run.model.advance(&inp, st)?;
+                }
+                run.model.step_into(&inp, st, &mut run.out)
+            })()
+        };
         match res {
-            Ok(()) => {
-                run.state = st;
-                Ok(())
-            }
+            Ok(()) => Ok(()),
             Err(e) => {
                 self.phase = Phase::Failed;
                 Err(FmuError::Step {
-                    t_s: self.start_time_s + st.t_s,
+                    t_s: self.start_time_s + run.state.t_s,
                     source: e,
                 })
             }
