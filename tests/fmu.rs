@@ -237,3 +237,25 @@ fn export_from_a_config_file_and_bad_input() {
         .contains("gear_ratio"));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_missing_library_is_a_clear_error() {
+    // the program copied away from its target directory finds no libevdp_fmu.so beside it
+    let d = dir("nolib");
+    let exe = d.join("evdp");
+    std::fs::copy(env!("CARGO_BIN_EXE_evdp"), &exe).expect("copy evdp");
+    let o = Command::new(&exe)
+        .args(["fmu", "export", "--preset", "prototype", "--out"])
+        .arg(d.join("x.fmu"))
+        .env_remove("EVDP_FMU_LIBRARY")
+        .output()
+        .expect("run evdp");
+    assert_eq!(o.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("libevdp_fmu.so was not found") && e.contains("--library"),
+        "{e}"
+    );
+    assert!(!d.join("x.fmu").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}

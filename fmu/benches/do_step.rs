@@ -6,6 +6,7 @@
 //! * `fmi2DoStep`: the C entry point with h = dt (inputs held);
 //! * `fmi2_set_step_get`: a co-simulation master's whole exchange per step: fmi2SetReal of the
 //!   5 inputs, fmi2DoStep, fmi2GetReal of the 39 outputs.
+//!
 //! The FMU instance is made through `fmi2Instantiate` on a resources folder holding the same
 //! configuration text as `evdp fmu export --preset evdp37kw`.
 

@@ -32,10 +32,10 @@ pub enum FmuError {
     Config {
         origin: String,
         #[source]
-        source: ParamError,
+        source: Box<ParamError>,
     },
     #[error("the model cannot be built from these parameters: {0}")]
-    Model(#[source] ModelError),
+    Model(#[source] Box<ModelError>),
     #[error("value reference {vr} is not a {kind} variable of this FMU")]
     BadValueReference { vr: u32, kind: &'static str },
     #[error("variable `{name}` = {value} {unit}: {expected}")]
@@ -63,7 +63,7 @@ pub enum FmuError {
     Step {
         t_s: f64,
         #[source]
-        source: ModelError,
+        source: Box<ModelError>,
     },
     #[error("FMU state: {0}")]
     Snapshot(String),
@@ -163,7 +163,7 @@ impl Instance {
     pub fn new(config_text: &str, origin: &str) -> Result<Self, FmuError> {
         let base = Config::from_toml_str(config_text, origin).map_err(|e| FmuError::Config {
             origin: origin.to_string(),
-            source: e,
+            source: Box::new(e),
         })?;
         let s = starts(&base);
         Ok(Instance {
@@ -239,11 +239,14 @@ impl Instance {
             let text = self.overlay(&changed, pistons_changed, &origin)?;
             let cfg = Config::from_toml_str(&text, &origin).map_err(|e| FmuError::Config {
                 origin: origin.clone(),
-                source: e,
+                source: Box::new(e),
             })?;
             (cfg, origin)
         };
-        let mp = params::estimate(&cfg).map_err(|e| FmuError::Config { origin, source: e })?;
+        let mp = params::estimate(&cfg).map_err(|e| FmuError::Config {
+            origin,
+            source: Box::new(e),
+        })?;
         Ok((cfg, mp))
     }
 
@@ -257,10 +260,10 @@ impl Instance {
         let mut doc: toml::Table =
             toml::from_str(&self.config_text).map_err(|e| FmuError::Config {
                 origin: origin.to_string(),
-                source: ParamError::Toml {
+                source: Box::new(ParamError::Toml {
                     origin: origin.to_string(),
                     message: e.to_string(),
-                },
+                }),
             })?;
         let active = doc
             .entry("active")
@@ -268,10 +271,10 @@ impl Instance {
         let Some(t) = active.as_table_mut() else {
             return Err(FmuError::Config {
                 origin: origin.to_string(),
-                source: ParamError::Toml {
+                source: Box::new(ParamError::Toml {
                     origin: origin.to_string(),
                     message: "`active` is not a table".into(),
-                },
+                }),
             });
         };
         if pistons_changed {
@@ -320,7 +323,7 @@ impl Instance {
     /// that an importer may read in initialisation mode).
     fn build(&mut self) -> Result<(), FmuError> {
         let (cfg, mp) = self.effective_params()?;
-        let model = Evdp::new(&mp).map_err(FmuError::Model)?;
+        let model = Evdp::new(&mp).map_err(|e| FmuError::Model(Box::new(e)))?;
         let inp = self.twin_inputs();
         let state = model.initial_state(&inp, self.real_params[p::INITIAL_TEMPERATURE]);
         // before the first step the outputs are those the first step reports (the twin has
@@ -331,7 +334,7 @@ impl Instance {
             .step_into(&inp, &mut probe, &mut out)
             .map_err(|e| FmuError::Step {
                 t_s: self.start_time_s,
-                source: e,
+                source: Box::new(e),
             })?;
         out.t_s = state.t_s;
         let key = crate::guid_of(&params::config_toml(&cfg, &mp));
@@ -388,7 +391,7 @@ impl Instance {
         // one twin step per doStep is the common case: no rounding or conversion then
         let single = (n_f - 1.0).abs() <= 1e-6;
         let n = if single { 1.0 } else { n_f.round() };
-        if !single && !(h_s.is_finite() && n >= 1.0 && (n_f - n).abs() <= 1e-6 && n < 1e15) {
+        if !(single || h_s.is_finite() && n >= 1.0 && (n_f - n).abs() <= 1e-6 && n < 1e15) {
             return Err(FmuError::StepNotMultiple { h_s, dt_s: dt });
         }
         if !t_s.is_finite() || (t_s - fmu_t).abs() > 1e-9 * fmu_t.abs().max(1.0) + 0.5 * dt * 1e-3 {
@@ -425,7 +428,7 @@ impl Instance {
                 self.phase = Phase::Failed;
                 Err(FmuError::Step {
                     t_s: self.start_time_s + run.state.t_s,
-                    source: e,
+                    source: Box::new(e),
                 })
             }
         }

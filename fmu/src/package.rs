@@ -54,13 +54,13 @@ fn num(x: f64) -> String {
 pub fn model_description(config_text: &str, origin: &str) -> Result<String, FmuError> {
     let cfg = Config::from_toml_str(config_text, origin).map_err(|e| FmuError::Config {
         origin: origin.to_string(),
-        source: e,
+        source: Box::new(e),
     })?;
     let mp = params::estimate(&cfg).map_err(|e| FmuError::Config {
         origin: origin.to_string(),
-        source: e,
+        source: Box::new(e),
     })?;
-    let model = Evdp::new(&mp).map_err(FmuError::Model)?;
+    let model = Evdp::new(&mp).map_err(|e| FmuError::Model(Box::new(e)))?;
     let dt = model.dt;
     let s = starts(&cfg);
     let guid = crate::guid_of(config_text);
