@@ -141,6 +141,7 @@ fn fmpy_validates_and_simulates_the_reference_duty_as_evdp_simulate_does() {
         s(&d.join("summary.json")),
     ]));
     let Some(r) = check(&["compare", s(&fmu), s(&inputs), s(&sim)]) else {
+        let _ = std::fs::remove_dir_all(&d);
         return;
     };
     assert_eq!(r["ok"], true, "{r}");
