@@ -375,7 +375,47 @@ impl Instance {
     }
 
     /// fmi2DoStep: advance by `h_s`, a whole multiple of the twin's step.
+    #[inline]
     pub fn do_step(&mut self, t_s: f64, h_s: f64) -> Result<(), FmuError> {
+        // the common case inline: one twin step at the FMU's time; everything else (several
+        // steps, errors) in the out-of-line general path, so the hot path stays small
+        if self.phase == Phase::StepMode {
+            if let Some(run) = self.run.as_mut() {
+                let fmu_t = self.start_time_s + run.state.t_s;
+                let tol = 1e-9 * fmu_t.abs().max(1.0) + 0.5 * run.model.dt * 1e-3;
+                if (h_s * run.inv_dt - 1.0).abs() <= 1e-6 && (t_s - fmu_t).abs() <= tol {
+                    let inp = Inputs {
+                        angle_cmd_rad: self.inputs[0],
+                        shaft_speed_rad_s: self.inputs[1],
+                        load_pressure_pa: self.inputs[2],
+                        boost_pressure_pa: self.inputs[3],
+                        ambient_k: self.inputs[4],
+                        hold_temperatures: self.hold_temperatures,
+                    };
+                    if let Err(e) = run.model.step_into(&inp, &mut run.state, &mut run.out) {
+                        return Err(self.step_failed(e));
+                    }
+                    return Ok(());
+                }
+            }
+        }
+        self.do_step_general(t_s, h_s)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn step_failed(&mut self, e: ModelError) -> FmuError {
+        self.phase = Phase::Failed;
+        FmuError::Step {
+            t_s: self.time_s(),
+            source: Box::new(e),
+        }
+    }
+
+    /// [`Instance::do_step`] in general: checks with their errors, any whole multiple.
+    #[cold]
+    #[inline(never)]
+    fn do_step_general(&mut self, t_s: f64, h_s: f64) -> Result<(), FmuError> {
         if self.phase != Phase::StepMode {
             return Err(self.wrong("fmi2DoStep"));
         }
