@@ -1,9 +1,11 @@
 //! `evdp`: the evdp-twin command-line program.
 //!
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
-//! the expected unit or range), 1 runtime failure.
+//! the expected unit or range), 1 runtime failure, 3 finished, but input data were damaged or
+//! lost (`evdp import` of a damaged trace: what was decoded before the damage is written).
 
 mod cli_calib;
+mod cli_import;
 mod cli_live;
 mod cli_rig;
 mod cli_sim;
@@ -51,7 +53,8 @@ design parameters (seed: Han et al., J. Vis. Exp. 184, e63593, 2022), steps the 
 electric/mechanical/hydraulic/thermal model at a fixed real-time step, and evaluates \
 efficiency, temperatures, bandwidth, accuracy, life and reliability over duty cycles.\n\n\
 Units: SI in every machine-readable output (JSON, CSV, TOML); human tables say their units.\n\
-Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure."
+Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure, 3 finished but input data were \
+damaged or lost (import of a damaged trace)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -123,6 +126,9 @@ enum Cmd {
     /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
     /// residuals and diagnostics.
     Replay(cli_rig::ReplayArgs),
+    /// A CAN trace of another tool (candump -l, Vector ASC/BLF, PEAK TRC) into a recording:
+    /// raw frames and the RigSamples as `live` assembles them.
+    Import(cli_import::ImportArgs),
     /// The twin beside a running rig in real time (SocketCAN or ROS 2).
     Live(cli_live::LiveArgs),
     /// Refit leakage, friction, motor Kt/inertia/damping, S-N and wear constants from recorded
@@ -197,6 +203,7 @@ fn run(cli: Cli) -> CliResult<()> {
             cmd: RigCmd::Emulate(a),
         } => cli_rig::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
+        Cmd::Import(a) => cli_import::cmd_import(&a),
         Cmd::Live(a) => cli_live::cmd_live(&a),
         Cmd::Calibrate(a) => cli_calib::cmd_calibrate(&a),
         Cmd::Report(a) => cli_calib::cmd_report(&a),

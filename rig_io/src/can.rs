@@ -39,6 +39,7 @@
 
 pub mod bus;
 pub mod dbc;
+pub mod mapping;
 pub mod rig;
 
 pub use bus::{AsyncBus, BusEvent, ErrorClass, LinkProblem, SyncBus, TimestampSource};

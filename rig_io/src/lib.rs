@@ -20,3 +20,4 @@ pub mod emulator;
 pub mod ros2;
 pub mod runner;
 pub mod stats;
+pub mod traces;

@@ -390,6 +390,17 @@ impl Database {
                 signals,
             });
         }
+        let nodes = dbc.nodes.iter().map(|n| n.0.clone()).collect();
+        Self::from_messages(messages, nodes, origin)
+    }
+
+    /// A database of already checked messages (e.g. a DBC with renamed signals); `origin`
+    /// names it in errors. Identifiers must be distinct.
+    pub fn from_messages(
+        messages: Vec<MessageDef>,
+        nodes: Vec<String>,
+        origin: &str,
+    ) -> Result<Self, DbcError> {
         let mut by_id = HashMap::new();
         for (i, m) in messages.iter().enumerate() {
             if by_id.insert((m.id, m.extended), i).is_some() {
@@ -401,7 +412,6 @@ impl Database {
                 });
             }
         }
-        let nodes = dbc.nodes.iter().map(|n| n.0.clone()).collect();
         Ok(Database {
             messages,
             by_id,

@@ -366,6 +366,17 @@ impl RigCodec {
 
     /// Builds the codec from a loaded DBC.
     pub fn new(db: Database, origin: &str) -> Result<Self, RigCodecError> {
+        Self::build(db, origin, false)
+    }
+
+    /// Like [`RigCodec::new`], but a `RigSample` field without a signal is allowed (the rig
+    /// does not measure it; it decodes as NaN): for a rig's own DBC mapped onto our fields
+    /// (`evdp import --dbc --map`).
+    pub fn new_partial(db: Database, origin: &str) -> Result<Self, RigCodecError> {
+        Self::build(db, origin, true)
+    }
+
+    fn build(db: Database, origin: &str, partial: bool) -> Result<Self, RigCodecError> {
         let layout = |problem: String| RigCodecError::Layout {
             origin: origin.into(),
             problem,
@@ -477,7 +488,7 @@ impl RigCodec {
             return Err(layout("more than 32 rig messages in a role".into()));
         }
         for (q, n) in Quantity::ALL.iter().zip(seen) {
-            if n != 1 {
+            if n > 1 || (n == 0 && !partial) {
                 return Err(layout(format!(
                     "RigSample field `{}` needs exactly one signal `{}` in the rig's messages (transmitter Rig), found {n}",
                     q.field_name(),
