@@ -113,16 +113,15 @@ struct Counts {
     last_ns: u64,
 }
 
-fn ros_frame(f: &RawFrame, stamp_ns: u64, kind: FrameKind) -> CanFrame {
-    CanFrame {
-        header: Header::new(stamp_ns, "can"),
-        id: f.id,
-        is_rtr: kind == FrameKind::Remote,
-        is_extended: f.extended,
-        is_error: kind == FrameKind::Error,
-        dlc: f.len,
-        data: f.data,
-    }
+/// Fills `out` (frame_id `can`, kept: no allocation per frame) with the frame as live records it.
+fn ros_frame(out: &mut CanFrame, f: &RawFrame, stamp_ns: u64, kind: FrameKind) {
+    out.header.stamp = recordings::msgs::Time::from_nanos(stamp_ns);
+    out.id = f.id;
+    out.is_rtr = kind == FrameKind::Remote;
+    out.is_extended = f.extended;
+    out.is_error = kind == FrameKind::Error;
+    out.dlc = f.len;
+    out.data = f.data;
 }
 
 /// The codec: built-in, a --dbc, or a --dbc through a --map. Returns it with the DBC text and
@@ -246,6 +245,10 @@ pub fn cmd_import(a: &ImportArgs) -> CliResult<()> {
     let mut damage: Option<traces::TraceError> = None;
     let mut write_error: Option<recordings::Error> = None;
     let mut last_ns = 0u64;
+    let mut can_msg = CanFrame {
+        header: Header::new(0, "can"),
+        ..CanFrame::default()
+    };
     loop {
         let r: TraceRecord = match src.next_record() {
             Ok(Some(r)) => r,
@@ -280,7 +283,8 @@ pub fn cmd_import(a: &ImportArgs) -> CliResult<()> {
             }
             FrameKind::Data => c.data += 1,
         }
-        if let Err(e) = rec.push_wait(topics::CAN_RX, t, t, &ros_frame(&r.frame, t, r.kind)) {
+        ros_frame(&mut can_msg, &r.frame, t, r.kind);
+        if let Err(e) = rec.push_wait(topics::CAN_RX, t, t, &can_msg) {
             write_error = Some(e);
             break;
         }
