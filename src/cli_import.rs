@@ -171,7 +171,7 @@ pub fn cmd_import(a: &ImportArgs) -> CliResult<()> {
     }
     let origin_ns = match a.time_origin {
         None => None,
-        Some(t) if t.is_finite() && t >= 0.0 && t < 1.8e10 => Some((t * 1e9).round() as u64),
+        Some(t) if (0.0..1.8e10).contains(&t) => Some((t * 1e9).round() as u64),
         Some(t) => {
             return Err(bad_input(anyhow!(
                 "--time-origin {t} s: expected seconds since the Unix epoch (0 to 1.8e10)"

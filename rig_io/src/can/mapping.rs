@@ -28,15 +28,14 @@ pub enum MappingError {
     Toml {
         origin: String,
         #[source]
-        source: toml::de::Error,
+        source: Box<toml::de::Error>,
     },
-    #[error("{origin}: signal mapping {index} ({message}.{signal} -> {field}): {problem}")]
+    /// `what` = `MESSAGE.SIGNAL -> FIELD`.
+    #[error("{origin}: signal mapping {index} ({what}): {problem}")]
     Entry {
         origin: String,
         index: usize,
-        message: String,
-        signal: String,
-        field: String,
+        what: String,
         problem: String,
     },
 }
@@ -79,7 +78,7 @@ impl SignalMap {
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, MappingError> {
         let f: File = toml::from_str(text).map_err(|source| MappingError::Toml {
             origin: origin.into(),
-            source,
+            source: Box::new(source),
         })?;
         Ok(SignalMap {
             entries: f.signal,
@@ -100,9 +99,7 @@ impl SignalMap {
             let bad = |problem: String| MappingError::Entry {
                 origin: self.origin.clone(),
                 index: index + 1,
-                message: e.message.clone(),
-                signal: e.signal.clone(),
-                field: e.field.clone(),
+                what: format!("{}.{} -> {}", e.message, e.signal, e.field),
                 problem,
             };
             let target = if e.field == COUNTER {
@@ -174,9 +171,7 @@ impl SignalMap {
             MappingError::Entry {
                 origin: self.origin.clone(),
                 index: 0,
-                message: String::new(),
-                signal: String::new(),
-                field: String::new(),
+                what: "the mapped DBC".into(),
                 problem: e.to_string(),
             }
         })

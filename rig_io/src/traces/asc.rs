@@ -124,8 +124,8 @@ impl<R: Read> AscReader<R> {
                 header_lines += 1;
             } else if lower.starts_with("base ") {
                 let w: Vec<&str> = lower.split_whitespace().collect();
-                hex = w.get(1).map_or(true, |b| *b != "dec");
-                relative = w.iter().any(|x| *x == "relative");
+                hex = w.get(1).is_none_or(|b| *b != "dec");
+                relative = w.contains(&"relative");
                 header_lines += 1;
             } else if lower.starts_with("begin triggerblock") {
                 trigger = parse_asc_date(&l[18..]);

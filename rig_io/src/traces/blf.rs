@@ -161,97 +161,98 @@ impl<R: Read> BlfReader<R> {
 
     /// Reads the next outer object into the inner stream; false at the end of the file.
     fn fill(&mut self) -> Result<bool, TraceError> {
-        loop {
-            let mut base = [0u8; 16];
-            let start = self.offset;
-            let n =
-                read_full(&mut self.r, &mut base).map_err(|e| super::io_error(&self.file, e))?;
-            if n == 0 {
-                return Ok(false);
-            }
-            if n < 16 {
-                return Err(self.at(
-                    start,
-                    format!("the file ends inside an object header ({n} of 16 bytes)"),
-                ));
-            }
-            if &base[..4] != b"LOBJ" {
-                return Err(self.at(start, "expected an object (`LOBJ` signature)".into()));
-            }
-            let size = u32_at(&base, 8) as usize;
-            let kind = u32_at(&base, 12);
-            if !(16..=MAX_CONTAINER).contains(&size) {
-                return Err(self.at(
-                    start,
-                    format!("object of {size} bytes: expected 16 to {MAX_CONTAINER}"),
-                ));
-            }
-            let mut body = std::mem::take(&mut self.scratch);
-            body.resize(size - 16 + size % 4, 0);
-            let k =
-                read_full(&mut self.r, &mut body).map_err(|e| super::io_error(&self.file, e))?;
-            let padded = k == body.len();
-            if k < size - 16 {
+        let mut base = [0u8; 16];
+        let start = self.offset;
+        let n = read_full(&mut self.r, &mut base).map_err(|e| super::io_error(&self.file, e))?;
+        if n == 0 {
+            return Ok(false);
+        }
+        if n < 16 {
+            return Err(self.at(
+                start,
+                format!("the file ends inside an object header ({n} of 16 bytes)"),
+            ));
+        }
+        if &base[..4] != b"LOBJ" {
+            return Err(self.at(start, "expected an object (`LOBJ` signature)".into()));
+        }
+        let size = u32_at(&base, 8) as usize;
+        let kind = u32_at(&base, 12);
+        if !(16..=MAX_CONTAINER).contains(&size) {
+            return Err(self.at(
+                start,
+                format!("object of {size} bytes: expected 16 to {MAX_CONTAINER}"),
+            ));
+        }
+        let mut body = std::mem::take(&mut self.scratch);
+        body.resize(size - 16 + size % 4, 0);
+        let k = read_full(&mut self.r, &mut body).map_err(|e| super::io_error(&self.file, e))?;
+        let padded = k == body.len();
+        if k < size - 16 {
+            self.scratch = body;
+            return Err(self.at(
+                start,
+                format!(
+                    "the file ends inside an object of {size} bytes ({} read)",
+                    16 + k
+                ),
+            ));
+        }
+        // the padding may be missing at the very end of the file
+        self.offset += (16 + k) as u64;
+        let _ = padded;
+        // compact the inner stream
+        if self.pos > 0 {
+            self.buf.drain(..self.pos);
+            self.pos = 0;
+        }
+        self.container_offset = start;
+        if kind == LOG_CONTAINER {
+            if size < 32 {
                 self.scratch = body;
-                return Err(self.at(
-                    start,
-                    format!(
-                        "the file ends inside an object of {size} bytes ({} read)",
-                        16 + k
-                    ),
-                ));
+                return Err(self.at(start, "log container shorter than its header".into()));
             }
-            // the padding may be missing at the very end of the file
-            self.offset += (16 + k) as u64;
-            let _ = padded;
-            // compact the inner stream
-            if self.pos > 0 {
-                self.buf.drain(..self.pos);
-                self.pos = 0;
-            }
-            self.container_offset = start;
-            if kind == LOG_CONTAINER {
-                if size < 32 {
-                    self.scratch = body;
-                    return Err(self.at(start, "log container shorter than its header".into()));
-                }
-                let method = u16_at(&body, 0);
-                let unc = u32_at(&body, 8) as usize;
-                let data = &body[16..size - 16];
-                match method {
-                    0 => self.buf.extend_from_slice(data),
-                    2 => {
-                        if unc > MAX_CONTAINER {
-                            let e = self.at(start, format!("log container of {unc} bytes uncompressed: at most {MAX_CONTAINER} are read"));
-                            self.scratch = body;
-                            return Err(e);
-                        }
-                        let before = self.buf.len();
-                        let mut z = flate2::read::ZlibDecoder::new(data).take(MAX_CONTAINER as u64);
-                        if let Err(e) = z.read_to_end(&mut self.buf) {
-                            self.buf.truncate(before);
-                            let e = self.at(
-                                start,
-                                format!("log container does not decompress (zlib): {e}"),
-                            );
-                            self.scratch = body;
-                            return Err(e);
-                        }
-                    }
-                    m => {
+            let method = u16_at(&body, 0);
+            let unc = u32_at(&body, 8) as usize;
+            let data = &body[16..size - 16];
+            match method {
+                0 => self.buf.extend_from_slice(data),
+                2 => {
+                    if unc > MAX_CONTAINER {
+                        let e = self.at(start, format!("log container of {unc} bytes uncompressed: at most {MAX_CONTAINER} are read"));
                         self.scratch = body;
-                        return Err(self.at(start, format!("log container compression method {m}: 0 (none) and 2 (zlib) are read")));
+                        return Err(e);
+                    }
+                    let before = self.buf.len();
+                    let mut z = flate2::read::ZlibDecoder::new(data).take(MAX_CONTAINER as u64);
+                    if let Err(e) = z.read_to_end(&mut self.buf) {
+                        self.buf.truncate(before);
+                        let e = self.at(
+                            start,
+                            format!("log container does not decompress (zlib): {e}"),
+                        );
+                        self.scratch = body;
+                        return Err(e);
                     }
                 }
-                self.scratch = body;
-                return Ok(true);
+                m => {
+                    self.scratch = body;
+                    return Err(self.at(
+                        start,
+                        format!(
+                            "log container compression method {m}: 0 (none) and 2 (zlib) are read"
+                        ),
+                    ));
+                }
             }
-            // an object outside a container: part of the stream as it is
-            self.buf.extend_from_slice(&base);
-            self.buf.extend_from_slice(&body[..size - 16]);
             self.scratch = body;
             return Ok(true);
         }
+        // an object outside a container: part of the stream as it is
+        self.buf.extend_from_slice(&base);
+        self.buf.extend_from_slice(&body[..size - 16]);
+        self.scratch = body;
+        Ok(true)
     }
 }
 
@@ -313,11 +314,9 @@ impl<R: Read> TraceSource for BlfReader<R> {
                 continue;
             }
             let flags = u32_at(o, 16);
-            let ts = if header_version == 1 {
-                u64_at(o, 24)
-            } else {
-                u64_at(o, 24)
-            };
+            // header version 1 (client index, object version) and 2 (timestamp status,
+            // object version) keep the timestamp at the same place
+            let ts = u64_at(o, 24);
             let off_ns = if flags == 1 {
                 ts.saturating_mul(10_000)
             } else {
