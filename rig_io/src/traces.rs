@@ -332,3 +332,173 @@ mod tests {
         assert_eq!(civil_ns(2026, 2, 30, 0, 0, 0, 0), None);
     }
 }
+
+#[cfg(test)]
+mod reader_tests {
+    use super::*;
+    use std::io::Cursor;
+
+    fn all(mut src: Box<dyn TraceSource>) -> (Vec<TraceRecord>, Option<TraceError>) {
+        let mut v = Vec::new();
+        loop {
+            match src.next_record() {
+                Ok(Some(r)) => v.push(r),
+                Ok(None) => return (v, None),
+                Err(e) => return (v, Some(e)),
+            }
+        }
+    }
+
+    fn buffered(text: &str) -> BufReader<Counting<Cursor<Vec<u8>>>> {
+        BufReader::new(Counting::new(Cursor::new(text.as_bytes().to_vec())))
+    }
+
+    const T0: u64 = 1_797_478_165_000_000_000; // Thu Dec 17 03:29:25 2026 UTC
+
+    #[test]
+    fn asc_relative_decimal_fd_and_error_lines() {
+        let text = "date Thu Dec 17 03:29:25.000 2026\nbase dec  timestamps relative\n\
+no internal events logged\n// version 13.0.0\nBegin Triggerblock Thu Dec 17 03:29:25.000 2026\n\
+   0.000000 Start of measurement\n   0.001000 1  256             Rx   d 2 1 255  Length = 1 BitCount = 2 ID = 256\n\
+   0.000500 1  ErrorFrame\n   0.000500 CANFD   1 Rx        100                                   1 0 8  8 01 02 03 04 05 06 07 08\n\
+   0.001000 2  4660x           Tx   r 4\n   0.000010 1  Statistic: D 0 R 0\nEnd TriggerBlock\n";
+        let src = asc::AscReader::new(buffered(text), "t.asc".into(), None).expect("header");
+        let (v, e) = all(Box::new(src));
+        assert!(e.is_none(), "{e:?}");
+        assert_eq!(v.len(), 4);
+        assert_eq!(v[0].time_ns, T0 + 1_000_000);
+        assert_eq!(
+            (v[0].frame.id, v[0].frame.len, v[0].frame.bytes()),
+            (256, 2, &[1u8, 255][..])
+        );
+        assert_eq!(
+            (v[1].kind, v[1].time_ns),
+            (FrameKind::Error, T0 + 1_500_000)
+        );
+        assert_eq!(v[2].kind, FrameKind::Fd);
+        assert_eq!(
+            (
+                v[3].kind,
+                v[3].frame.id,
+                v[3].frame.extended,
+                v[3].frame.len
+            ),
+            (FrameKind::Remote, 4660, true, 4)
+        );
+        assert_eq!(v[3].time_ns, T0 + 3_000_000);
+        // a broken frame line names its line
+        let bad = text.replace("d 2 1 255", "d 2 1 2x5");
+        let src = asc::AscReader::new(buffered(&bad), "t.asc".into(), None).expect("header");
+        let (v, e) = all(Box::new(src));
+        assert!(v.is_empty());
+        let e = e.expect("error").to_string();
+        assert!(
+            e.contains("t.asc: line 7") && e.contains("data byte 2"),
+            "{e}"
+        );
+        // not ASC
+        assert!(asc::AscReader::new(buffered("hello\n"), "x".into(), None)
+            .err()
+            .is_some_and(|e| e.is_not_a_trace()));
+    }
+
+    #[test]
+    fn trc_versions_1_1_and_1_3() {
+        let days = 25_569.0 + T0 as f64 / 1e9 / 86_400.0;
+        let v11 = format!(";$FILEVERSION=1.1\n;$STARTTIME={days}\n;\n     1)         1.5  Rx         0100  8  00 11 22 33 44 55 66 77\n     2)         2.0  Warng  FFFFFFFF  4  00 00 00 08  BUSHEAVY\n     3)         3.0  Rx     00012345  2  AB CD\n");
+        let (v, e) = all(Box::new(
+            trc::TrcReader::new(buffered(&v11), "a.trc".into(), None).expect("h"),
+        ));
+        assert!(e.is_none(), "{e:?}");
+        assert_eq!(v.len(), 2);
+        assert_eq!(
+            (v[0].frame.id, v[0].frame.extended, v[0].frame.len),
+            (0x100, false, 8)
+        );
+        assert!(
+            v[0].time_ns.abs_diff(T0 + 1_500_000) <= 1000,
+            "{}",
+            v[0].time_ns
+        );
+        assert_eq!(
+            (v[1].frame.id, v[1].frame.extended, v[1].frame.bytes()),
+            (0x12345, true, &[0xAB, 0xCD][..])
+        );
+        let v13 = format!(";$FILEVERSION=1.3\n;$STARTTIME={days}\n     1)         1.250 1  Rx         0101 -  2    0A 0B\n     2)         1.5 1  Tx         0102 -  3    RTR\n");
+        let (v, e) = all(Box::new(
+            trc::TrcReader::new(buffered(&v13), "b.trc".into(), None).expect("h"),
+        ));
+        assert!(e.is_none(), "{e:?}");
+        assert_eq!(
+            (v[0].frame.id, v[0].frame.bytes()),
+            (0x101, &[10u8, 11][..])
+        );
+        assert_eq!((v[1].kind, v[1].frame.len), (FrameKind::Remote, 3));
+        // 2.0 with an error line, an FD frame and a broken line
+        let v20 = format!(";$FILEVERSION=2.0\n;$STARTTIME={days}\n;$COLUMNS=N,O,T,I,d,l,D\n      1         0.100 DT     0100 Rx 1  FF\n      2         0.200 ER     0000 Rx 0\n      3         0.300 FD     0100 Rx 12 00 01 02 03 04 05 06 07 08 09 0A 0B\n      4         0.400 DT     0100 Rx 2  FF\n");
+        let (v, e) = all(Box::new(
+            trc::TrcReader::new(buffered(&v20), "c.trc".into(), None).expect("h"),
+        ));
+        assert_eq!(
+            v.iter().map(|r| r.kind).collect::<Vec<_>>(),
+            [FrameKind::Data, FrameKind::Error, FrameKind::Fd]
+        );
+        let e = e.expect("broken line").to_string();
+        assert!(
+            e.contains("c.trc: line 7") && e.contains("data byte 2"),
+            "{e}"
+        );
+        assert!(
+            trc::TrcReader::new(buffered(";$FILEVERSION=3.0\n"), "d".into(), None)
+                .err()
+                .is_some_and(|e| e.is_not_a_trace())
+        );
+    }
+
+    #[test]
+    fn blf_errors_name_the_byte_offset() {
+        // header only, then a container whose zlib stream is garbage
+        let mut b = vec![0u8; 144];
+        b[..4].copy_from_slice(b"LOGG");
+        b[4..8].copy_from_slice(&144u32.to_le_bytes());
+        let mut obj = Vec::new();
+        obj.extend_from_slice(b"LOBJ");
+        obj.extend_from_slice(&16u16.to_le_bytes());
+        obj.extend_from_slice(&1u16.to_le_bytes());
+        obj.extend_from_slice(&(32u32 + 8).to_le_bytes());
+        obj.extend_from_slice(&10u32.to_le_bytes());
+        obj.extend_from_slice(&2u16.to_le_bytes()); // zlib
+        obj.extend_from_slice(&[0; 6]);
+        obj.extend_from_slice(&100u32.to_le_bytes());
+        obj.extend_from_slice(&[0; 4]);
+        obj.extend_from_slice(&[1, 2, 3, 4, 5, 6, 7, 8]);
+        b.extend_from_slice(&obj);
+        let src =
+            blf::BlfReader::new(buffered_bytes(b.clone()), "x.blf".into(), None).expect("header");
+        let (v, e) = all(Box::new(src));
+        assert!(v.is_empty());
+        let e = e.expect("zlib").to_string();
+        assert!(
+            e.contains("x.blf: byte offset 144") && e.contains("zlib"),
+            "{e}"
+        );
+        // cut inside the object
+        let cut = b[..150].to_vec();
+        let (_, e) = all(Box::new(
+            blf::BlfReader::new(buffered_bytes(cut), "y.blf".into(), None).expect("h"),
+        ));
+        assert!(e
+            .expect("cut")
+            .to_string()
+            .contains("y.blf: byte offset 144"));
+        assert!(
+            blf::BlfReader::new(buffered_bytes(b"LOGX".to_vec()), "z".into(), None)
+                .err()
+                .is_some_and(|e| e.is_not_a_trace())
+        );
+    }
+
+    fn buffered_bytes(b: Vec<u8>) -> BufReader<Counting<Cursor<Vec<u8>>>> {
+        BufReader::new(Counting::new(Cursor::new(b)))
+    }
+}
