@@ -75,7 +75,7 @@ pub struct ImportArgs {
     #[arg(long)]
     pub dbc: Option<PathBuf>,
     /// TOML mapping of the --dbc's message/signal names (and a scale to SI) to RigSample
-    /// fields (see README, "evdp import").
+    /// fields (see README, "Importing CAN traces").
     #[arg(long, requires = "dbc")]
     pub map: Option<PathBuf>,
     /// Model for params.toml: --preset or --config (default preset evdp37kw).

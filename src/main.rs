@@ -126,8 +126,7 @@ enum Cmd {
     /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
     /// residuals and diagnostics.
     Replay(cli_rig::ReplayArgs),
-    /// A CAN trace of another tool (candump -l, Vector ASC/BLF, PEAK TRC) into a recording:
-    /// raw frames and the RigSamples as `live` assembles them.
+    // about and long help (formats, times, exit codes): on `cli_import::ImportArgs`
     Import(cli_import::ImportArgs),
     /// The twin beside a running rig in real time (SocketCAN or ROS 2).
     Live(cli_live::LiveArgs),

@@ -462,3 +462,135 @@ fn an_emulated_flow_sweep_as_a_candump_log_goes_through_replay_and_calibrate() {
         ratio("friction_coefficient_m3")
     );
 }
+
+#[test]
+fn help_names_the_formats_times_and_exit_codes() {
+    let o = evdp(&["import", "--help"]);
+    let h = String::from_utf8_lossy(&o.stdout);
+    for w in [
+        "candump",
+        "ASC",
+        "BLF",
+        "TRC 1.0, 1.1, 1.3, 2.0, 2.1",
+        "--time-origin",
+        "Exit codes",
+        "3 the trace is damaged",
+        "--map",
+    ] {
+        assert!(h.contains(w), "import --help lacks {w}");
+    }
+}
+
+const FOREIGN_DBC: &str = r#"VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: Daq Pc
+
+BO_ 1280 PumpFast: 8 Daq
+ SG_ Cnt : 0|8@1+ (1,0) [0|255] "" Pc
+ SG_ AngleDeg : 8|16@1- (0.001,0) [-30|30] "deg" Pc
+ SG_ PaBar : 24|16@1+ (0.01,0) [0|600] "bar" Pc
+
+BO_ 1281 PumpSlow: 2 Daq
+ SG_ OilC : 0|16@1- (0.01,0) [-40|200] "degC" Pc
+"#;
+
+const FOREIGN_MAP: &str = r#"
+[[signal]]
+message = "PumpFast"
+signal = "Cnt"
+field = "sample_counter"
+[[signal]]
+message = "PumpFast"
+signal = "AngleDeg"
+field = "swash_angle"
+scale = 0.017453292519943295
+[[signal]]
+message = "PumpFast"
+signal = "PaBar"
+field = "pressure_a"
+scale = 1e5
+[[signal]]
+message = "PumpSlow"
+signal = "OilC"
+field = "case_temperature"
+offset = 273.15
+"#;
+
+#[test]
+fn a_rig_dbc_with_its_own_names_through_a_map() {
+    let d = tmp("map");
+    let (dbc, map) = (d.join("rig.dbc"), d.join("map.toml"));
+    std::fs::write(&dbc, FOREIGN_DBC).expect("dbc");
+    std::fs::write(&map, FOREIGN_MAP).expect("map");
+    // 50 samples at 2 ms: angle k*0.1 deg, pressure (10 + k) bar; oil 40 degC first
+    let mut log = String::from("(1797000000.000000) can0 501#A00F\n");
+    for k in 0..50u64 {
+        let t = 1_797_000_000_001_000u64 + 2000 * k;
+        let angle = (k as i16 * 100).to_le_bytes();
+        let p = ((10 + k as u16) * 100).to_le_bytes();
+        let _ = writeln!(
+            log,
+            "({}.{:06}) can0 500#{:02X}{:02X}{:02X}{:02X}{:02X}000000",
+            t / 1_000_000,
+            t % 1_000_000,
+            k % 256,
+            angle[0],
+            angle[1],
+            p[0],
+            p[1]
+        );
+    }
+    let trace = d.join("rig.log");
+    std::fs::write(&trace, log).expect("log");
+    let out = d.join("out.mcap");
+    let o = import(&[
+        s(&trace),
+        "--out",
+        s(&out),
+        "--dbc",
+        s(&dbc),
+        "--map",
+        s(&map),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rec = read(&out);
+    let got: Vec<RigSample> = rec.decode_topic(topics::RIG_SAMPLE).expect("samples");
+    assert_eq!(got.len(), 50);
+    for (k, smp) in got.iter().enumerate() {
+        assert!(
+            (smp.swash_angle - (0.1 * k as f64).to_radians()).abs() < 1e-12,
+            "{k}: {}",
+            smp.swash_angle
+        );
+        assert!((smp.pressure_a - (10.0 + k as f64) * 1e5).abs() < 1e-6);
+        assert!((smp.case_temperature - 313.15).abs() < 1e-9);
+        assert!(smp.flow_a.is_nan(), "not mapped: NaN");
+        assert_eq!(
+            smp.header.stamp.to_nanos(),
+            1_797_000_000_001_000_000 + 2_000_000 * k as u64
+        );
+    }
+    assert!(rec.attachment("rig.dbc").is_some() && rec.attachment("dbc_map.toml").is_some());
+    assert_eq!(rec.metadata_named("evdp").expect("m")["dbc"], "rig.dbc");
+    // a mapping naming a field that does not exist: exit 2, the entry named
+    std::fs::write(&map, FOREIGN_MAP.replace("\"pressure_a\"", "\"pressure\"")).expect("map");
+    let o = import(&[
+        s(&trace),
+        "--out",
+        s(&d.join("x.mcap")),
+        "--dbc",
+        s(&dbc),
+        "--map",
+        s(&map),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("map.toml: signal mapping 3 (PumpFast.PaBar -> pressure)"),
+        "{err}"
+    );
+}
