@@ -418,17 +418,33 @@ fn an_emulated_flow_sweep_as_a_candump_log_goes_through_replay_and_calibrate() {
         }
         imported.push(out);
     }
-    // replay
-    let sum = d.join("replay.json");
-    let o = evdp(&["replay", s(&imported[0]), "--summary", s(&sum), "--quiet"]);
-    assert!(
-        o.status.success(),
-        "replay: {}",
-        String::from_utf8_lossy(&o.stderr)
+    // replay: the imported recording gives the original's sample count and residuals (the
+    // DBC's quantisation moves them a little)
+    let replay = |input: &Path, name: &str| -> serde_json::Value {
+        let sum = d.join(name);
+        let o = evdp(&["replay", s(input), "--summary", s(&sum), "--quiet"]);
+        assert!(
+            o.status.success(),
+            "replay: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        serde_json::from_str(&std::fs::read_to_string(&sum).expect("s")).expect("json")
+    };
+    let (a, b) = (
+        replay(&d.join("flow-angle.mcap"), "orig.json"),
+        replay(&imported[0], "imp.json"),
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&sum).expect("s")).expect("json");
-    assert!(v.to_string().contains("samples"), "{v}");
+    assert_eq!(a["samples"], b["samples"], "{a} / {b}");
+    assert!(a["samples"].as_u64() > Some(1000));
+    let rms = a["rms"].as_object().expect("rms");
+    assert!(!rms.is_empty());
+    for (k, x) in rms {
+        let (x, y) = (x.as_f64().expect("x"), b["rms"][k].as_f64().expect("y"));
+        assert!(
+            (x - y).abs() <= 0.05 * x.abs() + 1e-9,
+            "residual rms {k}: original {x}, imported {y}"
+        );
+    }
     // calibrate: the default truth (leakage x1.30, friction x0.80) found from the imported traces
     let (fitted, csum) = (d.join("fitted.toml"), d.join("calib.json"));
     let o = evdp(&[
