@@ -28,6 +28,27 @@ fn assert_prefix(rec: &reader::Recording, written: &[Written]) {
     }
 }
 
+/// The recovered messages are some of the written ones, byte for byte, in the order written
+/// (a damaged chunk is skipped and reading goes on).
+fn assert_subsequence(rec: &reader::Recording, written: &[Written]) {
+    let mut next = 0;
+    for got in &rec.messages {
+        let found = written[next..].iter().position(|w| {
+            &*got.topic == w.topic
+                && got.log_time == w.log_time
+                && got.publish_time == w.publish_time
+                && got.data == w.data
+        });
+        match found {
+            Some(k) => next += k + 1,
+            None => panic!(
+                "recovered message on {} at {} ns is not one written (in order)",
+                got.topic, got.log_time
+            ),
+        }
+    }
+}
+
 /// Decodes a message as the type its schema names; errors are fine, panics are not.
 fn decode_any(m: &reader::RecordedMessage) {
     let _ = m.decode::<RigSample>();
@@ -287,8 +308,8 @@ proptest! {
         bytes.truncate(len);
         if let Ok(rec) = reader::read_all_from_bytes(&bytes, "fuzz.mcap", ReadOptions::default()) {
             // Chunk CRCs are checked before a chunk's messages are handed out, so damage
-            // never turns into wrong messages.
-            assert_prefix(&rec, &fx.written);
+            // never turns into wrong messages; damaged chunks are skipped.
+            assert_subsequence(&rec, &fx.written);
             for m in &rec.messages { decode_any(m); }
         }
         let _ = reader::inspect_stream(&bytes[..], "fuzz.mcap", ReadOptions::default());
