@@ -40,6 +40,18 @@ pub enum Error {
         expected: &'static str,
     },
 
+    /// The channel's recorded schema cannot be followed into our type (a field of another
+    /// type, a missing field that has no NaN, an unresolvable nested type).
+    #[error(
+        "{file}: channel {topic}: the recorded schema of {type_name} cannot be decoded: {detail}"
+    )]
+    SchemaIncompatible {
+        file: String,
+        topic: String,
+        type_name: &'static str,
+        detail: String,
+    },
+
     /// A message was decoded as CDR but its channel uses another encoding.
     #[error("{file}: channel {topic} has message encoding {found:?}, expected \"cdr\"")]
     EncodingMismatch {

@@ -37,11 +37,14 @@ use std::sync::Arc;
 use mcap::records::op;
 
 use crate::error::{Error, Result};
-use crate::msgs::RosMessage;
+use crate::msgs::{DecodeError, RosMessage};
 use crate::schema::normalize_type_name;
 
 mod records;
 mod scan;
+mod schema_decode;
+
+pub use schema_decode::SchemaReport;
 #[cfg(test)]
 mod tests;
 
@@ -237,6 +240,9 @@ pub struct RecordedMessage {
     pub publish_time: u64,
     /// The payload (CDR with encapsulation header for `cdr` channels).
     pub data: Vec<u8>,
+    /// The channel's schema text (decoding follows it, see [`RecordedMessage::decode`]).
+    pub schema_text: Arc<str>,
+    codec: Arc<schema_decode::Codec>,
     file: Arc<str>,
 }
 
@@ -263,12 +269,41 @@ impl RecordedMessage {
                 found: self.message_encoding.to_string(),
             });
         }
-        M::decode(&self.data).map_err(|source| Error::Decode {
+        let decode_error = |source| Error::Decode {
             file: self.file.to_string(),
             topic: self.topic.to_string(),
             log_time: self.log_time,
             source,
-        })
+        };
+        let payload = self
+            .codec
+            .to_ours(M::TYPE_NAME, &self.schema_text, &self.data)
+            .map_err(|e| match e {
+                schema_decode::Transcode::Schema(detail) => Error::SchemaIncompatible {
+                    file: self.file.to_string(),
+                    topic: self.topic.to_string(),
+                    type_name: M::TYPE_NAME,
+                    detail,
+                },
+                schema_decode::Transcode::Payload(reason) => decode_error(DecodeError::Invalid {
+                    type_name: M::TYPE_NAME,
+                    reason,
+                }),
+            })?;
+        M::decode(&payload).map_err(decode_error)
+    }
+
+    /// How the channel's recorded schema differs from ours for `M` (`Ok(None)`: the same
+    /// layout, decoded on the fast path; `Err`: the schema cannot be followed).
+    pub fn schema_report<M: RosMessage>(&self) -> Result<Option<SchemaReport>> {
+        self.codec
+            .report(M::TYPE_NAME, &self.schema_text)
+            .map_err(|detail| Error::SchemaIncompatible {
+                file: self.file.to_string(),
+                topic: self.topic.to_string(),
+                type_name: M::TYPE_NAME,
+                detail,
+            })
     }
 }
 

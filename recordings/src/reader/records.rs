@@ -6,6 +6,8 @@ use std::sync::Arc;
 
 use mcap::records::{op, Record};
 
+use super::schema_decode::Codec;
+
 use super::{
     AttachmentRecord, ChannelInfo, MetadataRecord, ReadOptions, RecordedMessage, SchemaInfo,
 };
@@ -15,6 +17,8 @@ pub(super) struct ChannelEntry {
     topic: Arc<str>,
     schema_name: Arc<str>,
     message_encoding: Arc<str>,
+    schema_text: Arc<str>,
+    codec: Arc<Codec>,
 }
 
 /// Everything learnt from the records so far (kept apart from the byte window so that a
@@ -165,6 +169,8 @@ impl State {
                         topic: Arc::from(info.topic.as_str()),
                         schema_name: Arc::from(info.schema_name.as_str()),
                         message_encoding: Arc::from(info.message_encoding.as_str()),
+                        schema_text: Arc::from(info.schema_text.as_str()),
+                        codec: Arc::new(Codec::new()),
                         info,
                     },
                 );
@@ -190,6 +196,8 @@ impl State {
                     topic: Arc::clone(&channel.topic),
                     schema_name: Arc::clone(&channel.schema_name),
                     message_encoding: Arc::clone(&channel.message_encoding),
+                    schema_text: Arc::clone(&channel.schema_text),
+                    codec: Arc::clone(&channel.codec),
                     channel_id: header.channel_id,
                     sequence: header.sequence,
                     log_time: header.log_time,

@@ -3,3 +3,4 @@ mod common;
 mod msg_definitions;
 mod recovery;
 mod roundtrip;
+mod schemas;
