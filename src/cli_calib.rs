@@ -267,12 +267,25 @@ fn print_calibration(c: &Calibration) {
 }
 
 /// The calibration JSON (CONTRACT.md `calibrate` keys first).
-fn calibration_json(c: &Calibration, fitted_path: Option<&Path>) -> CliResult<String> {
+fn calibration_json(
+    c: &Calibration,
+    fitted_path: Option<&Path>,
+    damage: &[recordings::DamageEntry],
+) -> CliResult<String> {
     let mut v = serde_json::to_value(c).context("summary")?;
     if let Some(p) = fitted_path {
         v["fitted_config"] = serde_json::Value::String(p.display().to_string());
     }
+    v["damage"] = serde_json::to_value(damage).context("summary")?;
     Ok(serde_json::to_string_pretty(&v).context("summary")? + "\n")
+}
+
+/// Every damage of the inputs (empty: nothing lost).
+fn inputs_damage(replayed: &[Replayed]) -> Vec<recordings::DamageEntry> {
+    replayed
+        .iter()
+        .flat_map(|r| r.data.damage.iter().cloned())
+        .collect()
 }
 
 /// Calibrate already-replayed inputs and write the overlay and summary.
@@ -293,7 +306,7 @@ fn run_calibration(
         std::fs::write(p, &text).with_context(|| format!("cannot write {}", p.display()))?;
     }
     if let Some(p) = summary {
-        std::fs::write(p, calibration_json(&c, out)?)
+        std::fs::write(p, calibration_json(&c, out, &inputs_damage(replayed))?)
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if !quiet {
@@ -329,6 +342,10 @@ pub fn cmd_calibrate(a: &CalibrateArgs) -> CliResult<()> {
                 p.display()
             ))
         );
+    }
+    let damage = inputs_damage(&replayed);
+    if !damage.is_empty() {
+        return Err(crate::data_lost(&damage));
     }
     Ok(())
 }
@@ -412,6 +429,9 @@ fn write_report(
 }
 
 fn print_verdict(s: &report::ReportSummary) {
+    if s.verdict.damage != "none" {
+        eprintln!("damage: {}", s.verdict.damage);
+    }
     if let Some(f) = &s.flow {
         eprintln!(
             "flow: max error {:.3} % of full flow ({:.3} L/min; generated parameters {:.3} %): {}",
@@ -503,6 +523,9 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     if !a.quiet {
         print_verdict(&s);
         eprintln!("report: {}", a.out.join("index.html").display());
+    }
+    if !s.damage.is_empty() {
+        return Err(crate::data_lost(&s.damage));
     }
     Ok(())
 }

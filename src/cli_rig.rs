@@ -323,9 +323,16 @@ pub struct ReplayArgs {
     /// Topic of the rig samples.
     #[arg(long, default_value = topics::RIG_SAMPLE)]
     pub topic: String,
-    /// Write the replay's summary (sample count, residual RMS and max per signal) as JSON.
+    /// Write the replay's summary (sample count, residual RMS and max per signal, `damage`:
+    /// what was damaged or lost in the input) as JSON.
     #[arg(long)]
     pub summary: Option<PathBuf>,
+    /// Replay from this time on: s after the first RigSample message of --topic (log time).
+    #[arg(long)]
+    pub start: Option<f64>,
+    /// Replay up to this time (inclusive): s after the first RigSample message of --topic.
+    #[arg(long)]
+    pub end: Option<f64>,
     /// Include wall-clock step timing in the diagnostics channel (output is then not
     /// byte-reproducible).
     #[arg(long)]
@@ -385,6 +392,8 @@ pub struct ResidualStats {
     pub rms: BTreeMap<String, f64>,
     pub max_abs: BTreeMap<String, f64>,
     pub alarms_raised: u32,
+    /// What was damaged or lost in the input (empty: nothing); exit code 3 when not empty.
+    pub damage: Vec<recordings::DamageEntry>,
 }
 
 /// `evdp replay` resamples recordings slower than this (Hz) before the runner, as the
@@ -410,6 +419,7 @@ pub fn replay_through(
     speed: Option<f64>,
     quiet: bool,
     keep_payloads: bool,
+    range_ns: Option<(u64, u64)>,
     sink: &mut dyn FnMut(
         &Recorded,
         Option<Vec<u8>>,
@@ -417,8 +427,11 @@ pub fn replay_through(
         &recordings::msgs::Residual,
     ) -> CliResult<()>,
 ) -> CliResult<ResidualStats> {
-    let reader = Reader::open(input, ReadOptions::default().topics([topic.to_string()]))
-        .map_err(bad_input)?;
+    let mut read_options = ReadOptions::default().topics([topic.to_string()]);
+    if let Some((a, b)) = range_ns {
+        read_options = read_options.time_range(a, b);
+    }
+    let reader = Reader::open(input, read_options).map_err(bad_input)?;
     let size = std::fs::metadata(input).map(|m| m.len()).unwrap_or(1);
     let mut runner = Runner::new(mp, opts).map_err(bad_input)?;
     let pb = if quiet {
@@ -447,24 +460,50 @@ pub fn replay_through(
     // payload (`keep_payloads`): the twin's thread then frees nothing the reader allocated.
     type Item = recordings::Result<(Recorded, Option<Vec<u8>>, RigSample)>;
     let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Item>>(16);
-    let damaged = std::thread::scope(|scope| -> CliResult<Option<String>> {
+    let damaged = std::thread::scope(|scope| -> CliResult<recordings::DamageLog> {
         let bytes = &bytes;
         let handle = scope.spawn(move || {
             let mut reader = reader;
             let mut batch: Vec<Item> = Vec::with_capacity(256);
+            let mut log = recordings::DamageLog::new(input.display().to_string());
+            // fields the recorded schema lacks are NaN by design, not damage
+            let mut missing: Option<Vec<String>> = None;
             while let Some(item) = reader.next_message() {
-                let item = item.and_then(|m| {
-                    let mut s = m.decode::<RigSample>()?;
-                    // the twin answers with its own frame_id: free the rig's here, on the
-                    // thread that allocated it (a free on the twin's thread cost it 1.5 % of its
-                    // instructions)
-                    drop(std::mem::take(&mut s.header.frame_id));
-                    let meta = Recorded {
-                        log_time: m.log_time,
-                        publish_time: m.publish_time,
-                    };
-                    Ok((meta, keep_payloads.then_some(m.data), s))
-                });
+                // a payload that does not decode, or a sample outside the physical limits,
+                // is damage: counted, reported and dropped (a schema that cannot be followed
+                // stops the replay with its error)
+                let item = match item {
+                    Err(e) => Err(e),
+                    Ok(m) => match m.decode::<RigSample>() {
+                        Err(recordings::Error::Decode { source, .. }) => {
+                            log.undecodable(m.log_time, &source.to_string());
+                            continue;
+                        }
+                        Err(e) => Err(e),
+                        Ok(mut s) => {
+                            let missing = missing.get_or_insert_with(|| {
+                                m.schema_report::<RigSample>()
+                                    .ok()
+                                    .flatten()
+                                    .map(|r| r.missing)
+                                    .unwrap_or_default()
+                            });
+                            if let Some(why) = s.implausible(&|f| missing.iter().any(|x| x == f)) {
+                                log.implausible(m.log_time, &why);
+                                continue;
+                            }
+                            // the twin answers with its own frame_id: free the rig's here, on
+                            // the thread that allocated it (a free on the twin's thread cost
+                            // it 1.5 % of its instructions)
+                            drop(std::mem::take(&mut s.header.frame_id));
+                            let meta = Recorded {
+                                log_time: m.log_time,
+                                publish_time: m.publish_time,
+                            };
+                            Ok((meta, keep_payloads.then_some(m.data), s))
+                        }
+                    },
+                };
                 let stop = item.is_err();
                 batch.push(item);
                 if batch.len() == 256 || stop {
@@ -481,11 +520,8 @@ pub fn replay_through(
             if !batch.is_empty() {
                 let _ = tx.send(batch);
             }
-            if reader.is_damaged() {
-                Some(format!("{:?}", reader.status()))
-            } else {
-                None
-            }
+            log.reader_damages(reader.damages());
+            log
         });
         // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
         // as the calibration does (same Resampler); at 1 kHz and faster they pass unchanged
@@ -591,14 +627,12 @@ pub fn replay_through(
             }
         )));
     }
-    if let Some(d) = damaged {
-        if !quiet {
-            eprintln!(
-                "warning: {}: {d}; replayed every complete message before the damage",
-                input.display()
-            );
+    if !quiet {
+        for d in damaged.entries() {
+            eprintln!("warning: {}", d.message);
         }
     }
+    stats.damage = damaged.entries();
     let names = [
         "swash_angle_rad",
         "flow_a_m3_s",
@@ -727,6 +761,16 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         }
         Ok(())
     };
+    let range_ns = match (a.start, a.end) {
+        (None, None) => None,
+        (s, e) => {
+            let r = crate::cli_recording::seconds_range(s, e)?;
+            let t0 = crate::cli_recording::first_log_time(&a.input, Some(&a.topic))?.ok_or_else(
+                || bad_input(anyhow!("{}: no messages on {}", a.input.display(), a.topic)),
+            )?;
+            Some(crate::cli_recording::absolute_range_ns(t0, r))
+        }
+    };
     let t0 = Instant::now();
     let result = replay_through(
         &a.input,
@@ -736,6 +780,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         speed,
         a.quiet,
         a.record.is_some(),
+        range_ns,
         &mut sink,
     );
     // the writer's own error (disk full, ...) comes first: it is why a push failed
@@ -770,6 +815,9 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             stats.samples,
             stats.samples as f64 / wall.max(1e-9)
         );
+    }
+    if !stats.damage.is_empty() {
+        return Err(crate::data_lost(&stats.damage));
     }
     Ok(())
 }

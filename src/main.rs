@@ -5,6 +5,7 @@
 
 mod cli_calib;
 mod cli_live;
+mod cli_recording;
 mod cli_rig;
 mod cli_sim;
 mod cli_study;
@@ -39,6 +40,18 @@ impl From<anyhow::Error> for Failure {
     }
 }
 
+/// Finished, but input data were damaged or lost (exit 3); the message lists the damage.
+pub fn data_lost(damage: &[recordings::DamageEntry]) -> Failure {
+    let lines: Vec<&str> = damage.iter().map(|d| d.message.as_str()).collect();
+    Failure {
+        code: 3,
+        err: anyhow::anyhow!(
+            "finished, but input data were damaged or lost (exit 3):\n  {}",
+            lines.join("\n  ")
+        ),
+    }
+}
+
 pub type CliResult<T> = std::result::Result<T, Failure>;
 
 #[derive(Parser)]
@@ -51,7 +64,9 @@ design parameters (seed: Han et al., J. Vis. Exp. 184, e63593, 2022), steps the 
 electric/mechanical/hydraulic/thermal model at a fixed real-time step, and evaluates \
 efficiency, temperatures, bandwidth, accuracy, life and reliability over duty cycles.\n\n\
 Units: SI in every machine-readable output (JSON, CSV, TOML); human tables say their units.\n\
-Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure."
+Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure, 3 finished, but input data were \
+damaged or lost (a damaged recording: what was readable was used, the summary's `damage` \
+block says what was lost)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -123,6 +138,12 @@ enum Cmd {
     /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
     /// residuals and diagnostics.
     Replay(cli_rig::ReplayArgs),
+    /// Recording tools: `info` (what a file holds, damage included), `recover` (salvage a
+    /// damaged file), `filter` (time range and topics).
+    Recording {
+        #[command(subcommand)]
+        cmd: cli_recording::RecordingCmd,
+    },
     /// The twin beside a running rig in real time (SocketCAN or ROS 2).
     Live(cli_live::LiveArgs),
     /// Refit leakage, friction, motor Kt/inertia/damping, S-N and wear constants from recorded
@@ -197,6 +218,7 @@ fn run(cli: Cli) -> CliResult<()> {
             cmd: RigCmd::Emulate(a),
         } => cli_rig::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
+        Cmd::Recording { cmd } => cli_recording::cmd_recording(&cmd),
         Cmd::Live(a) => cli_live::cmd_live(&a),
         Cmd::Calibrate(a) => cli_calib::cmd_calibrate(&a),
         Cmd::Report(a) => cli_calib::cmd_report(&a),

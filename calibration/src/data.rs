@@ -26,6 +26,9 @@ pub struct RigData {
     pub truth_toml: Option<String>,
     /// Entries of the `evdp` metadata record.
     pub metadata: std::collections::BTreeMap<String, String>,
+    /// What was damaged or lost reading the file (damaged chunks skipped, undecodable or
+    /// implausible samples dropped); empty when nothing was.
+    pub damage: Vec<recordings::DamageEntry>,
 }
 
 /// A column of [`RigSample`].
@@ -98,6 +101,7 @@ impl RigData {
             params_toml,
             truth_toml: None,
             metadata: Default::default(),
+            damage: Vec::new(),
         }
     }
 
@@ -112,11 +116,33 @@ impl RigData {
         let mut reader =
             Reader::open(path, ReadOptions::default().topics([topic.to_string()])).map_err(rd)?;
         let mut samples = Vec::new();
+        let mut log = recordings::DamageLog::new(file.clone());
+        let mut missing: Option<Vec<String>> = None;
         while let Some(item) = reader.next_message() {
             let m = item.map_err(rd)?;
-            let s: RigSample = m.decode().map_err(rd)?;
+            // an undecodable payload or an implausible sample is damage: counted and dropped
+            let s: RigSample = match m.decode() {
+                Ok(s) => s,
+                Err(recordings::Error::Decode { source, .. }) => {
+                    log.undecodable(m.log_time, &source.to_string());
+                    continue;
+                }
+                Err(e) => return Err(rd(e)),
+            };
+            let missing = missing.get_or_insert_with(|| {
+                m.schema_report::<RigSample>()
+                    .ok()
+                    .flatten()
+                    .map(|r| r.missing)
+                    .unwrap_or_default()
+            });
+            if let Some(why) = s.implausible(&|f| missing.iter().any(|x| x == f)) {
+                log.implausible(m.log_time, &why);
+                continue;
+            }
             samples.push(s);
         }
+        log.reader_damages(reader.damages());
         if samples.is_empty() {
             let chans: Vec<String> = reader
                 .channels()
@@ -146,6 +172,7 @@ impl RigData {
         if let Some(m) = reader.metadata_named("evdp") {
             d.metadata = m.clone();
         }
+        d.damage = log.entries();
         Ok(d)
     }
 

@@ -130,6 +130,8 @@ pub struct Verdict {
     /// The same judgement for the generated-parameter twin.
     pub generated_flow: String,
     pub generated_frf: String,
+    /// "none", or what was lost: the verdict holds only for the data that survived.
+    pub damage: String,
 }
 
 /// `summary.json`.
@@ -143,6 +145,8 @@ pub struct ReportSummary {
     pub inputs: Vec<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub calibration: Option<serde_json::Value>,
+    /// What was damaged or lost in the inputs (empty: nothing).
+    pub damage: Vec<recordings::DamageEntry>,
 }
 
 /// What the report is built from.
@@ -291,6 +295,7 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
         tolerances: tol,
         generated_flow: judge_flow(flow.as_ref(), true),
         generated_frf: judge_frf(frf.as_ref(), true),
+        damage: damage_verdict(inp.recordings),
     };
     Ok(ReportSummary {
         flow,
@@ -303,7 +308,26 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
         },
         inputs: inp.recordings.iter().map(|d| d.origin.clone()).collect(),
         calibration: inp.calibration.map(calibration_brief),
+        damage: inp
+            .recordings
+            .iter()
+            .flat_map(|d| d.damage.iter().cloned())
+            .collect(),
     })
+}
+
+/// The verdict's damage line: "none", or how many inputs lost data and the first damage.
+fn damage_verdict(recordings: &[RigData]) -> String {
+    let damaged: Vec<&RigData> = recordings.iter().filter(|d| !d.damage.is_empty()).collect();
+    match damaged.first() {
+        None => "none".into(),
+        Some(d) => format!(
+            "data lost in {} of {} inputs; the verdict holds only for the data that survived (first: {})",
+            damaged.len(),
+            recordings.len(),
+            d.damage[0].message
+        ),
+    }
 }
 
 fn calibration_brief(c: &Calibration) -> serde_json::Value {
@@ -1000,6 +1024,17 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
 </style></head><body>\n<h1>EVDP twin validation report</h1>\n<p class=\"note\">Measured rig data against the twin with the generated parameters and the {}. Synthetic inputs say so in their metadata. Units: flows in L/min, pressures in MPa, angles in deg (summary.json: SI).</p>\n",
         esc(&s.predicted_twin)
     );
+    if s.verdict.damage != "none" {
+        let _ = write!(
+            h,
+            "<p class=\"note\"><b>Damaged input:</b> {}</p>\n<ul class=\"note\">{}</ul>\n",
+            esc(&s.verdict.damage),
+            s.damage
+                .iter()
+                .map(|d| format!("<li>{}</li>", esc(&d.message)))
+                .collect::<String>()
+        );
+    }
     // verdict
     let _ = write!(h, "<h2>Verdict</h2>\n<table class=\"verdict\"><tr><th>check</th><th>tolerance</th><th>generated parameters</th><th>{}</th></tr>\n", if has_refit { "refitted twin" } else { "(no refit given)" });
     let t = s.verdict.tolerances;

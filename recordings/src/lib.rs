@@ -8,6 +8,7 @@
 //! schema encoding `ros2msg`, `offered_qos_profiles` on every channel, a `rosbag2` metadata
 //! record. Units are SI everywhere.
 
+pub mod damage;
 pub mod error;
 pub mod msgs;
 pub mod output;
@@ -16,6 +17,7 @@ pub mod schema;
 pub mod threaded;
 pub mod writer;
 
+pub use damage::{DamageEntry, DamageLog};
 pub use error::{Error, Result};
 pub use msgs::{
     CanFrame, DecodeError, Diagnostics, EncodeError, Header, Residual, RigSample, RosMessage, Time,

@@ -259,7 +259,60 @@ pub struct RigSample {
     pub case_temperature: f64,
 }
 
+/// Physical limits of the RigSample fields: `(field, lowest, highest, unit, NaN allowed)`.
+/// A value outside them (or infinite, or NaN where the field is finite by contract) is damage,
+/// not data: no rig measures a pressure of 1e44 Pa or a swashplate angle of 1e300 rad. The
+/// limits are wide (about ten times what any EVDP reaches) so that they only catch damage.
+pub const RIG_SAMPLE_LIMITS: &[(&str, f64, f64, &str, bool)] = &[
+    ("swash_angle_cmd", -1.5708, 1.5708, "rad", false),
+    ("swash_angle", -1.5708, 1.5708, "rad", false),
+    ("shaft_speed", -5.0e3, 5.0e3, "rad/s", false),
+    ("shaft_torque", -1.0e5, 1.0e5, "N m", true),
+    ("pressure_a", -1.0e6, 1.0e9, "Pa", false),
+    ("pressure_b", -1.0e6, 1.0e9, "Pa", false),
+    ("flow_a", -10.0, 10.0, "m^3/s", false),
+    ("flow_b", -10.0, 10.0, "m^3/s", false),
+    ("servo_current", -1.0e4, 1.0e4, "A", false),
+    ("servo_speed", -1.0e5, 1.0e5, "rad/s", false),
+    ("case_temperature", 1.0, 1.0e3, "K", false),
+];
+
 impl RigSample {
+    /// The first field outside [`RIG_SAMPLE_LIMITS`], as a readable line (`None`: plausible).
+    /// `nan_ok(field)` allows NaN in fields the recording does not have (see
+    /// [`crate::reader::SchemaReport::missing`]).
+    pub fn implausible(&self, nan_ok: &dyn Fn(&str) -> bool) -> Option<String> {
+        let values = [
+            self.swash_angle_cmd,
+            self.swash_angle,
+            self.shaft_speed,
+            self.shaft_torque,
+            self.pressure_a,
+            self.pressure_b,
+            self.flow_a,
+            self.flow_b,
+            self.servo_current,
+            self.servo_speed,
+            self.case_temperature,
+        ];
+        for (v, (name, lo, hi, unit, nan)) in values.iter().zip(RIG_SAMPLE_LIMITS) {
+            if v.is_nan() {
+                if *nan || nan_ok(name) {
+                    continue;
+                }
+                return Some(format!(
+                    "{name} is NaN, a finite value in {unit} is required"
+                ));
+            }
+            if !(*lo..=*hi).contains(v) {
+                return Some(format!(
+                    "{name} = {v:e} {unit} is outside the plausible range [{lo:e}, {hi:e}] {unit}"
+                ));
+            }
+        }
+        None
+    }
+
     /// The same values without the `frame_id` (no allocation), for code that keeps a sample's
     /// values but not its name (the replay resampler, the calibration replays).
     pub fn without_frame_id(&self) -> RigSample {
