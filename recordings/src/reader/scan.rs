@@ -179,12 +179,14 @@ pub(super) fn decompress(
         "zstd" => {
             let decoder = zstd::stream::read::Decoder::with_buffer(chunk.records)
                 .map_err(|e| format!("zstd chunk: {e}"))?;
-            read_bounded(decoder, declared, out).map_err(|e| format!("zstd chunk: {e}"))?;
+            read_bounded(decoder, declared, chunk.records.len(), out)
+                .map_err(|e| format!("zstd chunk: {e}"))?;
         }
         "lz4" => {
             let decoder =
                 lz4::Decoder::new(chunk.records).map_err(|e| format!("lz4 chunk: {e}"))?;
-            read_bounded(decoder, declared, out).map_err(|e| format!("lz4 chunk: {e}"))?;
+            read_bounded(decoder, declared, chunk.records.len(), out)
+                .map_err(|e| format!("lz4 chunk: {e}"))?;
         }
         other => return Err(format!("chunk compression {other:?} is not supported")),
     }
@@ -206,20 +208,22 @@ pub(super) fn decompress(
     Ok(())
 }
 
-/// Reads at most `declared` bytes (one more to detect an overrun) from `r` into `out`,
-/// growing `out` only by what was produced.
-fn read_bounded<D: Read>(r: D, declared: u64, out: &mut Vec<u8>) -> std::io::Result<()> {
-    let mut limited = r.take(declared.saturating_add(1));
-    let mut slice = [0u8; 16 * 1024];
-    loop {
-        let n = match limited.read(&mut slice) {
-            Ok(0) => return Ok(()),
-            Ok(n) => n,
-            Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-            Err(e) => return Err(e),
-        };
-        out.extend_from_slice(&slice[..n]);
-    }
+/// Reads at most `declared` bytes (one more to detect an overrun) from `r` into `out`.
+/// `out` is reserved up front only up to 16 times the compressed size (a false declared size
+/// costs nothing); beyond that it grows by what the decompressor really produces.
+fn read_bounded<D: Read>(
+    r: D,
+    declared: u64,
+    compressed: usize,
+    out: &mut Vec<u8>,
+) -> std::io::Result<()> {
+    let guess = (compressed as u64)
+        .saturating_mul(16)
+        .saturating_add(64 * 1024);
+    out.reserve(declared.min(guess).min(4 << 20) as usize);
+    r.take(declared.saturating_add(1))
+        .read_to_end(out)
+        .map(|_| ())
 }
 
 /// Records inside a decompressed chunk, in order.
