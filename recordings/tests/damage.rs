@@ -11,6 +11,7 @@ use std::sync::Mutex;
 
 use recordings::msgs::RigSample;
 use recordings::reader::{read_all_from_bytes, DamageKind, ReadOptions, Recording};
+use recordings::RosMessage;
 
 struct Counting;
 static NOW: AtomicUsize = AtomicUsize::new(0);
@@ -226,5 +227,139 @@ fn a_false_chunk_length_or_size_allocates_nothing_beyond_the_file() {
             "{name}: {}",
             rec.messages.len()
         );
+    }
+}
+
+mod fuzz {
+    //! Bounded fuzzing that runs in CI (a fixed number of proptest cases): mutated real
+    //! recordings through the reader, the CDR decoder of every type, the schema transcoder
+    //! and the plausibility check. No panic, heap at most the clean read's peak + the input's
+    //! size + 1 MiB, and a bounded time per input (a hang guard, not a speed goal).
+
+    use super::*;
+    use proptest::prelude::*;
+    use recordings::msgs::{CanFrame, Diagnostics, Residual, TwinPrediction};
+    use std::sync::OnceLock;
+    use std::time::{Duration, Instant};
+
+    fn clean() -> &'static (Vec<u8>, usize) {
+        static C: OnceLock<(Vec<u8>, usize)> = OnceLock::new();
+        C.get_or_init(|| {
+            let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+            let b = sample();
+            let (_, peak) = read_measured(&b);
+            (b, peak)
+        })
+    }
+
+    #[derive(Debug, Clone)]
+    enum Mutation {
+        Flip(prop::sample::Index, u8),
+        Insert(prop::sample::Index, Vec<u8>),
+        Length(prop::sample::Index, u64),
+        Truncate(prop::sample::Index),
+    }
+
+    fn mutation() -> impl Strategy<Value = Mutation> {
+        prop_oneof![
+            (any::<prop::sample::Index>(), 1u8..=255).prop_map(|(i, x)| Mutation::Flip(i, x)),
+            (
+                any::<prop::sample::Index>(),
+                proptest::collection::vec(any::<u8>(), 1..16)
+            )
+                .prop_map(|(i, v)| Mutation::Insert(i, v)),
+            (any::<prop::sample::Index>(), any::<u64>()).prop_map(|(i, v)| Mutation::Length(i, v)),
+            any::<prop::sample::Index>().prop_map(Mutation::Truncate),
+        ]
+    }
+
+    fn apply(b: &mut Vec<u8>, m: &Mutation) {
+        match m {
+            Mutation::Flip(i, x) => {
+                let i = i.index(b.len());
+                b[i] ^= x;
+            }
+            Mutation::Insert(i, v) => {
+                let i = i.index(b.len());
+                b.splice(i..i, v.iter().copied());
+            }
+            Mutation::Length(i, v) => {
+                // Overwrite the length field of a top-level record.
+                let recs = records(b);
+                if !recs.is_empty() {
+                    let at = recs[i.index(recs.len())].1;
+                    b[at + 1..at + 9].copy_from_slice(&v.to_le_bytes());
+                }
+            }
+            Mutation::Truncate(i) => {
+                let n = i.index(b.len() + 1);
+                b.truncate(n);
+            }
+        }
+    }
+
+    fn decode_all(rec: &Recording) {
+        for m in &rec.messages {
+            if let Ok(s) = m.decode::<RigSample>() {
+                let _ = s.implausible(&|_| false);
+            }
+            let _ = m.decode::<TwinPrediction>();
+            let _ = m.decode::<Residual>();
+            let _ = m.decode::<Diagnostics>();
+            let _ = m.decode::<CanFrame>();
+            let _ = RigSample::decode(&m.data);
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 96, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn mutated_recordings_never_panic_stay_bounded_and_finish(
+            mutations in proptest::collection::vec(mutation(), 1..6),
+        ) {
+            let (clean, clean_peak) = clean();
+            let mut b = clean.clone();
+            for m in &mutations {
+                apply(&mut b, m);
+            }
+            let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+            let t0 = Instant::now();
+            let base = NOW.load(Ordering::Relaxed);
+            PEAK.store(base, Ordering::Relaxed);
+            // Err only for a file whose magic was damaged (NotMcap).
+            let rec = read_all_from_bytes(&b, "fuzz.mcap", ReadOptions::default());
+            let peak = PEAK.load(Ordering::Relaxed) - base;
+            let Ok(rec) = rec else { return Ok(()) };
+            decode_all(&rec);
+            let took = t0.elapsed();
+            prop_assert!(peak <= clean_peak + b.len() + (1 << 20), "peak {} bytes, {} messages, len {}, {:?}", peak, rec.messages.len(), b.len(), rec.damages);
+            prop_assert!(took < Duration::from_secs(20), "took {:?}", took);
+            prop_assert!(rec.messages.len() <= 21_000 + 16);
+        }
+
+        #[test]
+        fn mutated_payloads_decode_or_fail_cleanly_also_through_a_foreign_schema(
+            flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..8),
+            cut in any::<prop::sample::Index>(),
+        ) {
+            let s = RigSample { pressure_a: 28e6, ..Default::default() };
+            let mut p = recordings::RosMessage::encode(&s).unwrap();
+            for (i, x) in &flips {
+                let i = i.index(p.len());
+                p[i] ^= x;
+            }
+            let n = cut.index(p.len() + 1);
+            p.truncate(n);
+            let _g = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+            let base = NOW.load(Ordering::Relaxed);
+            PEAK.store(base, Ordering::Relaxed);
+            let _ = RigSample::decode(&p);
+            let _ = Residual::decode(&p);
+            let _ = CanFrame::decode(&p);
+            let _ = Diagnostics::decode(&p);
+            let peak = PEAK.load(Ordering::Relaxed) - base;
+            prop_assert!(peak <= 64 * 1024 + 16 * p.len(), "CDR decode peak {} bytes", peak);
+        }
     }
 }

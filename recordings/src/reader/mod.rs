@@ -806,7 +806,16 @@ impl<R: Read> Reader<R> {
                     .map(|b| u16::from_le_bytes([b[0], b[1]]))
                     .is_some_and(|id| self.state.channels.contains_key(&id))
             }
-            o => mcap::parse_record(o, body).is_ok(),
+            op::SCHEMA | op::CHANNEL | op::METADATA => records::parse(opcode, body).is_ok(),
+            op::MESSAGE_INDEX => {
+                // channel id, then (log time, offset) pairs filling the record
+                body.get(2..6)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+                    .is_some_and(|n| n % 16 == 0 && n + 6 == body.len())
+            }
+            // indexes, statistics, summary offsets, data end, footer: their length was
+            // checked; the next header decides
+            _ => true,
         };
         if !ok {
             return Ok(false);

@@ -84,7 +84,7 @@ impl State {
         ) {
             return Handled::Nothing; // indexes, statistics, footer, data end, unknown
         }
-        let record = match mcap::parse_record(opcode, data) {
+        let record = match parse(opcode, data) {
             Ok(r) => r,
             Err(e) => return Handled::Corrupt(format!("bad record (opcode {opcode:#04x}): {e}")),
         };
@@ -218,6 +218,59 @@ impl State {
     }
 }
 
+/// Parses the records the reader uses (header, schema, channel, message, metadata) without
+/// trusting any length in them: every string, byte array and map is checked against the bytes
+/// that are there before anything is allocated (the mcap crate's parser allocates a string's
+/// declared length first: a damaged length of 4 GB costs 4 GB). Bytes after the last field
+/// (padding a later format version may add) are ignored.
+pub(super) fn parse(opcode: u8, body: &[u8]) -> Result<Record<'_>, String> {
+    use mcap::records as r;
+    use std::borrow::Cow;
+    let mut cur = Cursor::new(body);
+    let short = |what: &str| format!("record ends inside its {what}");
+    Ok(match opcode {
+        op::HEADER => Record::Header(r::Header {
+            profile: cur.string().ok_or_else(|| short("profile"))?,
+            library: cur.string().ok_or_else(|| short("library"))?,
+        }),
+        op::SCHEMA => {
+            let id = cur.u16().ok_or_else(|| short("id"))?;
+            let name = cur.string().ok_or_else(|| short("name"))?;
+            let encoding = cur.string().ok_or_else(|| short("encoding"))?;
+            let len = cur.u32().ok_or_else(|| short("data length"))?;
+            let data = cur.take(u64::from(len)).ok_or_else(|| short("data"))?;
+            Record::Schema {
+                header: r::SchemaHeader { id, name, encoding },
+                data: Cow::Borrowed(data),
+            }
+        }
+        op::CHANNEL => Record::Channel(r::Channel {
+            id: cur.u16().ok_or_else(|| short("id"))?,
+            schema_id: cur.u16().ok_or_else(|| short("schema id"))?,
+            topic: cur.string().ok_or_else(|| short("topic"))?,
+            message_encoding: cur.string().ok_or_else(|| short("message encoding"))?,
+            metadata: cur.string_map().ok_or_else(|| short("metadata"))?,
+        }),
+        op::MESSAGE => {
+            let header = r::MessageHeader {
+                channel_id: cur.u16().ok_or_else(|| short("channel id"))?,
+                sequence: cur.u32().ok_or_else(|| short("sequence"))?,
+                log_time: cur.u64().ok_or_else(|| short("log time"))?,
+                publish_time: cur.u64().ok_or_else(|| short("publish time"))?,
+            };
+            Record::Message {
+                header,
+                data: Cow::Borrowed(cur.rest()),
+            }
+        }
+        op::METADATA => Record::Metadata(r::Metadata {
+            name: cur.string().ok_or_else(|| short("name"))?,
+            metadata: cur.string_map().ok_or_else(|| short("map"))?,
+        }),
+        other => return Err(format!("opcode {other:#04x} is not parsed here")),
+    })
+}
+
 /// Parses an attachment record body without trusting any length in it.
 pub(super) fn parse_attachment(
     body: &[u8],
@@ -268,6 +321,26 @@ impl<'a> Cursor<'a> {
         let out = self.buf.get(self.at..end)?;
         self.at = end;
         Some(out)
+    }
+    pub(super) fn u16(&mut self) -> Option<u16> {
+        Some(u16::from_le_bytes(self.take(2)?.try_into().ok()?))
+    }
+    pub(super) fn rest(&mut self) -> &'a [u8] {
+        let out = self.buf.get(self.at..).unwrap_or(&[]);
+        self.at = self.buf.len();
+        out
+    }
+    /// A map of strings: its byte length, then (key, value) strings, all inside it.
+    pub(super) fn string_map(&mut self) -> Option<std::collections::BTreeMap<String, String>> {
+        let len = self.u32()?;
+        let mut inner = Cursor::new(self.take(u64::from(len))?);
+        let mut map = std::collections::BTreeMap::new();
+        while inner.at < inner.buf.len() {
+            let k = inner.string()?;
+            let v = inner.string()?;
+            map.insert(k, v);
+        }
+        Some(map)
     }
     pub(super) fn u32(&mut self) -> Option<u32> {
         Some(u32::from_le_bytes(self.take(4)?.try_into().ok()?))
