@@ -1,32 +1,48 @@
-//! Streaming MCAP reader with recovery of truncated files.
+//! Streaming MCAP reader that loses nothing it can keep: damaged chunks and records are
+//! skipped and reading goes on; every damage is reported.
 //!
-//! # How it reads
-//! [`Reader`] drives the mcap crate's sans-io `LinearReader`
-//! over any [`Read`] source (a `BufReader<File>` for [`Reader::open`]). Memory stays bounded
-//! by the largest record, in practice one chunk (about 1 MiB uncompressed for files this crate
-//! writes; [`ReadOptions::record_length_limit`] caps it for files from elsewhere), whatever the
-//! file size: the reader holds one chunk, and a message's payload is copied out only if it
-//! passes the topic and time filters. Bytes are fed in slices of at most 64 KiB as they arrive,
-//! so a corrupt length field cannot make it allocate more than the file really holds.
+//! # How it reads (module layout)
+//! * `scan`: the byte level. A forward-only window over any [`Read`] source (a
+//!   `BufReader<File>` for [`Reader::open`]), filled 64 KiB at a time, so a record length of
+//!   2^60 in a 1 MB file costs at most the file; record headers checked (known opcode, length
+//!   at least the type's minimum and at most [`ReadOptions::record_length_limit`]) before
+//!   anything is allocated; chunk decompression (zstd, lz4, none) into a buffer reused between
+//!   chunks and reserved only up to 16 times the compressed size, with the uncompressed size
+//!   and the CRC checked before any message of the chunk is handed out.
+//! * `records`: the record level (header, schemas, channels, messages, metadata,
+//!   attachments), parsed with every string and array length checked against the bytes
+//!   present, and the consistency checks (ids defined twice differently, unknown ids).
+//! * `resync`: chunk recovery, the forward scan for the next valid record after damage.
+//! * `schema_decode`: decoding by the recorded schema ([`RecordedMessage::decode`]).
 //!
-//! Why not mmap: a recording being recovered is often one a crashed or still-running process
-//! was writing, and a mapped file that shrinks or changes under the reader kills it with
-//! SIGBUS; plain reads report such problems as errors, and also work on pipes and stdin. Why
-//! not the indexed reader: it needs the summary section, which is exactly what a truncated
-//! file lacks; a linear pass in file order works for both.
+//! Memory stays bounded by the largest record actually present (one chunk, about 1 MiB for
+//! files this crate writes) whatever the file size. Why not mmap: a recording being recovered
+//! is often one a crashed or still-running process was writing, and a mapped file that shrinks
+//! under the reader kills it with SIGBUS; plain reads also work on pipes. Why not the indexed
+//! reader: it needs the summary section, which is what a truncated file lacks.
 //!
-//! # Recovery
-//! The reader checks the start magic itself (a stream that is not MCAP is
-//! [`Error::NotMcap`]), then reads records in order. Chunk CRCs are checked before any message
-//! of a chunk is handed out (`prevalidate_chunk_crcs`), so a damaged or half-written chunk
-//! yields nothing rather than garbage. The first problem that stops reading (end of file in the
-//! middle of a record, a chunk the writer never finished, a bad CRC, an inconsistent record)
-//! ends the stream: every complete message before it has been yielded, and
-//! [`Reader::status`] becomes [`ReadStatus::Damaged`] with the kind, the byte offset reached
-//! and the number of messages before it. A complete file ends with [`ReadStatus::Complete`]
-//! (the end magic after the footer was read). In [`strict`](ReadOptions::strict) mode the
-//! damage is also returned as an [`Error::Damaged`] item. The writer flushes at least once per
-//! second, so a crash loses at most about the last second (see [`crate::writer`]).
+//! # Damage
+//! * A chunk whose CRC, size or decompression fails is skipped whole (its messages are
+//!   counted as lost from the message index records after it) and reading goes on with the
+//!   next record. A chunk without CRC (CRC 0) cannot be checked: its messages are handed out,
+//!   and the plausibility limits of the consumers
+//!   ([`RigSample::implausible`](crate::msgs::RigSample::implausible)) catch flipped bits.
+//! * An attachment with a bad CRC, or any record that does not parse, is skipped (the
+//!   attachment is lost, not the messages).
+//! * A record header that cannot be right (unknown opcode, impossible length) starts a scan
+//!   byte by byte for the next valid record: a chunk that decompresses with its CRC right, or
+//!   another record that parses and is followed by a plausible header. In a chunked file the
+//!   scan accepts only top-level record types, so it does not pick messages out of a damaged
+//!   chunk.
+//! * A record that runs past the end of the file is a truncation, unless a valid record is
+//!   found after it (then its length was damaged).
+//!
+//! [`Reader::damages`] lists every damage (kind, byte offset, chunk, messages lost, a one-line
+//! message); [`Reader::status`] is [`ReadStatus::Damaged`] with the first one, or
+//! [`ReadStatus::Complete`] when the end magic was read and nothing was damaged. In
+//! [`strict`](ReadOptions::strict) mode each damage is also returned as an [`Error::Damaged`]
+//! item. The writer flushes at least once per second, so a crash loses at most about the last
+//! second (see [`crate::writer`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs::File;
@@ -41,6 +57,7 @@ use crate::msgs::{DecodeError, RosMessage};
 use crate::schema::normalize_type_name;
 
 mod records;
+mod resync;
 mod scan;
 mod schema_decode;
 
@@ -695,139 +712,6 @@ impl<R: Read> Reader<R> {
             }
             Err(e) => Err(self.io_error(e)),
         }
-    }
-
-    fn resync_or_truncated(&mut self, at: u64, opcode: u8, len: u64) -> Result<Step> {
-        let detail = format!(
-            "record (opcode {opcode:#04x}) at byte {at} claims {len} bytes, more than the file holds"
-        );
-        // A valid record further on means the length was damaged; none means truncation.
-        self.window.advance(1);
-        match self.find_next_record() {
-            Err(e) => Err(self.io_error(e)),
-            Ok(true) => {
-                let skipped = self.window.offset() - at;
-                self.damage(
-                    DamageKind::Corrupt,
-                    at,
-                    None,
-                    format!("{detail}; skipped {skipped} bytes to the next valid record"),
-                );
-                if let Some(d) = self.damages.last_mut() {
-                    d.bytes_skipped = skipped;
-                    d.messages_lost = None;
-                }
-                Ok(Step::Continue)
-            }
-            Ok(false) => {
-                let end = self.window.bytes_read();
-                self.damage(
-                    DamageKind::Truncated,
-                    end,
-                    None,
-                    "file ends in the middle of a record (truncated)".into(),
-                );
-                Ok(Step::Stop)
-            }
-        }
-    }
-
-    /// A record header that cannot be right at `at`: scan forward for the next valid record.
-    fn resync(&mut self, at: u64, detail: String) -> Result<Step> {
-        self.window.advance(1);
-        let found = match self.find_next_record() {
-            Ok(f) => f,
-            Err(e) => return Err(self.io_error(e)),
-        };
-        let skipped = self.window.offset() - at;
-        let tail = if found {
-            format!("; skipped {skipped} bytes to the next valid record")
-        } else {
-            format!("; no valid record in the remaining {skipped} bytes")
-        };
-        self.damage(
-            DamageKind::Corrupt,
-            at,
-            None,
-            format!("{detail} at byte {at}{tail}"),
-        );
-        if let Some(d) = self.damages.last_mut() {
-            d.bytes_skipped = skipped;
-            d.messages_lost = None;
-        }
-        Ok(if found { Step::Continue } else { Step::Stop })
-    }
-
-    /// Advances byte by byte to the next position that holds a plausible record followed by
-    /// a plausible record header (or the end of the file). Message, schema and channel
-    /// records are accepted only in a file that has shown unchunked messages and no chunk, so
-    /// that the scan does not pick records out of a damaged chunk whose CRC cannot vouch for
-    /// them. False at the end of the file.
-    fn find_next_record(&mut self) -> std::io::Result<bool> {
-        let limit = self.state.options.record_length_limit as u64;
-        let chunked = self.chunks > 0 || self.loose_messages == 0;
-        loop {
-            if !self.window.fill(HEADER_LEN)? {
-                self.window.advance(self.window.available());
-                return Ok(false);
-            }
-            let (opcode, len) = scan::header(self.window.bytes(HEADER_LEN));
-            let allowed = match opcode {
-                op::MESSAGE | op::SCHEMA | op::CHANNEL => !chunked,
-                op::HEADER => false,
-                o => scan::known_opcode(o),
-            };
-            if allowed && len >= scan::min_body(opcode) && len <= limit {
-                let need = HEADER_LEN + len as usize;
-                if self.window.fill(need)? && self.plausible(opcode, need)? {
-                    return Ok(true);
-                }
-            }
-            self.window.advance(1);
-        }
-    }
-
-    /// Whether the complete record of `need` bytes at the window position looks valid.
-    fn plausible(&mut self, opcode: u8, need: usize) -> std::io::Result<bool> {
-        let body = &self.window.bytes(need)[HEADER_LEN..];
-        let ok = match opcode {
-            op::CHUNK => {
-                let limit = self.state.options.record_length_limit;
-                let mut out = std::mem::take(&mut self.spare);
-                let r =
-                    scan::chunk_header(body).and_then(|c| scan::decompress(&c, limit, &mut out));
-                self.spare = out;
-                r.is_ok()
-            }
-            op::ATTACHMENT => records::parse_attachment(body, false).is_ok(),
-            op::MESSAGE => {
-                // The channel must be known.
-                body.get(..2)
-                    .map(|b| u16::from_le_bytes([b[0], b[1]]))
-                    .is_some_and(|id| self.state.channels.contains_key(&id))
-            }
-            op::SCHEMA | op::CHANNEL | op::METADATA => records::parse(opcode, body).is_ok(),
-            op::MESSAGE_INDEX => {
-                // channel id, then (log time, offset) pairs filling the record
-                body.get(2..6)
-                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
-                    .is_some_and(|n| n % 16 == 0 && n + 6 == body.len())
-            }
-            // indexes, statistics, summary offsets, data end, footer: their length was
-            // checked; the next header decides
-            _ => true,
-        };
-        if !ok {
-            return Ok(false);
-        }
-        // The next header must be plausible too (or the file ends right here).
-        if !self.window.fill(need + HEADER_LEN)? {
-            return Ok(self.window.available() == need);
-        }
-        let (next_op, next_len) = scan::header(&self.window.bytes(need + HEADER_LEN)[need..]);
-        Ok(scan::known_opcode(next_op)
-            && next_len >= scan::min_body(next_op)
-            && next_len <= self.state.options.record_length_limit as u64)
     }
 
     /// Reads (and discards) the remaining messages, so that metadata and attachments after them
