@@ -321,34 +321,24 @@ fn replay_bad_inputs_exit_2_naming_file_channel_and_offset() {
         &["replay", s(&sim)],
         &["sim.mcap", "no RigSample", "/evdp/twin/prediction"],
     );
-    // a RigSample with a NaN pressure
+    // a RigSample with a NaN pressure: damage (issue 19 item 3), counted, reported and
+    // dropped; the replay finishes with exit 3 and names the file, the field and the value
+    for (name, period) in [("nan.mcap", 1_000_000), ("nan250.mcap", 4_000_000)] {
+        let nan = d.join(name);
+        write_nan_recording(&nan, period);
+        let o = evdp(&["replay", s(&nan), "--preset", "prototype"]);
+        let e = String::from_utf8_lossy(&o.stderr).to_string();
+        assert_eq!(o.status.code(), Some(3), "{name}: {e}");
+        for n in [
+            name,
+            "1 implausible sample dropped",
+            "pressure_a is NaN",
+            "exit 3",
+        ] {
+            assert!(e.contains(n), "{name}: `{e}` lacks `{n}`");
+        }
+    }
     let nan = d.join("nan.mcap");
-    write_nan_recording(&nan, 1_000_000);
-    expect_exit2(
-        &["replay", s(&nan), "--preset", "prototype"],
-        &[
-            "nan.mcap",
-            "/evdp/rig/sample",
-            "message 3",
-            "pressure_a",
-            "NaN",
-        ],
-    );
-    // the same at 250 Hz: the samples interpolated before the bad one carry the NaN too, and
-    // the error names the recorded messages around it
-    let nan250 = d.join("nan250.mcap");
-    write_nan_recording(&nan250, 4_000_000);
-    expect_exit2(
-        &["replay", s(&nan250), "--preset", "prototype"],
-        &[
-            "nan250.mcap",
-            "/evdp/rig/sample",
-            "between messages 2 and 3",
-            "interpolated",
-            "pressure_a",
-            "NaN",
-        ],
-    );
     // a channel with the RigSample topic but another schema
     let wrong = d.join("wrong.mcap");
     write_file(&wrong, |r| {
