@@ -263,9 +263,10 @@ pub struct RigSample {
 /// A value outside them (or infinite, or NaN where the field is finite by contract) is damage,
 /// not data: no rig measures a pressure of 1e44 Pa or a swashplate angle of 1e300 rad. The
 /// limits are wide (about ten times what any EVDP reaches) so that they only catch damage.
+use std::f64::consts::FRAC_PI_2;
 pub const RIG_SAMPLE_LIMITS: &[(&str, f64, f64, &str, bool)] = &[
-    ("swash_angle_cmd", -1.5708, 1.5708, "rad", false),
-    ("swash_angle", -1.5708, 1.5708, "rad", false),
+    ("swash_angle_cmd", -FRAC_PI_2, FRAC_PI_2, "rad", false),
+    ("swash_angle", -FRAC_PI_2, FRAC_PI_2, "rad", false),
     ("shaft_speed", -5.0e3, 5.0e3, "rad/s", false),
     ("shaft_torque", -1.0e5, 1.0e5, "N m", true),
     ("pressure_a", -1.0e6, 1.0e9, "Pa", false),

@@ -189,7 +189,8 @@ fn a_false_chunk_length_or_size_allocates_nothing_beyond_the_file() {
     let clean = sample();
     let (_, clean_peak) = read_measured(&clean);
     let chunks = chunk_offsets(&clean);
-    let cases: Vec<(&str, Box<dyn Fn(&mut Vec<u8>)>)> = vec![
+    type Damage<'a> = Box<dyn Fn(&mut Vec<u8>) + 'a>;
+    let cases: Vec<(&str, Damage)> = vec![
         (
             "record length 200 MB",
             Box::new(|b: &mut Vec<u8>| {

@@ -86,7 +86,7 @@ struct Field {
 }
 
 /// Splits a `ros2msg` text into (type name, definition) pairs; the first is the root.
-fn sections<'a>(root: &str, text: &'a str) -> Vec<(String, String)> {
+fn sections(root: &str, text: &str) -> Vec<(String, String)> {
     let mut out = vec![(root.to_string(), String::new())];
     for line in text.lines() {
         let t = line.trim();

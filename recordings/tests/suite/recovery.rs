@@ -34,7 +34,7 @@ fn assert_subsequence(rec: &reader::Recording, written: &[Written]) {
     let mut next = 0;
     for got in &rec.messages {
         let found = written[next..].iter().position(|w| {
-            &*got.topic == w.topic
+            *got.topic == *w.topic
                 && got.log_time == w.log_time
                 && got.publish_time == w.publish_time
                 && got.data == w.data
