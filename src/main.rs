@@ -1,7 +1,8 @@
 //! `evdp`: the evdp-twin command-line program.
 //!
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
-//! the expected unit or range), 1 runtime failure.
+//! the expected unit or range), 1 runtime failure, 3 finished, but input data were damaged or
+//! lost (the summaries' `damage` block says what).
 
 mod cli_calib;
 mod cli_live;
@@ -136,7 +137,9 @@ enum Cmd {
         cmd: RigCmd,
     },
     /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
-    /// residuals and diagnostics.
+    /// residuals and diagnostics. A damaged recording is replayed as far as it survives
+    /// (damaged chunks skipped, implausible samples dropped), the summary's `damage` block
+    /// lists what was lost, and the exit code is 3.
     Replay(cli_rig::ReplayArgs),
     /// Recording tools: `info` (what a file holds, damage included), `recover` (salvage a
     /// damaged file), `filter` (time range and topics).
