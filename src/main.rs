@@ -2,13 +2,15 @@
 //!
 //! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
 //! the expected unit or range), 1 runtime failure, 3 finished, but input data were damaged or
-//! lost (`evdp import` of a damaged trace: what was decoded before the damage is written).
+//! lost (a damaged recording or trace: what was readable is used or written, and the
+//! summaries' `damage` block says what was lost).
 
 mod cli_batch;
 mod cli_calib;
 mod cli_fmu;
 mod cli_import;
 mod cli_live;
+mod cli_recording;
 mod cli_rig;
 mod cli_sim;
 mod cli_study;
@@ -44,6 +46,18 @@ impl From<anyhow::Error> for Failure {
     }
 }
 
+/// Finished, but input data were damaged or lost (exit 3); the message lists the damage.
+pub fn data_lost(damage: &[recordings::DamageEntry]) -> Failure {
+    let lines: Vec<&str> = damage.iter().map(|d| d.message.as_str()).collect();
+    Failure {
+        code: 3,
+        err: anyhow::anyhow!(
+            "finished, but input data were damaged or lost (exit 3):\n  {}",
+            lines.join("\n  ")
+        ),
+    }
+}
+
 pub type CliResult<T> = std::result::Result<T, Failure>;
 
 #[derive(Parser)]
@@ -56,8 +70,9 @@ design parameters (seed: Han et al., J. Vis. Exp. 184, e63593, 2022), steps the 
 electric/mechanical/hydraulic/thermal model at a fixed real-time step, and evaluates \
 efficiency, temperatures, bandwidth, accuracy, life and reliability over duty cycles.\n\n\
 Units: SI in every machine-readable output (JSON, CSV, TOML); human tables say their units.\n\
-Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure, 3 finished but input data were \
-damaged or lost (import of a damaged trace)."
+Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure, 3 finished, but input data were \
+damaged or lost (a damaged recording or trace: what was readable was used, the summary's `damage` \
+block says what was lost)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -130,10 +145,18 @@ enum Cmd {
         cmd: RigCmd,
     },
     /// Recorded rig data (MCAP) through the same twin code path as `live`: predictions,
-    /// residuals and diagnostics.
+    /// residuals and diagnostics. A damaged recording is replayed as far as it survives
+    /// (damaged chunks skipped, implausible samples dropped), the summary's `damage` block
+    /// lists what was lost, and the exit code is 3.
     Replay(cli_rig::ReplayArgs),
     // about and long help (formats, times, exit codes): on `cli_import::ImportArgs`
     Import(cli_import::ImportArgs),
+    /// Recording tools: `info` (what a file holds, damage included), `recover` (salvage a
+    /// damaged file), `filter` (time range and topics).
+    Recording {
+        #[command(subcommand)]
+        cmd: cli_recording::RecordingCmd,
+    },
     /// The twin beside a running rig in real time (SocketCAN or ROS 2).
     Live(cli_live::LiveArgs),
     /// Refit leakage, friction, motor Kt/inertia/damping, S-N and wear constants from recorded
@@ -215,6 +238,7 @@ fn run(cli: Cli) -> CliResult<()> {
         } => cli_rig::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
         Cmd::Import(a) => cli_import::cmd_import(&a),
+        Cmd::Recording { cmd } => cli_recording::cmd_recording(&cmd),
         Cmd::Live(a) => cli_live::cmd_live(&a),
         Cmd::Calibrate(a) => cli_calib::cmd_calibrate(&a),
         Cmd::Report(a) => cli_calib::cmd_report(&a),
