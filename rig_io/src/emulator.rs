@@ -19,6 +19,8 @@ use twin::model::{Evdp, ModelError, Outputs, State};
 use twin::params::{ModelParams, ParamError};
 use twin::sim::inputs_at;
 
+use crate::variant::{PlantOut, Variant, VariantState};
+
 /// Errors of the emulator.
 #[derive(Debug, thiserror::Error)]
 pub enum EmulatorError {
@@ -40,6 +42,8 @@ pub enum EmulatorError {
     UnknownProtocol { name: String },
     #[error(transparent)]
     Duty(#[from] twin::duty::DutyError),
+    #[error("unknown variant `{name}` (valid: {})", crate::variant::VARIANTS.join(", "))]
+    UnknownVariant { name: String },
 }
 
 /// How the emulated plant differs from the generated parameters.
@@ -62,6 +66,10 @@ pub struct Truth {
     /// (absent: a new pump).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub wear: Option<Wear>,
+    /// Structure the plant has and the twin lacks ([`crate::variant`]; absent: the default
+    /// variant, the twin's own structure).
+    #[serde(default, skip_serializing_if = "Variant::is_default")]
+    pub variant: Variant,
 }
 
 /// One block of a pump's operating history: hours run at a pressure difference and speed.
@@ -193,6 +201,7 @@ impl Default for Truth {
             set: BTreeMap::new(),
             sensors: SensorModels::default(),
             wear: None,
+            variant: Variant::default(),
         }
     }
 }
@@ -206,6 +215,7 @@ impl Truth {
             set: BTreeMap::new(),
             sensors: SensorModels::default(),
             wear: None,
+            variant: Variant::default(),
         }
     }
 
@@ -238,6 +248,7 @@ impl Truth {
             }
         }
         t.sensors.validate(origin)?;
+        t.variant.validate(origin)?;
         if let Some(w) = &t.wear {
             w.validate(origin)?;
         }
@@ -514,6 +525,8 @@ pub struct Emulator {
     last: Outputs,
     dropped: u64,
     produced: u64,
+    /// The plant variant's states (None: the default variant, nothing added).
+    variant: Option<VariantState>,
 }
 
 /// Default epoch of emulated recordings: 2026-01-01T00:00:00Z (fixed so runs are reproducible).
@@ -560,7 +573,17 @@ impl Emulator {
             last: Outputs::default(),
             dropped: 0,
             produced: 0,
+            variant: None,
         })
+    }
+
+    /// The plant with the structure of `variant` around the twin's step (the default variant
+    /// leaves the emulator as it is, byte for byte).
+    pub fn with_variant(mut self, variant: Variant) -> Result<Self, EmulatorError> {
+        variant.validate("emulator")?;
+        self.variant = (!variant.is_default())
+            .then(|| VariantState::new(variant, self.steps_per_sample as f64 * self.model.dt));
+        Ok(self)
     }
 
     /// Total duration of all protocol segments, s.
@@ -610,6 +633,14 @@ impl Emulator {
                 k += 1;
             }
             let t_meas = self.time_s();
+            if let Some((t_set, f)) = self.variant.as_ref().and_then(|v| v.bench_factor()) {
+                // the bench's oil-temperature controller: oil and pump housing relax to the set
+                // point
+                for t in self.state.t_fluid_k.iter_mut() {
+                    *t += f * (t_set - *t);
+                }
+                self.state.t_solid_k[2] += f * (t_set - self.state.t_solid_k[2]);
+            }
             let sample = self.read();
             if self.sensors.dropout_probability > 0.0
                 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability
@@ -631,7 +662,28 @@ impl Emulator {
     }
 
     fn read(&mut self) -> RigSample {
-        let o = self.last;
+        let mut o = self.last;
+        if let Some(v) = self.variant.as_mut() {
+            let p = PlantOut {
+                angle_rad: o.angle_rad,
+                load_moment_nm: o.load_moment_nm,
+                shaft_angle_rad: self.state.shaft_angle_rad,
+                shaft_speed_rad_s: o.shaft_speed_rad_s,
+                shaft_torque_nm: o.shaft_torque_nm,
+                p_a_pa: o.p_a_pa,
+                p_b_pa: o.p_b_pa,
+                flow_a_m3_s: o.flow_a_m3_s,
+                flow_b_m3_s: o.flow_b_m3_s,
+            };
+            let model = &self.model;
+            let m = v.read(&p, |a| model.displacement(a));
+            o.angle_rad = m.angle_rad;
+            o.shaft_torque_nm = m.shaft_torque_nm;
+            o.p_a_pa = m.p_a_pa;
+            o.p_b_pa = m.p_b_pa;
+            o.flow_a_m3_s = m.flow_a_m3_s;
+            o.flow_b_m3_s = m.flow_b_m3_s;
+        }
         let s = self.sensors;
         let r = &mut self.rng;
         RigSample {

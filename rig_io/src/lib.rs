@@ -17,6 +17,8 @@ pub mod clock {
 }
 pub mod can;
 pub mod emulator;
+pub mod follow;
 pub mod ros2;
 pub mod runner;
 pub mod stats;
+pub mod variant;

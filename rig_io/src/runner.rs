@@ -6,7 +6,13 @@
 //! Boundary conditions from a sample [assumption, documented]: the load valve's set pressure is
 //! the higher measured port pressure and the boost pressure the lower one; the ambient
 //! temperature is a runner option (default: the first sample's case temperature).
+//!
+//! Which measured quantities the twin follows and which it predicts open-loop is
+//! [`RunnerOptions::follow`] ([`crate::follow`]): by default it follows the shaft speed, the port
+//! pressures and, through a Kalman correction of its thermal network, the case temperature (the
+//! case-temperature residual is then the observer's innovation).
 
+use crate::follow::{FollowError, FollowOptions, ThermalObserver};
 use recordings::msgs::{Header, Residual, RigSample, TwinPrediction};
 use serde::{Deserialize, Serialize};
 use twin::model::{Evdp, Inputs, ModelError, Outputs, State};
@@ -27,6 +33,8 @@ pub enum RunnerError {
     TimeWentBack { stamp_ns: u64, back_s: f64 },
     #[error(transparent)]
     Model(#[from] ModelError),
+    #[error(transparent)]
+    Follow(#[from] FollowError),
     #[error("internal: runner state not initialised")]
     NotInitialised,
 }
@@ -95,6 +103,8 @@ pub struct RunnerOptions {
     /// [`Runner::thermal_state`] of a run over the samples before the first one. None: every
     /// node and the ambient at the first sample's case temperature.
     pub thermal_start: Option<ThermalState>,
+    /// Which measured signals the twin follows (the `[follow]` table).
+    pub follow: FollowOptions,
 }
 
 /// Node temperatures and ambient of a run (K), to start another run from.
@@ -112,6 +122,7 @@ impl Default for RunnerOptions {
         RunnerOptions {
             alarms: AlarmConfig::default(),
             thermal_start: None,
+            follow: FollowOptions::default(),
         }
     }
 }
@@ -200,11 +211,15 @@ pub struct Runner {
     stats: RunnerStats,
     last: Outputs,
     prev_inputs: Option<Inputs>,
+    observer: ThermalObserver,
+    /// The first sample's shaft speed, boost and load pressure (the values of a `predict`ed one).
+    held: Option<[f64; 3]>,
 }
 
 impl Runner {
     /// A runner on the twin built from `params`.
     pub fn new(params: &ModelParams, opts: RunnerOptions) -> Result<Self, RunnerError> {
+        opts.follow.validate()?;
         Ok(Runner {
             model: Evdp::new(params)?,
             opts,
@@ -216,6 +231,8 @@ impl Runner {
             stats: RunnerStats::default(),
             last: Outputs::default(),
             prev_inputs: None,
+            observer: ThermalObserver::new(&opts.follow),
+            held: None,
         })
     }
 
@@ -269,14 +286,46 @@ impl Runner {
         )?;
         let pa = need("pressure_a", s.pressure_a, "port pressures set the load")?;
         let pb = need("pressure_b", s.pressure_b, "port pressures set the load")?;
+        let f = &self.opts.follow;
+        let [w0, boost0, load0] = self.held.unwrap_or([w, pa.min(pb), pa.max(pb)]);
         Ok(Inputs {
             angle_cmd_rad: cmd,
-            shaft_speed_rad_s: w,
-            load_pressure_pa: pa.max(pb),
-            boost_pressure_pa: pa.min(pb),
+            shaft_speed_rad_s: if f.shaft_speed.follows() { w } else { w0 },
+            load_pressure_pa: if f.load_pressure.follows() {
+                pa.max(pb)
+            } else {
+                load0
+            },
+            boost_pressure_pa: if f.boost_pressure.follows() {
+                pa.min(pb)
+            } else {
+                boost0
+            },
             ambient_k: self.ambient_k,
             hold_temperatures: false,
         })
+    }
+
+    /// The observer's correction of the thermal network from the sample's case temperature
+    /// (after the twin has been advanced to the sample; the prediction stays the prior one, so
+    /// the residual is the innovation).
+    fn correct(&mut self, s: &RigSample) {
+        if !self.opts.follow.case_temperature.follows() {
+            return;
+        }
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
+        let t_s = (self.last_ns - self.t0_ns) as f64 * 1e-9;
+        if let Some(c) = self
+            .observer
+            .correction(t_s, s.case_temperature, self.last.t_fluid_k[2])
+        {
+            for t in st.t_fluid_k.iter_mut() {
+                *t += c;
+            }
+            st.t_solid_k[2] += c;
+        }
     }
 
     /// Feed one sample; returns the prediction at the sample's time and the residual.
@@ -297,6 +346,7 @@ impl Runner {
         self.advance(s)?;
         self.stats.samples += 1;
         self.answer_into(s, pred, res);
+        self.correct(s);
         Ok(())
     }
 
@@ -328,6 +378,11 @@ impl Runner {
             });
             self.ambient_k = start.ambient_k;
             let inp = self.inputs(s, 0.0, stamp_ns)?;
+            self.held = Some([
+                inp.shaft_speed_rad_s,
+                inp.boost_pressure_pa,
+                inp.load_pressure_pa,
+            ]);
             let st = self
                 .model
                 .initial_state_with_temperatures(&inp, start.fluid_k, start.solid_k);
