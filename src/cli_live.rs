@@ -39,6 +39,8 @@ pub struct LiveArgs {
     /// Write the run's summary (counters, gaps, latency, step timing) as JSON.
     #[arg(long, value_name = "FILE")]
     pub summary: Option<PathBuf>,
+    #[command(flatten)]
+    pub follow: crate::cli_follow::FollowArgs,
 }
 
 pub fn cmd_live(a: &LiveArgs) -> CliResult<()> {

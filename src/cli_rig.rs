@@ -135,6 +135,14 @@ pub struct EmulateArgs {
     /// `--truth nominal` for a plant equal to the generated parameters.
     #[arg(long)]
     pub truth: Option<String>,
+    /// Plant variant: structure the virtual rig has and the twin lacks (`default`: none;
+    /// `bench`: bench oil controller at 40 degC; `issue13`: bench + displacement gain +1.5 %,
+    /// angle offset 0.15 deg, turbulent leakage, 30 ms flow-meter lag; `prototype`: issue13 +
+    /// piston ripple with pre-compression, Coulomb/Stribeck friction, backlash and compliance,
+    /// 200 Hz pressure transducers, 1 ms transport delay). Recorded in truth.toml. Default: the
+    /// truth file's `[variant]`, else `default`.
+    #[arg(long, value_name = "NAME")]
+    pub variant: Option<String>,
     /// Record the emulated rig's samples to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -203,6 +211,9 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
             return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
         }
     }
+    if let Some(v) = &a.variant {
+        truth.variant = rig_io::variant::Variant::named(v).map_err(bad_input)?;
+    }
     let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
     let duties = match &a.duty {
         Some(d) => vec![crate::cli_sim::load_duty(d)?],
@@ -231,10 +242,10 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         duties,
         what,
     } = prepare_emulation(a)?;
-    let mut em = Emulator::new(
+    let mut em = Emulator::for_truth(
+        &truth,
         &truth_params,
         duties,
-        truth.sensors,
         a.epoch_ns.unwrap_or(DEFAULT_EPOCH_NS),
     )
     .map_err(bad_input)?;
@@ -330,6 +341,8 @@ pub struct ReplayArgs {
     /// byte-reproducible).
     #[arg(long)]
     pub timing: bool,
+    #[command(flatten)]
+    pub follow: crate::cli_follow::FollowArgs,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -635,6 +648,10 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         },
     };
     let (cfg, mp, synthetic) = model_of_recording(&a.input, &a.model)?;
+    let runner_opts = RunnerOptions {
+        follow: a.follow.options()?,
+        ..RunnerOptions::default()
+    };
     let input_name = a
         .input
         .file_name()
@@ -732,7 +749,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         &a.input,
         &a.topic,
         &mp,
-        RunnerOptions::default(),
+        runner_opts,
         speed,
         a.quiet,
         a.record.is_some(),

@@ -886,6 +886,7 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
     let (cfg, mp) = a.model.params()?;
     let opts = RunnerOptions {
         alarms: load_alarms(a.alarms.as_deref())?,
+        follow: a.follow.options()?,
         ..RunnerOptions::default()
     };
     let runner = Runner::new(&mp, opts).map_err(bad_input)?;
@@ -1203,7 +1204,7 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     };
     let codec = codec()?;
     let epoch = a.epoch_ns.unwrap_or_else(now_ns);
-    let mut em = Emulator::new(&truth_params, duties, truth.sensors, epoch).map_err(bad_input)?;
+    let mut em = Emulator::for_truth(&truth, &truth_params, duties, epoch).map_err(bad_input)?;
     let mut total = a
         .duration
         .map_or(em.duration_s(), |d| d.min(em.duration_s()));
@@ -1324,7 +1325,7 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
                     let p = p.unwrap_or_else(|| a.protocol.clone());
                     let t0 = now_ns();
                     match duties_for(&p).and_then(|duties| {
-                        Emulator::new(&truth_params, duties, truth.sensors, t0).map_err(bad_input)
+                        Emulator::for_truth(&truth, &truth_params, duties, t0).map_err(bad_input)
                     }) {
                         Ok(new) => {
                             em = new;

@@ -277,7 +277,10 @@ pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
         }
     }
     let (cfg, mp) = a.model.params()?;
-    let opts = RunnerOptions::default();
+    let opts = RunnerOptions {
+        follow: a.follow.options()?,
+        ..RunnerOptions::default()
+    };
     let runner = Runner::new(&mp, opts).map_err(bad_input)?;
     let bus = format!("ros2:{domain_id}");
     let info = run_info(
@@ -406,7 +409,7 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
     } = crate::cli_rig::prepare_emulation(a)?;
     let mut what = what;
     let mut epoch = a.epoch_ns.unwrap_or_else(now_ns);
-    let mut em = Emulator::new(&truth_params, duties, truth.sensors, epoch).map_err(bad_input)?;
+    let mut em = Emulator::for_truth(&truth, &truth_params, duties, epoch).map_err(bad_input)?;
     let limit = |em: &Emulator| {
         a.duration
             .map_or(em.duration_s(), |d| d.min(em.duration_s()))
@@ -465,7 +468,7 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
     }
     if a.epoch_ns.is_none() {
         epoch = now_ns();
-        em = Emulator::new(&truth_params, em.duties().to_vec(), truth.sensors, epoch)
+        em = Emulator::for_truth(&truth, &truth_params, em.duties().to_vec(), epoch)
             .map_err(bad_input)?;
     }
     let mut wall0 = Instant::now();
@@ -487,7 +490,7 @@ pub fn emulate(a: &EmulateArgs, domain_id: u16) -> CliResult<()> {
                         .map_err(|e| e.to_string())
                         .and_then(|d| {
                             let e0 = now_ns();
-                            Emulator::new(&truth_params, d, truth.sensors, e0)
+                            Emulator::for_truth(&truth, &truth_params, d, e0)
                                 .map(|em| (em, e0))
                                 .map_err(|e| e.to_string())
                         }) {

@@ -577,6 +577,18 @@ impl Emulator {
         })
     }
 
+    /// An emulator of `truth` (its sensors and its variant) with the true parameters
+    /// `truth_params` (= `truth.apply(generated)`).
+    pub fn for_truth(
+        truth: &Truth,
+        truth_params: &ModelParams,
+        duties: Vec<DutyCycle>,
+        epoch_ns: u64,
+    ) -> Result<Self, EmulatorError> {
+        Emulator::new(truth_params, duties, truth.sensors, epoch_ns)?
+            .with_variant(truth.variant.clone())
+    }
+
     /// The plant with the structure of `variant` around the twin's step (the default variant
     /// leaves the emulator as it is, byte for byte).
     pub fn with_variant(mut self, variant: Variant) -> Result<Self, EmulatorError> {

@@ -941,6 +941,79 @@ mod tests {
         );
     }
 
+    /// Replay of 40 s of the flow-angle protocol emulated with the `bench` variant (the bench
+    /// holds the oil at 40 degC; nominal parameters): (RMS and max |case temperature residual|
+    /// after 5 s in K, flow residual RMS in m^3/s, the twin's last predicted case temperature).
+    fn bench_replay(follow: crate::follow::FollowOptions) -> (f64, f64, f64, f64) {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let truth = Truth {
+            variant: crate::variant::Variant::named("bench").expect("bench"),
+            ..Truth::nominal()
+        };
+        let tp = truth.apply(&p, "t").expect("t");
+        let mut em = Emulator::for_truth(
+            &truth,
+            &tp,
+            protocol_duties("flow-angle").expect("d"),
+            DEFAULT_EPOCH_NS,
+        )
+        .expect("em");
+        let opts = RunnerOptions {
+            follow,
+            ..RunnerOptions::default()
+        };
+        let mut r = Runner::new(&p, opts).expect("runner");
+        let (mut n, mut st2, mut worst, mut sf2, mut last) = (0.0, 0.0, 0.0f64, 0.0, 0.0);
+        while let Some(e) = em.next_sample().expect("s") {
+            let t = em.time_s();
+            if t > 40.0 {
+                break;
+            }
+            let (pred, res) = r.on_sample(&e.sample).expect("runner");
+            last = pred.case_temperature;
+            if t > 5.0 {
+                n += 1.0;
+                st2 += res.case_temperature * res.case_temperature;
+                worst = worst.max(res.case_temperature.abs());
+                sf2 += res.flow_a * res.flow_a;
+            }
+        }
+        ((st2 / n).sqrt(), worst, (sf2 / n).sqrt(), last)
+    }
+
+    #[test]
+    fn followed_case_temperature_stays_with_a_bench_held_oil() {
+        use crate::follow::{FollowMode, FollowOptions};
+        let (rms_f, worst_f, flow_f, last_f) = bench_replay(FollowOptions::default());
+        let (rms_p, worst_p, flow_p, last_p) = bench_replay(FollowOptions {
+            case_temperature: FollowMode::Predict,
+            ..FollowOptions::default()
+        });
+        eprintln!(
+            "follow: case residual rms {rms_f:.4} K max {worst_f:.4} K, flow rms {:.4} L/min,              last {:.2} degC; predict: rms {rms_p:.3} K max {worst_p:.3} K, flow rms {:.4}              L/min, last {:.2} degC",
+            flow_f * 60_000.0,
+            last_f - 273.15,
+            flow_p * 60_000.0,
+            last_p - 273.15
+        );
+        // followed: the innovation is the sensor noise (0.05 K sd)
+        assert!(
+            rms_f < 2.0 * 0.05 && worst_f < 8.0 * 0.05,
+            "{rms_f} / {worst_f} K"
+        );
+        assert!(
+            (last_f - 313.15).abs() < 1.0,
+            "followed: {} degC",
+            last_f - 273.15
+        );
+        // open loop: the twin's oil climbs away from the bench's 40 degC
+        assert!(worst_p > 5.0, "predicted: max {worst_p} K");
+        assert!(
+            flow_f < flow_p,
+            "flow rms {flow_f} (follow) vs {flow_p} (predict)"
+        );
+    }
+
     #[test]
     fn nan_required_field_is_a_named_error() {
         let p = estimate(&Config::preset("prototype").expect("p")).expect("e");

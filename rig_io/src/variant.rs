@@ -41,7 +41,8 @@ pub struct Variant {
     pub description: String,
     /// Bench oil-temperature controller set point, K (0 = no controller).
     pub bench_temperature_k: f64,
-    /// Time constant of the bench controller, s.
+    /// Time constant of the bench controller, s (default 50 ms: the leakage heats the case
+    /// oil by some K/s at 21 MPa, so the drain stays within about 0.3 K of the set point).
     pub bench_time_constant_s: f64,
     /// Real displacement / the model's, -.
     pub displacement_gain: f64,
@@ -79,7 +80,7 @@ impl Default for Variant {
             name: "default".into(),
             description: "the twin's structure with the truth's parameters".into(),
             bench_temperature_k: 0.0,
-            bench_time_constant_s: 2.0,
+            bench_time_constant_s: 0.05,
             displacement_gain: 1.0,
             turbulent_leakage_m3_s_sqrt_pa: 0.0,
             pistons: 0,
@@ -116,18 +117,18 @@ impl Variant {
                 .into(),
             displacement_gain: 1.015,
             angle_offset_rad: 0.15f64.to_radians(),
-            turbulent_leakage_m3_s_sqrt_pa: 3.0e-9,
+            turbulent_leakage_m3_s_sqrt_pa: 1.9e-9,
             flow_lag_s: 0.030,
             ..bench.clone()
         };
         let prototype = Variant {
             name: "prototype".into(),
-            description: "a prototype: issue13 plus 9-piston flow with pre-compression of a \
+            description: "a prototype: issue13 plus 7-piston flow with pre-compression of a \
                           0.5 cm^3 dead volume, Coulomb and Stribeck shaft friction, ball-screw \
                           backlash 0.05 deg and compliance, 200 Hz pressure transducers, 1 ms \
                           transport delay"
                 .into(),
-            pistons: 9,
+            pistons: 7,
             dead_volume_m3: 0.5e-6,
             coulomb_torque_nm: 0.3,
             stribeck_torque_nm: 0.2,
@@ -437,7 +438,7 @@ mod tests {
         for _ in 0..1000 {
             m = s.read(&o, d);
         }
-        let want = 0.015 * full - 3.0e-9 * 21e6f64.sqrt();
+        let want = 0.015 * full - 1.9e-9 * 21e6f64.sqrt();
         assert!(
             (m.flow_a_m3_s - want).abs() < 1e-9,
             "{} vs {want}",
