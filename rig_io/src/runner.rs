@@ -95,7 +95,7 @@ impl Default for AlarmConfig {
 }
 
 /// Runner options.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunnerOptions {
     pub alarms: AlarmConfig,
@@ -115,16 +115,6 @@ pub struct ThermalState {
     /// Solid nodes, in the order of `twin::model::SOLID_NODES`.
     pub solid_k: [f64; 3],
     pub ambient_k: f64,
-}
-
-impl Default for RunnerOptions {
-    fn default() -> Self {
-        RunnerOptions {
-            alarms: AlarmConfig::default(),
-            thermal_start: None,
-            follow: FollowOptions::default(),
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]

@@ -201,7 +201,7 @@ impl Variant {
         if !self.angle_offset_rad.is_finite() {
             return bad("angle_offset_rad", self.angle_offset_rad, "finite, rad");
         }
-        if self.pistons != 0 && (self.pistons < 3 || self.pistons % 2 == 0) {
+        if self.pistons != 0 && (self.pistons < 3 || self.pistons.is_multiple_of(2)) {
             return bad(
                 "pistons",
                 self.pistons as f64,
