@@ -8,6 +8,7 @@
 mod cli_batch;
 mod cli_calib;
 mod cli_fmu;
+mod cli_follow;
 mod cli_import;
 mod cli_live;
 mod cli_recording;

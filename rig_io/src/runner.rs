@@ -6,7 +6,13 @@
 //! Boundary conditions from a sample [assumption, documented]: the load valve's set pressure is
 //! the higher measured port pressure and the boost pressure the lower one; the ambient
 //! temperature is a runner option (default: the first sample's case temperature).
+//!
+//! Which measured quantities the twin follows and which it predicts open-loop is
+//! [`RunnerOptions::follow`] ([`crate::follow`]): by default it follows the shaft speed, the port
+//! pressures and, through a Kalman correction of its thermal network, the case temperature (the
+//! case-temperature residual is then the observer's innovation).
 
+use crate::follow::{FollowError, FollowOptions, ThermalObserver};
 use recordings::msgs::{Header, Residual, RigSample, TwinPrediction};
 use serde::{Deserialize, Serialize};
 use twin::model::{Evdp, Inputs, ModelError, Outputs, State};
@@ -27,6 +33,8 @@ pub enum RunnerError {
     TimeWentBack { stamp_ns: u64, back_s: f64 },
     #[error(transparent)]
     Model(#[from] ModelError),
+    #[error(transparent)]
+    Follow(#[from] FollowError),
     #[error("internal: runner state not initialised")]
     NotInitialised,
 }
@@ -87,7 +95,7 @@ impl Default for AlarmConfig {
 }
 
 /// Runner options.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RunnerOptions {
     pub alarms: AlarmConfig,
@@ -95,6 +103,8 @@ pub struct RunnerOptions {
     /// [`Runner::thermal_state`] of a run over the samples before the first one. None: every
     /// node and the ambient at the first sample's case temperature.
     pub thermal_start: Option<ThermalState>,
+    /// Which measured signals the twin follows (the `[follow]` table).
+    pub follow: FollowOptions,
 }
 
 /// Node temperatures and ambient of a run (K), to start another run from.
@@ -105,15 +115,6 @@ pub struct ThermalState {
     /// Solid nodes, in the order of `twin::model::SOLID_NODES`.
     pub solid_k: [f64; 3],
     pub ambient_k: f64,
-}
-
-impl Default for RunnerOptions {
-    fn default() -> Self {
-        RunnerOptions {
-            alarms: AlarmConfig::default(),
-            thermal_start: None,
-        }
-    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -200,11 +201,15 @@ pub struct Runner {
     stats: RunnerStats,
     last: Outputs,
     prev_inputs: Option<Inputs>,
+    observer: ThermalObserver,
+    /// The first sample's shaft speed, boost and load pressure (the values of a `predict`ed one).
+    held: Option<[f64; 3]>,
 }
 
 impl Runner {
     /// A runner on the twin built from `params`.
     pub fn new(params: &ModelParams, opts: RunnerOptions) -> Result<Self, RunnerError> {
+        opts.follow.validate()?;
         Ok(Runner {
             model: Evdp::new(params)?,
             opts,
@@ -216,6 +221,8 @@ impl Runner {
             stats: RunnerStats::default(),
             last: Outputs::default(),
             prev_inputs: None,
+            observer: ThermalObserver::new(&opts.follow),
+            held: None,
         })
     }
 
@@ -269,14 +276,46 @@ impl Runner {
         )?;
         let pa = need("pressure_a", s.pressure_a, "port pressures set the load")?;
         let pb = need("pressure_b", s.pressure_b, "port pressures set the load")?;
+        let f = &self.opts.follow;
+        let [w0, boost0, load0] = self.held.unwrap_or([w, pa.min(pb), pa.max(pb)]);
         Ok(Inputs {
             angle_cmd_rad: cmd,
-            shaft_speed_rad_s: w,
-            load_pressure_pa: pa.max(pb),
-            boost_pressure_pa: pa.min(pb),
+            shaft_speed_rad_s: if f.shaft_speed.follows() { w } else { w0 },
+            load_pressure_pa: if f.load_pressure.follows() {
+                pa.max(pb)
+            } else {
+                load0
+            },
+            boost_pressure_pa: if f.boost_pressure.follows() {
+                pa.min(pb)
+            } else {
+                boost0
+            },
             ambient_k: self.ambient_k,
             hold_temperatures: false,
         })
+    }
+
+    /// The observer's correction of the thermal network from the sample's case temperature
+    /// (after the twin has been advanced to the sample; the prediction stays the prior one, so
+    /// the residual is the innovation).
+    fn correct(&mut self, s: &RigSample) {
+        if !self.opts.follow.case_temperature.follows() {
+            return;
+        }
+        let Some(st) = self.state.as_mut() else {
+            return;
+        };
+        let t_s = (self.last_ns - self.t0_ns) as f64 * 1e-9;
+        if let Some(c) = self
+            .observer
+            .correction(t_s, s.case_temperature, self.last.t_fluid_k[2])
+        {
+            for t in st.t_fluid_k.iter_mut() {
+                *t += c;
+            }
+            st.t_solid_k[2] += c;
+        }
     }
 
     /// Feed one sample; returns the prediction at the sample's time and the residual.
@@ -297,6 +336,7 @@ impl Runner {
         self.advance(s)?;
         self.stats.samples += 1;
         self.answer_into(s, pred, res);
+        self.correct(s);
         Ok(())
     }
 
@@ -328,6 +368,11 @@ impl Runner {
             });
             self.ambient_k = start.ambient_k;
             let inp = self.inputs(s, 0.0, stamp_ns)?;
+            self.held = Some([
+                inp.shaft_speed_rad_s,
+                inp.boost_pressure_pa,
+                inp.load_pressure_pa,
+            ]);
             let st = self
                 .model
                 .initial_state_with_temperatures(&inp, start.fluid_k, start.solid_k);
@@ -883,6 +928,79 @@ mod tests {
             worst * 60_000.0 > 0.5,
             "worst flow residual {} L/min",
             worst * 60_000.0
+        );
+    }
+
+    /// Replay of 40 s of the flow-angle protocol emulated with the `bench` variant (the bench
+    /// holds the oil at 40 degC; nominal parameters): (RMS and max |case temperature residual|
+    /// after 5 s in K, flow residual RMS in m^3/s, the twin's last predicted case temperature).
+    fn bench_replay(follow: crate::follow::FollowOptions) -> (f64, f64, f64, f64) {
+        let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+        let truth = Truth {
+            variant: crate::variant::Variant::named("bench").expect("bench"),
+            ..Truth::nominal()
+        };
+        let tp = truth.apply(&p, "t").expect("t");
+        let mut em = Emulator::for_truth(
+            &truth,
+            &tp,
+            protocol_duties("flow-angle").expect("d"),
+            DEFAULT_EPOCH_NS,
+        )
+        .expect("em");
+        let opts = RunnerOptions {
+            follow,
+            ..RunnerOptions::default()
+        };
+        let mut r = Runner::new(&p, opts).expect("runner");
+        let (mut n, mut st2, mut worst, mut sf2, mut last) = (0.0, 0.0, 0.0f64, 0.0, 0.0);
+        while let Some(e) = em.next_sample().expect("s") {
+            let t = em.time_s();
+            if t > 40.0 {
+                break;
+            }
+            let (pred, res) = r.on_sample(&e.sample).expect("runner");
+            last = pred.case_temperature;
+            if t > 5.0 {
+                n += 1.0;
+                st2 += res.case_temperature * res.case_temperature;
+                worst = worst.max(res.case_temperature.abs());
+                sf2 += res.flow_a * res.flow_a;
+            }
+        }
+        ((st2 / n).sqrt(), worst, (sf2 / n).sqrt(), last)
+    }
+
+    #[test]
+    fn followed_case_temperature_stays_with_a_bench_held_oil() {
+        use crate::follow::{FollowMode, FollowOptions};
+        let (rms_f, worst_f, flow_f, last_f) = bench_replay(FollowOptions::default());
+        let (rms_p, worst_p, flow_p, last_p) = bench_replay(FollowOptions {
+            case_temperature: FollowMode::Predict,
+            ..FollowOptions::default()
+        });
+        eprintln!(
+            "follow: case residual rms {rms_f:.4} K max {worst_f:.4} K, flow rms {:.4} L/min,              last {:.2} degC; predict: rms {rms_p:.3} K max {worst_p:.3} K, flow rms {:.4}              L/min, last {:.2} degC",
+            flow_f * 60_000.0,
+            last_f - 273.15,
+            flow_p * 60_000.0,
+            last_p - 273.15
+        );
+        // followed: the innovation is the sensor noise (0.05 K sd)
+        assert!(
+            rms_f < 2.0 * 0.05 && worst_f < 8.0 * 0.05,
+            "{rms_f} / {worst_f} K"
+        );
+        assert!(
+            (last_f - 313.15).abs() < 1.0,
+            "followed: {} degC",
+            last_f - 273.15
+        );
+        // open loop: the twin's oil climbs away from the bench's 40 degC
+        assert!(worst_p > 5.0, "predicted: max {worst_p} K");
+        assert!(
+            flow_f < flow_p,
+            "flow rms {flow_f} (follow) vs {flow_p} (predict)"
         );
     }
 
