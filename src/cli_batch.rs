@@ -198,6 +198,7 @@ fn replay_case(c: &BatchCommon, input: &Path) -> CliResult<Value> {
         None,
         true,
         false,
+        None,
         &mut |_, _, _, _| Ok(()),
     )?;
     Ok(json!({ "replay": serde_json::to_value(&stats).context("replay summary")? }))
