@@ -290,11 +290,10 @@ fn run_calibration(
     let (text, fitted) =
         fitted_config(cfg, mp, &c.overrides, &header(origins, &c)).map_err(fail)?;
     if let Some(p) = out {
-        std::fs::write(p, &text).with_context(|| format!("cannot write {}", p.display()))?;
+        crate::cli_output::write_output(p, &text)?;
     }
     if let Some(p) = summary {
-        std::fs::write(p, calibration_json(&c, out)?)
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        crate::cli_output::write_output(p, calibration_json(&c, out)?)?;
     }
     if !quiet {
         print_calibration(&c);
@@ -304,6 +303,19 @@ fn run_calibration(
 
 pub fn cmd_calibrate(a: &CalibrateArgs) -> CliResult<()> {
     let t0 = Instant::now();
+    {
+        let mut inputs = crate::cli_output::model_inputs(&a.model);
+        inputs.extend(a.inputs.iter().map(PathBuf::as_path));
+        inputs.extend(a.fatigue.as_deref());
+        inputs.extend(a.wear_series.as_deref());
+        crate::cli_output::refuse_inputs(
+            &[
+                ("--out", a.out.as_deref()),
+                ("--summary", a.summary.as_deref()),
+            ],
+            &inputs,
+        )?;
+    }
     let (data, cfg, mp) = load_inputs(&a.inputs, &a.model, &a.topic)?;
     let opts = load_options(&a.fit, a.fatigue.as_deref(), a.wear_series.as_deref())?;
     let replayed = replay_all(data, &mp, REPLAY_RATE_HZ).map_err(fail)?;
@@ -437,6 +449,19 @@ fn print_verdict(s: &report::ReportSummary) {
 
 pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     let tol = tolerances(a.flow_tolerance, a.gain_tolerance_db, a.phase_tolerance_deg)?;
+    {
+        let mut inputs = crate::cli_output::model_inputs(&a.model);
+        inputs.extend(a.inputs.iter().map(PathBuf::as_path));
+        inputs.extend(a.fitted.as_deref());
+        let (html, json) = (a.out.join("index.html"), a.out.join("summary.json"));
+        crate::cli_output::refuse_inputs(
+            &[
+                ("--out (index.html)", Some(html.as_path())),
+                ("--out (summary.json)", Some(json.as_path())),
+            ],
+            &inputs,
+        )?;
+    }
     let (data, cfg, mp) = load_inputs(&a.inputs, &a.model, &a.topic)?;
     let replayed = replay_all(data, &mp, REPLAY_RATE_HZ).map_err(fail)?;
     let (refit_mp, cal, label) = if a.no_refit {
@@ -627,6 +652,25 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
         .iter()
         .map(|n| dir.join(format!("{n}.mcap")))
         .collect();
+    {
+        let o = &a.out;
+        let mut outs: Vec<PathBuf> = ["fitted.toml", "calibration.json"]
+            .iter()
+            .chain(&["report/index.html", "report/summary.json"])
+            .map(|f| o.join(f))
+            .collect();
+        for sub in ["replay-generated", "replay-refitted"] {
+            outs.extend(
+                SAMPLES
+                    .iter()
+                    .map(|n| o.join(sub).join(format!("{n}.mcap"))),
+            );
+        }
+        let named: Vec<(&str, Option<&Path>)> =
+            outs.iter().map(|p| ("--out", Some(p.as_path()))).collect();
+        let ins: Vec<&Path> = inputs.iter().map(PathBuf::as_path).collect();
+        crate::cli_output::refuse_inputs(&named, &ins)?;
+    }
     let (data, cfg, mp) = load_inputs(
         &inputs,
         &ModelSource {

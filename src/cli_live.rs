@@ -42,6 +42,17 @@ pub struct LiveArgs {
 }
 
 pub fn cmd_live(a: &LiveArgs) -> CliResult<()> {
+    {
+        let mut inputs = crate::cli_output::model_inputs(&a.model);
+        inputs.extend(a.alarms.as_deref());
+        crate::cli_output::refuse_inputs(
+            &[
+                ("--record", a.record.as_deref()),
+                ("--summary", a.summary.as_deref()),
+            ],
+            &inputs,
+        )?;
+    }
     // ros2 | ros2:ID (domain: the suffix, else ROS_DOMAIN_ID, else 0)
     if let Some(domain) = rig_io::ros2::domain_for_bus_env(&a.bus).map_err(bad_input)? {
         return crate::live_ros2::live(a, domain);

@@ -72,7 +72,7 @@ pub fn open_recorder(
     deterministic: bool,
 ) -> CliResult<Recorder<BufWriter<std::fs::File>>> {
     let mut rec = Recorder::create(path, &info.metadata, recorder_options(deterministic))
-        .map_err(bad_input)?;
+        .map_err(crate::cli_output::io_failure)?;
     rec.attach(
         "params.toml",
         "application/toml",
@@ -219,7 +219,16 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
     })
 }
 
+/// The files `rig emulate` reads (configuration, truth, duty).
+pub fn emulate_inputs(a: &EmulateArgs) -> Vec<&Path> {
+    let mut v = crate::cli_output::model_inputs(&a.model);
+    v.extend(a.truth.as_deref().map(Path::new).filter(|p| p.is_file()));
+    v.extend(a.duty.as_deref().and_then(crate::cli_output::duty_input));
+    v
+}
+
 pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
+    crate::cli_output::refuse_inputs(&[("--record", a.record.as_deref())], &emulate_inputs(a))?;
     if a.bus != "none" {
         return crate::cli_live::emulate_on_bus(a);
     }
@@ -634,6 +643,17 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             }
         },
     };
+    {
+        let mut inputs = crate::cli_output::model_inputs(&a.model);
+        inputs.push(&a.input);
+        crate::cli_output::refuse_inputs(
+            &[
+                ("--record", a.record.as_deref()),
+                ("--summary", a.summary.as_deref()),
+            ],
+            &inputs,
+        )?;
+    }
     let (cfg, mp, synthetic) = model_of_recording(&a.input, &a.model)?;
     let input_name = a
         .input
@@ -759,8 +779,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     }
     let json = serde_json::to_string_pretty(&stats).context("summary")?;
     match &a.summary {
-        Some(p) => std::fs::write(p, json + "\n")
-            .with_context(|| format!("cannot write {}", p.display()))?,
+        Some(p) => crate::cli_output::write_output(p, json + "\n")?,
         None if a.quiet => {}
         None => eprintln!("{json}"),
     }

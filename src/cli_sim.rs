@@ -170,9 +170,8 @@ pub fn run_duty_recorded(
     let pb = progress_bar(total, quiet, &format!("{} / {}", mp.name, duty.name()));
     let mut writer = match csv {
         Some(p) => {
-            let f = std::fs::File::create(p)
-                .with_context(|| format!("cannot create {}", p.display()))
-                .map_err(bad_input)?;
+            let f =
+                recordings::output::AtomicFile::create(p).map_err(crate::cli_output::io_failure)?;
             let mut w = BufWriter::new(f);
             let mut header = CSV_HEADER.to_string();
             for n in FLUID_NODES.iter().chain(SOLID_NODES.iter()) {
@@ -250,13 +249,28 @@ pub fn run_duty_recorded(
     if let (Some(r), Some(p)) = (recorder, mcap_path) {
         crate::cli_rig::finish_recorder(r, p, quiet)?;
     }
-    if let Some(mut w) = writer {
-        w.flush().context("writing CSV")?;
+    if let Some(w) = writer {
+        let f = w
+            .into_inner()
+            .map_err(|e| anyhow::Error::from(e.into_error()).context("writing CSV"))?;
+        f.commit().map_err(crate::cli_output::io_failure)?;
     }
     Ok(summary)
 }
 
 pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
+    {
+        let mut inputs = crate::cli_output::model_inputs(&a.model);
+        inputs.extend(crate::cli_output::duty_input(&a.duty));
+        crate::cli_output::refuse_inputs(
+            &[
+                ("--out", a.out.as_deref()),
+                ("--csv", a.csv.as_deref()),
+                ("--summary", a.summary.as_deref()),
+            ],
+            &inputs,
+        )?;
+    }
     let (_cfg, mp) = a.model.params()?;
     let duty = load_duty(&a.duty)?;
     if let Some(d) = a.duration {
@@ -313,8 +327,7 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
     let json = serde_json::to_string_pretty(&summary).context("serialising summary")?;
     match &a.summary {
         Some(p) => {
-            std::fs::write(p, json + "\n")
-                .with_context(|| format!("cannot write {}", p.display()))?;
+            crate::cli_output::write_output(p, json + "\n")?;
         }
         None => println!("{json}"),
     }

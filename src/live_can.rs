@@ -1077,11 +1077,10 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
         eprintln!("summary: {summary}");
     }
     if let Some(p) = &a.summary {
-        std::fs::write(
+        crate::cli_output::write_output(
             p,
             serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n",
-        )
-        .map_err(|e| fail(anyhow!("cannot write {}: {e}", p.display())))?;
+        )?;
     }
     match (st.rec.take(), &a.record) {
         (Some(r), Some(p)) => finish_threaded(r, p, a.quiet),

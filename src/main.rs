@@ -5,6 +5,7 @@
 
 mod cli_calib;
 mod cli_live;
+mod cli_output;
 mod cli_rig;
 mod cli_sim;
 mod cli_study;
@@ -182,10 +183,28 @@ fn main() -> ExitCode {
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
-            let _ = writeln!(std::io::stderr(), "error: {:#}", f.err);
+            let _ = writeln!(std::io::stderr(), "error: {}", error_text(&f.err));
             ExitCode::from(f.code)
         }
     }
+}
+
+/// The error and its causes on one line, `: `-separated; a cause whose text the message
+/// already contains (an error type that prints its source and also returns it from
+/// `source()`) is not repeated.
+fn error_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
 }
 
 fn run(cli: Cli) -> CliResult<()> {

@@ -57,6 +57,14 @@ pub fn cmd_seed_table(reference_duration: Option<f64>, json: Option<&Path>) -> C
     let reference = DutyCycle::builtin("evdp37kw-reference").map_err(bad_input)?;
     let sweep = DutyCycle::builtin("sweep-8-20hz").map_err(bad_input)?;
     let psweep = DutyCycle::builtin("frequency-sweep").map_err(bad_input)?;
+    if let Some(d) = reference_duration {
+        let max = reference.duration_s();
+        if !(d.is_finite() && d > 0.0 && d <= max) {
+            return Err(bad_input(anyhow::anyhow!(
+                "--reference-duration {d} s: expected > 0 s and at most the reference duty's {max} s"
+            )));
+        }
+    }
     let ref_opts = RunOptions {
         max_time_s: reference_duration,
         ..Default::default()
@@ -96,8 +104,10 @@ pub fn cmd_seed_table(reference_duration: Option<f64>, json: Option<&Path>) -> C
             "prototype_flow_18deg_3p5mpa_m3_s": q18, "prototype_frequency_sweep": s_psweep,
             "prototype_mass_kg": proto.mass_total_kg(),
         });
-        std::fs::write(p, serde_json::to_string_pretty(&v).context("json")? + "\n")
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        crate::cli_output::write_output(
+            p,
+            serde_json::to_string_pretty(&v).context("json")? + "\n",
+        )?;
     }
     Ok(())
 }

@@ -218,7 +218,11 @@ fn sigkill_mid_recording_loses_at_most_the_last_second() {
     std::thread::sleep(std::time::Duration::from_secs(3));
     child.kill().expect("SIGKILL");
     let _ = child.wait();
-    let r = read_all(&f, ReadOptions::default()).expect("recover");
+    // an unfinished recording never appears at its destination: what a crash leaves is
+    // `killed.mcap.partial` with every flushed chunk (issue 19, item 1)
+    assert!(!f.exists(), "a killed run must not leave {}", f.display());
+    let partial = d.join("killed.mcap.partial");
+    let r = read_all(&partial, ReadOptions::default()).expect("recover");
     assert!(
         matches!(r.status, ReadStatus::Damaged(_)),
         "a killed recording has no footer: {:?}",

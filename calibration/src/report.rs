@@ -1292,13 +1292,23 @@ pub fn write(
     };
     std::fs::create_dir_all(dir).map_err(io(dir.display().to_string()))?;
     let page = html(s, c)?;
-    std::fs::write(dir.join("index.html"), page)
-        .map_err(io(dir.join("index.html").display().to_string()))?;
+    // each file appears only complete (a temporary file renamed into place)
+    let atomic = |what: std::path::PathBuf| {
+        move |e: recordings::Error| CalibError::Io {
+            what: what.display().to_string(),
+            message: match &e {
+                recordings::Error::Io { action, source, .. } => format!("{action}: {source}"),
+                other => other.to_string(),
+            },
+        }
+    };
+    recordings::output::write_atomic(dir.join("index.html"), page)
+        .map_err(atomic(dir.join("index.html")))?;
     let json = serde_json::to_string_pretty(s).map_err(|e| CalibError::Io {
         what: "summary.json".into(),
         message: e.to_string(),
     })?;
-    std::fs::write(dir.join("summary.json"), json + "\n")
-        .map_err(io(dir.join("summary.json").display().to_string()))?;
+    recordings::output::write_atomic(dir.join("summary.json"), json + "\n")
+        .map_err(atomic(dir.join("summary.json")))?;
     Ok(())
 }

@@ -35,7 +35,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -383,11 +383,19 @@ pub struct Recorder<W: Write + Seek> {
     last_flush_log: Option<u64>,
     last_flush_wall: Instant,
     unflushed: bool,
+    /// `(partial, destination)` of a file made by [`Recorder::create`]: the data go to
+    /// `partial` and [`Recorder::finish`] renames it to `destination`.
+    rename: Option<(PathBuf, PathBuf)>,
 }
 
 impl Recorder<BufWriter<File>> {
-    /// Creates (truncates) `path` and starts a recording there. The `evdp` and an initial
-    /// `rosbag2` metadata record are written at once.
+    /// Starts a recording for `path`. The data are written to `PATH.partial` (see
+    /// [`partial_path`]) and renamed to `path` by [`finish`](Self::finish), so `path` appears
+    /// only complete (indexed) and an existing file there is kept until then. After a crash
+    /// `PATH.partial` holds every flushed chunk (readable and recoverable: the reader's
+    /// truncation recovery); dropped without `finish` (an error), the recorder finishes it
+    /// best-effort and leaves it as `PATH.partial`, or removes it when no message was
+    /// written. The `evdp` and an initial `rosbag2` metadata record are written at once.
     pub fn create(
         path: impl AsRef<Path>,
         evdp: &EvdpMetadata,
@@ -395,20 +403,36 @@ impl Recorder<BufWriter<File>> {
     ) -> Result<Self> {
         let path = path.as_ref();
         let label = path.display().to_string();
-        let file = File::create(path).map_err(|source| Error::Io {
+        let partial = partial_path(path);
+        let file = File::create(&partial).map_err(|source| Error::Io {
             file: label.clone(),
             action: "cannot create file",
             source,
         })?;
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-        Self::start(
+        let mut rec = Self::start(
             BufWriter::with_capacity(256 * 1024, file),
             label,
             name,
             evdp,
             options,
-        )
+        );
+        match &mut rec {
+            Ok(r) => r.rename = Some((partial, path.to_path_buf())),
+            Err(_) => {
+                let _ = std::fs::remove_file(&partial);
+            }
+        }
+        rec
     }
+}
+
+/// Where [`Recorder::create`] writes a recording for `path` until it is finished:
+/// `PATH.partial` beside it (same directory, so the final rename cannot cross file systems).
+pub fn partial_path(path: &Path) -> PathBuf {
+    let mut s = path.as_os_str().to_os_string();
+    s.push(".partial");
+    PathBuf::from(s)
 }
 
 impl<W: Write + Seek> Recorder<W> {
@@ -461,6 +485,7 @@ impl<W: Write + Seek> Recorder<W> {
             last_flush_log: None,
             last_flush_wall: Instant::now(),
             unflushed: false,
+            rename: None,
         };
         rec.write_metadata(EVDP_METADATA_NAME, &evdp.to_map())?;
         let rosbag2 = rec.rosbag2_metadata();
@@ -768,6 +793,13 @@ impl<W: Write + Seek> Recorder<W> {
             action: "cannot flush",
             source,
         })?;
+        if let Some((partial, dest)) = self.rename.take() {
+            std::fs::rename(&partial, &dest).map_err(|source| Error::Io {
+                file: file.clone(),
+                action: "cannot move the finished recording into place",
+                source,
+            })?;
+        }
         let result = RecordingSummary {
             messages: summary
                 .stats
@@ -800,6 +832,13 @@ impl<W: Write + Seek> Drop for Recorder<W> {
             if let Some(mut writer) = self.writer.take() {
                 let _ = writer.finish();
                 let _ = writer.into_inner().flush();
+            }
+            // an unfinished recording stays `PATH.partial` (never renamed into place); one
+            // without a single message is removed
+            if let Some((partial, _)) = self.rename.take() {
+                if self.stats.messages == 0 {
+                    let _ = std::fs::remove_file(partial);
+                }
             }
         }
     }
