@@ -151,8 +151,39 @@ pub struct EmulateArgs {
     /// reproducible).
     #[arg(long)]
     pub epoch_ns: Option<u64>,
+    /// With `--bus none`: pacing, a factor of real time (1 = real time, from 0.001 to
+    /// 1000000) or `max` (as fast as possible, the default). The other buses run in real time.
+    #[arg(long)]
+    pub speed: Option<String>,
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Slowest and fastest pacing `--speed` accepts (factors of real time).
+pub const SPEED_RANGE: (f64, f64) = (1e-3, 1e6);
+
+/// A `--speed` value: `max` (`None`) or a factor of real time within [`SPEED_RANGE`].
+pub fn parse_speed(s: &str) -> CliResult<Option<f64>> {
+    let (lo, hi) = SPEED_RANGE;
+    match s {
+        "max" => Ok(None),
+        s => match s.parse::<f64>() {
+            Ok(x) if x.is_finite() && (lo..=hi).contains(&x) => Ok(Some(x)),
+            _ => Err(bad_input(anyhow!(
+                "--speed {s}: expected a factor of real time from {lo} to {hi} (e.g. 1, 10) or `max`"
+            ))),
+        },
+    }
+}
+
+/// Sleeps until `log_ns` (since the first message) is due at `speed` times real time.
+fn pace(speed: f64, log_ns: u64, wall0: Instant) {
+    let due = Duration::try_from_secs_f64(log_ns as f64 * 1e-9 / speed).unwrap_or(Duration::MAX);
+    let el = wall0.elapsed();
+    if due > el {
+        // at most a second at a time, so a stop request is seen within a second
+        std::thread::sleep((due - el).min(Duration::from_secs(1)));
+    }
 }
 
 /// Load the truth for `emulate`.
@@ -191,17 +222,26 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
         truth.sensors.seed = s;
     }
     if let Some(r) = a.rate_hz {
-        if !(r.is_finite() && r > 0.0 && r <= 10_000.0) {
+        if !(r.is_finite() && (1.0..=10_000.0).contains(&r)) {
             return Err(bad_input(anyhow!(
-                "--rate-hz {r}: expected > 0 and <= 10000 Hz (the twin steps at 10 kHz)"
+                "--rate-hz {r}: expected from 1 to 10000 Hz (the twin steps at 10 kHz)"
             )));
         }
         truth.sensors.rate_hz = r;
     }
     if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
+        let max = twin::duty::MAX_DURATION_S;
+        if !(d.is_finite() && d > 0.0 && d <= max) {
+            return Err(bad_input(anyhow!(
+                "--duration {d} s: expected > 0 s and at most {max} s"
+            )));
         }
+    }
+    if a.speed.is_some() && a.bus != "none" {
+        return Err(bad_input(anyhow!(
+            "--speed applies to --bus none only (--bus {} runs in real time)",
+            a.bus
+        )));
     }
     let truth_params = truth.apply(&mp, &truth_origin).map_err(bad_input)?;
     let duties = match &a.duty {
@@ -209,6 +249,17 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
         None => protocol_duties(&a.protocol).map_err(bad_input)?,
     };
     let what = a.duty.clone().unwrap_or_else(|| a.protocol.clone());
+    if let Some(epoch) = a.epoch_ns {
+        // the stamps of the whole run (and a day of margin for repeated bus protocols) must
+        // fit in 64 bits of ns: refused, not saturated or wrapped
+        let run_s: f64 = duties.iter().map(|d| d.duration_s()).sum::<f64>() + 86_400.0;
+        let max = u64::MAX - (run_s * 1e9).ceil().min(u64::MAX as f64) as u64;
+        if epoch > max {
+            return Err(bad_input(anyhow!(
+                "--epoch-ns {epoch} ns: expected at most {max} ns (the stamps of a {run_s} s run must fit in 64 bits)"
+            )));
+        }
+    }
     Ok(EmulationSetup {
         cfg,
         mp,
@@ -277,14 +328,23 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
         None => None,
     };
+    let speed = parse_speed(a.speed.as_deref().unwrap_or("max"))?;
+    // SIGINT/SIGTERM stop the run; the recording is finished and the counts printed (exit 0)
+    let signals = rig_io::signals::SignalWatch::start()
+        .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
+    let stop = signals.stop_signal();
     let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {what}"));
     let mut n = 0u64;
+    let wall0 = Instant::now();
     while let Some(e) = em
         .next_sample()
         .map_err(|e| Failure::from(anyhow::Error::from(e)))?
     {
-        if em.time_s() > total + 1e-9 {
+        if em.time_s() > total + 1e-9 || stop.is_set() {
             break;
+        }
+        if let Some(x) = speed {
+            pace(x, (em.time_s() * 1e9) as u64, wall0);
         }
         if let Some(r) = rec.as_mut() {
             r.write(
@@ -301,11 +361,14 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
     }
     pb.finish_and_clear();
+    let stopped_by = signals.received();
+    signals.finish();
     let (produced, dropped) = em.counts();
     if !a.quiet {
         eprintln!(
-            "emulated {:.1} s of `{what}`: {produced} samples ({dropped} dropped) [synthetic]",
-            em.time_s().min(total)
+            "emulated {:.1} s of `{what}`: {produced} samples ({dropped} dropped) [synthetic]{}",
+            em.time_s().min(total),
+            stopped_by.map_or(String::new(), |r| format!("; stopped by {r}"))
         );
     }
     if let (Some(r), Some(p)) = (rec, &a.record) {
@@ -394,6 +457,10 @@ pub struct ResidualStats {
     pub rms: BTreeMap<String, f64>,
     pub max_abs: BTreeMap<String, f64>,
     pub alarms_raised: u32,
+    /// The signal that stopped the replay early (`SIGINT`, `SIGTERM`); absent when it ran to
+    /// the end.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stopped_by: Option<String>,
 }
 
 /// `evdp replay` resamples recordings slower than this (Hz) before the runner, as the
@@ -417,6 +484,7 @@ pub fn replay_through(
     mp: &ModelParams,
     opts: RunnerOptions,
     speed: Option<f64>,
+    stop: &rig_io::signals::StopSignal,
     quiet: bool,
     keep_payloads: bool,
     sink: &mut dyn FnMut(
@@ -508,6 +576,10 @@ pub fn replay_through(
         let mut items = rx.into_iter().flatten();
         let mut exhausted = false;
         while !exhausted {
+            if stop.is_set() {
+                // stop reading: the reader thread ends when its queue is dropped below
+                break;
+            }
             ready.clear();
             match items.next() {
                 Some(item) => {
@@ -544,12 +616,7 @@ pub fn replay_through(
                     })?;
                 if let Some(x) = speed {
                     let t0 = *first_log.get_or_insert(m.log_time);
-                    let due =
-                        Duration::from_secs_f64((m.log_time.saturating_sub(t0)) as f64 * 1e-9 / x);
-                    let el = wall0.elapsed();
-                    if due > el {
-                        std::thread::sleep(due - el);
-                    }
+                    pace(x, m.log_time.saturating_sub(t0), wall0);
                 }
                 let vals = [
                     res.swash_angle,
@@ -575,6 +642,7 @@ pub fn replay_through(
                 }
             }
         }
+        drop(items);
         handle
             .join()
             .map_err(|_| Failure::from(anyhow!("the reader thread failed")))
@@ -628,21 +696,12 @@ pub fn replay_through(
     }
     stats.samples = idx;
     stats.alarms_raised = runner.stats().alarms_raised;
+    stats.stopped_by = stop.reason().map(str::to_string);
     Ok(stats)
 }
 
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
-    let speed = match a.speed.as_str() {
-        "max" => None,
-        s => match s.parse::<f64>() {
-            Ok(x) if x.is_finite() && x > 0.0 => Some(x),
-            _ => {
-                return Err(bad_input(anyhow!(
-                    "--speed {s}: expected a positive factor of real time (e.g. 1, 10) or `max`"
-                )))
-            }
-        },
-    };
+    let speed = parse_speed(&a.speed)?;
     {
         let mut inputs = crate::cli_output::model_inputs(&a.model);
         inputs.push(&a.input);
@@ -748,12 +807,17 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         Ok(())
     };
     let t0 = Instant::now();
+    // SIGINT/SIGTERM stop the replay; the recording is finished and the summary written
+    // (`stopped_by`), exit 0
+    let signals = rig_io::signals::SignalWatch::start()
+        .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
     let result = replay_through(
         &a.input,
         &a.topic,
         &mp,
         RunnerOptions::default(),
         speed,
+        &signals.stop_signal(),
         a.quiet,
         a.record.is_some(),
         &mut sink,
@@ -772,6 +836,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         }
         None => None,
     };
+    signals.finish();
     let stats = result?;
     let wall = t0.elapsed().as_secs_f64();
     if let (Some(r), Some(p)) = (rec, &a.record) {

@@ -59,7 +59,6 @@ use recordings::msgs::{
 use recordings::writer::Recorder;
 use recordings::ThreadedRecorder;
 use rig_io::can::bus::{iface_up, link_problem, now_ns, LinkProblem};
-use rig_io::can::tokio;
 use rig_io::can::{
     Assembled, BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role,
     SampleAssembler, SyncBus, TwinStatusValues, DBC_FILE_NAME, DBC_TEXT,
@@ -73,7 +72,6 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 use twin::params::ModelParams;
 
@@ -1092,88 +1090,30 @@ pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
 /// 100 ms status tick.
 const POLL: Duration = Duration::from_millis(20);
 
-/// SIGINT/SIGTERM, caught by a tokio signal handler on a helper thread (installed before the
-/// program says it is ready, so a signal never kills it half-way).
-struct Signals {
-    stop: Arc<AtomicBool>,
-    reason: Arc<std::sync::Mutex<Option<&'static str>>>,
-    handle: Option<JoinHandle<()>>,
-}
+/// SIGINT/SIGTERM, caught on a helper thread (installed before the program says it is ready,
+/// so a signal never kills it half-way): [`rig_io::signals::SignalWatch`], shared with
+/// `replay` and `rig emulate --bus none`.
+struct Signals(rig_io::signals::SignalWatch);
 
 impl Signals {
     fn start() -> CliResult<Signals> {
-        let stop = Arc::new(AtomicBool::new(false));
-        let reason = Arc::new(std::sync::Mutex::new(None::<&'static str>));
-        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), String>>();
-        let handle = {
-            let stop = Arc::clone(&stop);
-            let reason = Arc::clone(&reason);
-            std::thread::Builder::new()
-                .name("evdp-signals".into())
-                .spawn(move || {
-                    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
-                        Ok(rt) => rt,
-                        Err(e) => {
-                            let _ = ready_tx.send(Err(e.to_string()));
-                            return;
-                        }
-                    };
-                    rt.block_on(async move {
-                        use tokio::signal::unix::{signal, SignalKind};
-                        let (mut i, mut t) = match (signal(SignalKind::interrupt()), signal(SignalKind::terminate())) {
-                            (Ok(i), Ok(t)) => (i, t),
-                            (Err(e), _) | (_, Err(e)) => {
-                                let _ = ready_tx.send(Err(e.to_string()));
-                                return;
-                            }
-                        };
-                        let _ = ready_tx.send(Ok(()));
-                        let mut poll = tokio::time::interval(Duration::from_millis(50));
-                        let got = loop {
-                            tokio::select! {
-                                _ = i.recv() => break Some("SIGINT"),
-                                _ = t.recv() => break Some("SIGTERM"),
-                                _ = poll.tick() => { if stop.load(Ordering::Relaxed) { break None; } }
-                            }
-                        };
-                        if let (Some(g), Ok(mut r)) = (got, reason.lock()) {
-                            *r = Some(g);
-                        }
-                        stop.store(true, Ordering::Relaxed);
-                    });
-                })
-                .map_err(|e| fail(anyhow!("cannot start the signal thread: {e}")))?
-        };
-        match ready_rx.recv() {
-            Ok(Ok(())) => Ok(Signals {
-                stop,
-                reason,
-                handle: Some(handle),
-            }),
-            Ok(Err(e)) => Err(fail(anyhow!("cannot handle signals: {e}"))),
-            Err(_) => Err(fail(anyhow!("the signal thread ended early"))),
-        }
+        rig_io::signals::SignalWatch::start()
+            .map(Signals)
+            .map_err(|e| fail(anyhow!("cannot handle signals: {e}")))
     }
 
     /// The signal received, if any.
     fn received(&self) -> Option<&'static str> {
-        if self.stop.load(Ordering::Relaxed) {
-            Some(self.reason.lock().ok().and_then(|r| *r).unwrap_or("signal"))
-        } else {
-            None
-        }
+        self.0.received()
     }
 
     /// The stop flag, for loops on other threads.
     fn flag(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.stop)
+        self.0.stop_signal().flag()
     }
 
-    fn finish(mut self) {
-        self.stop.store(true, Ordering::Relaxed);
-        if let Some(h) = self.handle.take() {
-            let _ = h.join();
-        }
+    fn finish(self) {
+        self.0.finish()
     }
 }
 

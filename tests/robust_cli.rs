@@ -231,3 +231,237 @@ fn spawn(args: &[&str]) -> std::process::Child {
         .spawn()
         .expect("spawn evdp")
 }
+
+/// Opens `file` with the Python `mcap` reader: `Some((indexed, messages))`, or `None` when the
+/// module is missing (a failure under `EVDP_REQUIRE_PYTHON=1`, as the test script sets).
+fn python_mcap(file: &Path) -> Option<(bool, u64)> {
+    let py = std::env::var("EVDP_PYTHON").unwrap_or_else(|_| "python3".into());
+    let required = std::env::var("EVDP_REQUIRE_PYTHON").is_ok_and(|v| v == "1");
+    let script = "import sys\n\
+try:\n    from mcap.reader import make_reader\nexcept ImportError:\n    sys.exit(3)\n\
+with open(sys.argv[1], 'rb') as f:\n    r = make_reader(f)\n    s = r.get_summary()\n    n = sum(1 for _ in r.iter_messages())\n\
+print(int(s is not None and s.statistics is not None and len(s.chunk_indexes) > 0), n)\n";
+    let o = Command::new(&py).arg("-c").arg(script).arg(file).output();
+    match o {
+        Ok(o) if o.status.success() => {
+            let t = String::from_utf8_lossy(&o.stdout).to_string();
+            let v: Vec<u64> = t
+                .split_whitespace()
+                .map(|x| x.parse().expect("number"))
+                .collect();
+            Some((v[0] == 1, v[1]))
+        }
+        Ok(o) if o.status.code() == Some(3) => {
+            assert!(!required, "python module mcap missing for {py}");
+            eprintln!("skipped: python module mcap missing ({py})");
+            None
+        }
+        Ok(o) => panic!(
+            "python mcap reader failed on {}: {}",
+            file.display(),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => {
+            assert!(!required, "cannot run {py}: {e}");
+            None
+        }
+    }
+}
+
+fn signal(child: &std::process::Child, sig: &str) {
+    let st = Command::new("kill")
+        .arg(format!("-{sig}"))
+        .arg(child.id().to_string())
+        .status()
+        .expect("kill");
+    assert!(st.success());
+}
+
+// ------------------------------------------------------------------------------ item 4
+
+#[test]
+fn sigint_and_sigterm_stop_a_paced_replay_and_emulate_with_complete_files() {
+    let d = dir("signals");
+    for sig in ["INT", "TERM"] {
+        let rec = d.join(format!("replay-{sig}.mcap"));
+        let sum = d.join(format!("replay-{sig}.json"));
+        let child = spawn(&[
+            "replay",
+            s(&sample("flow-angle.mcap")),
+            "--speed",
+            "1",
+            "--record",
+            s(&rec),
+            "--summary",
+            s(&sum),
+            "--quiet",
+        ]);
+        std::thread::sleep(std::time::Duration::from_millis(2500));
+        signal(&child, sig);
+        let o = child.wait_with_output().expect("wait");
+        assert_eq!(code(&o), Some(0), "replay SIG{sig}: {}", stderr(&o));
+        assert!(!d.join(format!("replay-{sig}.mcap.partial")).exists());
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&sum).expect("summary")).expect("json");
+        assert_eq!(v["stopped_by"], format!("SIG{sig}"), "{v}");
+        let samples = v["samples"].as_u64().expect("samples");
+        // about 2.5 s of a 1 kHz recording at real time
+        assert!((1000..=4000).contains(&samples), "{samples} samples");
+        if let Some((indexed, n)) = python_mcap(&rec) {
+            assert!(indexed, "SIG{sig}: replay recording has no summary/index");
+            // rig sample, prediction and residual per sample, plus diagnostics
+            assert!(n >= 3 * samples, "{n} messages for {samples} samples");
+        }
+
+        let rec = d.join(format!("emulate-{sig}.mcap"));
+        let child = spawn(&[
+            "rig",
+            "emulate",
+            "--preset",
+            "prototype",
+            "--protocol",
+            "flow-angle",
+            "--speed",
+            "1",
+            "--record",
+            s(&rec),
+        ]);
+        std::thread::sleep(std::time::Duration::from_millis(2500));
+        signal(&child, sig);
+        let o = child.wait_with_output().expect("wait");
+        assert_eq!(code(&o), Some(0), "emulate SIG{sig}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains(&format!("stopped by SIG{sig}")),
+            "{}",
+            stderr(&o)
+        );
+        if let Some((indexed, n)) = python_mcap(&rec) {
+            assert!(indexed, "SIG{sig}: emulated recording has no summary/index");
+            assert!((1000..=4000).contains(&n), "{n} messages");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+// ------------------------------------------------------------------------------ item 5
+
+#[test]
+fn runaway_durations_rates_and_speeds_are_refused_with_their_bound() {
+    let d = dir("bounds");
+    let duty = |body: &str| {
+        let p = d.join(format!("d{}.toml", body.len()));
+        std::fs::write(
+            &p,
+            format!("name = \"x\"\nlabel = \"x\"\ninitial_temperature_degc = 40\nload_pressure_mpa = 10\nboost_pressure_mpa = 0.5\nshaft_speed_rpm = 1500\nambient_temperature_degc = 20\n{body}"),
+        )
+        .expect("write");
+        p
+    };
+    let cases: Vec<(PathBuf, &str)> = vec![
+        (
+            duty("angle = [{ kind = \"constant\", duration_s = 1e12, angle_deg = 5 }]\n"),
+            "angle[0].duration_s = 1000000000000 s",
+        ),
+        (
+            duty("angle = [{ kind = \"stepped_sine\", mean_deg = 5, amplitude_deg = 1, freq_hz = [1e-9], settle_periods = 1, estimate_periods = 2 }]\n"),
+            "freq_hz[0]",
+        ),
+        (
+            duty("repeat_until_s = 1e12\nangle = [{ kind = \"constant\", duration_s = 1, angle_deg = 5 }]\n"),
+            "repeat_until_s = 1000000000000 s",
+        ),
+    ];
+    for (p, needle) in &cases {
+        let o = evdp(&[
+            "simulate",
+            "--preset",
+            "prototype",
+            "--duty",
+            s(p),
+            "--quiet",
+        ]);
+        assert_eq!(code(&o), Some(2), "{}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains(needle) && (e.contains("at most") || e.contains("<= ")),
+            "`{e}` lacks `{needle}` or its bound"
+        );
+        let o = evdp(&[
+            "rig",
+            "emulate",
+            "--preset",
+            "prototype",
+            "--duty",
+            s(p),
+            "--quiet",
+        ]);
+        assert_eq!(code(&o), Some(2), "{}", stderr(&o));
+    }
+    let rec = sample("flow-angle.mcap");
+    for (args, needle) in [
+        (
+            vec!["replay", s(&rec), "--speed", "1e-300"],
+            "--speed 1e-300",
+        ),
+        (vec!["replay", s(&rec), "--speed", "1e300"], "--speed 1e300"),
+        (
+            vec![
+                "rig",
+                "emulate",
+                "--preset",
+                "prototype",
+                "--rate-hz",
+                "1e-300",
+            ],
+            "--rate-hz",
+        ),
+        (
+            vec![
+                "rig",
+                "emulate",
+                "--preset",
+                "prototype",
+                "--duration",
+                "1e12",
+            ],
+            "--duration",
+        ),
+        (
+            vec!["rig", "emulate", "--preset", "prototype", "--speed", "0"],
+            "--speed 0",
+        ),
+        (
+            vec![
+                "rig",
+                "emulate",
+                "--preset",
+                "prototype",
+                "--epoch-ns",
+                "18446744073709551615",
+            ],
+            "--epoch-ns",
+        ),
+        (
+            vec!["seed-table", "--reference-duration=-1"],
+            "reference-duration",
+        ),
+        (
+            vec!["seed-table", "--reference-duration", "1e9"],
+            "--reference-duration",
+        ),
+    ] {
+        let mut a = args.clone();
+        a.push("--quiet");
+        if args[0] == "seed-table" {
+            a.pop();
+        }
+        let o = evdp(&a);
+        assert_eq!(code(&o), Some(2), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains(needle) && !e.contains("panicked"),
+            "{args:?}: {e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -19,4 +19,5 @@ pub mod can;
 pub mod emulator;
 pub mod ros2;
 pub mod runner;
+pub mod signals;
 pub mod stats;

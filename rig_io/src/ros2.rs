@@ -32,8 +32,6 @@
 
 use std::collections::HashMap;
 use std::net::Ipv4Addr;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::Duration;
 
 use recordings::msgs::{topics, Diagnostics, Residual, RigSample, TwinPrediction};
@@ -42,7 +40,6 @@ use ros2_client::{
     Context, Gid, MessageInfo, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
     QosProfile, Subscription,
 };
-use tokio::sync::Notify;
 
 /// Largest DDS domain id (RTPS port mapping: 7400 + 250 * id + offsets must fit in 16 bits).
 pub const MAX_DOMAIN_ID: u16 = 232;
@@ -176,24 +173,9 @@ fn publish_counted<M: serde::Serialize>(w: Option<&Publisher<M>>, m: M, errors: 
     ok
 }
 
-/// Set by SIGINT or SIGTERM (watched from the moment the node starts).
-#[derive(Clone, Debug)]
-pub struct StopSignal {
-    flag: Arc<AtomicBool>,
-    notify: Arc<Notify>,
-}
-
-impl StopSignal {
-    /// Whether a stop was requested.
-    pub fn is_set(&self) -> bool {
-        self.flag.load(Ordering::SeqCst)
-    }
-    /// Request a stop (as a signal would).
-    pub fn set(&self) {
-        self.flag.store(true, Ordering::SeqCst);
-        self.notify.notify_one();
-    }
-}
+/// Set by SIGINT or SIGTERM (watched from the moment the node starts); the one stop-signal
+/// mechanism of the crate, [`crate::signals::StopSignal`].
+pub use crate::signals::StopSignal;
 
 /// Runtime, context, node and spinner shared by both sides.
 struct Base {
@@ -228,26 +210,8 @@ impl Base {
             .build()
             .map_err(Ros2Error::Runtime)?;
         // Signals first, so that a SIGINT during start-up already means "stop" and not "die".
-        let stop = StopSignal {
-            flag: Arc::new(AtomicBool::new(false)),
-            notify: Arc::new(Notify::new()),
-        };
-        let streams = rt.block_on(async {
-            use tokio::signal::unix::{signal, SignalKind};
-            Ok::<_, std::io::Error>((
-                signal(SignalKind::interrupt())?,
-                signal(SignalKind::terminate())?,
-            ))
-        });
-        let (mut sigint, mut sigterm) = streams.map_err(Ros2Error::Runtime)?;
-        let s = stop.clone();
-        rt.spawn(async move {
-            tokio::select! {
-                _ = sigint.recv() => {}
-                _ = sigterm.recv() => {}
-            }
-            s.set();
-        });
+        let stop = StopSignal::new();
+        crate::signals::watch_on(&rt, &stop).map_err(Ros2Error::Runtime)?;
         let mut builder = ros2_client::dds::rustdds::DomainParticipantBuilder::new(opts.domain_id);
         if opts.loopback_only {
             builder = builder.with_only_networks([Ipv4Addr::LOCALHOST]);
@@ -370,7 +334,7 @@ fn recv_one<M: 'static + serde::de::DeserializeOwned>(
     rt.block_on(async {
         tokio::select! {
             r = sub.async_take() => Some(r),
-            _ = stop.notify.notified() => None,
+            _ = stop.notified() => None,
             _ = tokio::time::sleep(timeout) => None,
         }
     })
@@ -670,7 +634,7 @@ impl RigNode {
         let stop = &self.base.stop;
         self.base.rt.block_on(async {
             tokio::select! {
-                _ = stop.notify.notified() => {}
+                _ = stop.notified() => {}
                 _ = tokio::time::sleep(d.saturating_sub(Duration::from_millis(1))) => {}
             }
         });

@@ -77,7 +77,9 @@
 //!
 //! Ranges checked at load time (each violation is an error naming the file, the field path
 //! such as `angle[2].duration_s`, its value and the allowed range): durations and dwells
-//! `> 0 s`; angle values, and `|mean| + amplitude`, within ±[`MAX_COMMAND_DEG`] (89°);
+//! `> 0 s` and at most [`MAX_CYCLE_S`] (one hour), the cycle (and each stepped-sine
+//! frequency's periods) at most [`MAX_CYCLE_S`], `repeat_until_s` at most [`MAX_DURATION_S`]
+//! (one day), so that a run's time and memory are bounded; angle values, and `|mean| + amplitude`, within ±[`MAX_COMMAND_DEG`] (89°);
 //! amplitudes `>= 0`; frequencies `> 0` and `<= `[`MAX_FREQ_HZ`]; pressures
 //! `0 ..= `[`MAX_PRESSURE_MPA`] MPa absolute; speeds `0 ..= `[`MAX_SPEED_RPM`] rpm;
 //! temperatures within [`TEMPERATURE_RANGE_DEGC`]; `estimate_periods >= 1`; all numbers
@@ -178,6 +180,12 @@ pub const MAX_SPEED_RPM: f64 = 100_000.0;
 pub const MAX_FREQ_HZ: f64 = 10_000.0;
 /// Allowed range of ambient and initial temperatures, °C.
 pub const TEMPERATURE_RANGE_DEGC: (f64, f64) = (-100.0, 300.0);
+/// Longest duty cycle (one cycle of the angle channel, and any one segment, dwell or stepped-sine
+/// frequency), s: the life evaluation keeps one cycle of mechanical-step histories in memory
+/// (32 bytes a step: 576 MB at 5 kHz for this bound).
+pub const MAX_CYCLE_S: f64 = 3600.0;
+/// Longest whole duty (`repeat_until_s`), s: one day.
+pub const MAX_DURATION_S: f64 = 86_400.0;
 /// Channels given as segments must add up to the cycle length within this, s.
 pub const LENGTH_TOLERANCE_S: f64 = 1e-6;
 
@@ -902,7 +910,14 @@ impl Ctx<'_> {
     }
 
     fn duration(&self, path: &str, line: Option<usize>, value: f64) -> Result<f64, DutyError> {
-        self.num(path, line, value, "s", Lim::Excl(0.0), Lim::Open)
+        self.num(
+            path,
+            line,
+            value,
+            "s",
+            Lim::Excl(0.0),
+            Lim::Incl(MAX_CYCLE_S),
+        )
     }
 
     fn freq(&self, path: &str, line: Option<usize>, value: f64) -> Result<f64, DutyError> {
@@ -1179,6 +1194,18 @@ impl SegKind for AngleSeg {
                             &p,
                             line,
                             format!("{f} Hz with {periods} periods gives a non-finite duration"),
+                        ));
+                    }
+                    if d > MAX_CYCLE_S {
+                        return Err(ctx.value_err(
+                            &p,
+                            line,
+                            f,
+                            "Hz",
+                            format!(
+                                "a frequency whose {periods} periods last at most {MAX_CYCLE_S} s (>= {} Hz; {f} Hz lasts {d} s)",
+                                periods / MAX_CYCLE_S
+                            ),
                         ));
                     }
                     ctx.finite_phase(&p, line, 2.0 * PI * freq * d)?;
@@ -1588,6 +1615,17 @@ impl DutyCycle {
         if !(cycle.is_finite() && cycle > 0.0) {
             return Err(ctx.value_err("angle", None, cycle, "s", "a finite cycle length > 0 s"));
         }
+        if cycle > MAX_CYCLE_S + LENGTH_TOLERANCE_S {
+            return Err(ctx.value_err(
+                "angle",
+                None,
+                cycle,
+                "s",
+                format!(
+                    "a cycle length of at most {MAX_CYCLE_S} s (the sum of the angle segments)"
+                ),
+            ));
+        }
         let load = channel::<PressureSeg>(
             &ctx,
             "load_pressure",
@@ -1643,7 +1681,7 @@ impl DutyCycle {
                     *r.get_ref(),
                     "s",
                     Lim::Excl(0.0),
-                    Lim::Open,
+                    Lim::Incl(MAX_DURATION_S),
                 )?;
                 if v < cycle - LENGTH_TOLERANCE_S {
                     return Err(ctx.value_err(
@@ -2733,7 +2771,7 @@ angle = [
         let e = err(&BASE.replace(ramp, "{ kind = \"ramp\", duration_s = -1,"));
         has(
             &e,
-            &["case.toml: angle[2].duration_s = -1 s: must be > 0 s (line 15)"],
+            &["case.toml: angle[2].duration_s = -1 s: must be > 0 s and <= 3600 s (line 15)"],
         );
         let e = err(&BASE.replace("pressure_mpa = 10 }", "pressure_mpa = 10, duration_s = 3 }"));
         has(&e, &["case.toml", "duplicate key", "line"]);
