@@ -16,7 +16,9 @@
 #   visible unchanged at their host paths;
 # - DIR (default: a fresh temporary directory) is shared writable (tag `results`) at the same
 #   path inside the guest, and TMPDIR points there: files the command writes there are on the
-#   host afterwards. /tmp and /run in the guest are tmpfs;
+#   host afterwards. /tmp and /run in the guest are tmpfs, except that a current directory
+#   under /tmp (a checkout cloned there) stays visible: its top folder /tmp/NAME is bound
+#   (read-only, as the rest of the host) over the guest's tmpfs at the same path;
 # - in the guest: modprobe can can-raw can-dev vcan, `ip link add vcan0 type vcan`, up;
 # - CMD runs in the current directory with PATH, HOME, LANG, TERM=dumb, RUST_*, EVDP_*, PYTHON*
 #   and every --env NAME passed through, plus EVDP_IN_VCAN_VM=1 and PYTHONDONTWRITEBYTECODE=1;
@@ -140,7 +142,14 @@ mount -t devtmpfs dev /host/dev
 mkdir -p /host/dev/pts /host/dev/shm 2>/dev/null
 mount -t devpts devpts /host/dev/pts 2>/dev/null
 mount -t tmpfs shm /host/dev/shm 2>/dev/null
+keep="$(sed -n 's/.*evdp_keep=\([^ ]*\).*/\1/p' /proc/cmdline)"
+if [ -n "$keep" ]; then
+  mkdir -p /keep && mount -o bind "/host$keep" /keep || fail "cannot keep $keep"
+fi
 mount -t tmpfs tmp /host/tmp
+if [ -n "$keep" ]; then
+  mkdir -p "/host$keep" && mount -o bind /keep "/host$keep" || fail "cannot bind $keep"
+fi
 mount -t tmpfs run /host/run 2>/dev/null
 mkdir -p "/host$share" 2>/dev/null
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=262144 results "/host$share" || fail "cannot mount the results share at $share"
@@ -187,13 +196,25 @@ mkdir -p "$vm"
   echo 'mv "$EVDP_VCAN_SHARE/.vm/rc.tmp" "$EVDP_VCAN_SHARE/.vm/rc"'
 } >"$vm/guest.sh"
 
+# --- what of the host's /tmp stays visible ---------------------------------------------------
+# the guest mounts a fresh tmpfs over /tmp; a current directory under it (a clone in /tmp) is
+# bound back in, so the command finds its checkout and test binaries
+keep=""
+here="$(pwd -P)"
+case "$here" in
+  /tmp/*)
+    rest="${here#/tmp/}"; keep="/tmp/${rest%%/*}"
+    case "$keep" in *" "*) die "a checkout under /tmp must not have spaces in its path: $keep" ;; esac
+    ;;
+esac
+
 # --- boot ---------------------------------------------------------------------------------
 started=$(date +%s.%N)
 set +e
 timeout --kill-after=10 "$timeout_s" qemu-system-x86_64 \
   -accel tcg,thread=multi -cpu max -smp "$smp" -m "$mem_mb" -nic none \
   -kernel "$boot_image" -initrd "$initrd" \
-  -append "console=ttyS0 quiet loglevel=3 panic=-1 mitigations=off tsc=reliable rdinit=/init evdp_share=$share" \
+  -append "console=ttyS0 quiet loglevel=3 panic=-1 mitigations=off tsc=reliable rdinit=/init evdp_share=$share${keep:+ evdp_keep=$keep}" \
   -virtfs local,path=/,mount_tag=hostroot,security_model=none,readonly=on,multidevs=remap \
   -virtfs "local,path=$share,mount_tag=results,security_model=none,multidevs=remap" \
   -display none -monitor none -serial "file:$vm/console.log" -no-reboot </dev/null
