@@ -1,7 +1,9 @@
 //! `evdp`: the evdp-twin command-line program.
 //!
-//! Exit codes: 0 success, 2 bad usage or bad input (the message names the input, the value and
-//! the expected unit or range), 1 runtime failure.
+//! Exit codes: 0 success (also a run stopped by SIGINT/SIGTERM), 2 bad usage or bad input (the
+//! message names the input, the value and the expected unit or range; also an output that is an
+//! input), 1 runtime failure (also an output that cannot be written), 3 finished but input data
+//! were damaged or lost (README "Exit codes, outputs and signals").
 
 mod cli_calib;
 mod cli_live;
@@ -52,7 +54,11 @@ design parameters (seed: Han et al., J. Vis. Exp. 184, e63593, 2022), steps the 
 electric/mechanical/hydraulic/thermal model at a fixed real-time step, and evaluates \
 efficiency, temperatures, bandwidth, accuracy, life and reliability over duty cycles.\n\n\
 Units: SI in every machine-readable output (JSON, CSV, TOML); human tables say their units.\n\
-Exit codes: 0 ok, 2 bad usage or input, 1 runtime failure."
+Exit codes: 0 ok (also a run stopped by SIGINT/SIGTERM, its files finished); 1 runtime failure \
+(including an output that cannot be written); 2 bad usage or bad input (also an output that is an \
+input); 3 finished, but input data were damaged or lost (see the summary's damage block).\n\n\
+Outputs are written to a temporary file beside the destination and renamed when complete \
+(recordings: OUT.mcap.partial, which after a crash holds every flushed chunk)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -235,6 +241,8 @@ fn run(cli: Cli) -> CliResult<()> {
 
 fn cmd_params(model: &ModelSource, format: Format) -> CliResult<()> {
     let (cfg, mp) = model.params()?;
+    // the same checks as `simulate` (a set the model cannot run is refused here too)
+    twin::model::Evdp::new(&mp).map_err(bad_input)?;
     let mut out = std::io::stdout().lock();
     match format {
         Format::Json => {

@@ -465,3 +465,112 @@ fn runaway_durations_rates_and_speeds_are_refused_with_their_bound() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+// ------------------------------------------------------------------------------ items 6, 8
+
+#[test]
+fn bad_overrides_and_fluid_values_exit_2_in_params_and_simulate_alike() {
+    let d = dir("overrides");
+    let cases = [
+        (
+            "[overrides]\n\"motor.inertia_kgm2\" = -1\n",
+            "motor.inertia_kgm2",
+        ),
+        (
+            "[overrides]\n\"motor.inertia_kgm2\" = 0\n",
+            "motor.inertia_kgm2",
+        ),
+        (
+            "[overrides]\n\"motor.resistance_ohm\" = 0\n",
+            "motor.resistance_ohm",
+        ),
+        (
+            "[overrides]\n\"motor.inductance_h\" = -1e-3\n",
+            "motor.inductance_h",
+        ),
+        ("[overrides]\n\"gear.ratio\" = 0\n", "gear.ratio"),
+        ("[overrides]\n\"gear.ratio\" = 1e300\n", "<= 1000"),
+        (
+            "[fluid]\nrho0_kg_m3 = -854\n",
+            "[fluid].rho0_kg_m3 = -854 kg/m^3",
+        ),
+    ];
+    for (i, (body, needle)) in cases.iter().enumerate() {
+        let cfg = d.join(format!("c{i}.toml"));
+        std::fs::write(&cfg, format!("preset = \"prototype\"\n{body}")).expect("write");
+        for cmd in [
+            vec!["params", "--config", s(&cfg)],
+            vec![
+                "simulate",
+                "--config",
+                s(&cfg),
+                "--duty",
+                "flow-angle",
+                "--duration",
+                "0.01",
+                "--quiet",
+            ],
+        ] {
+            let o = evdp(&cmd);
+            assert_eq!(code(&o), Some(2), "{body} {cmd:?}: {}", stderr(&o));
+            assert!(stderr(&o).contains(needle), "{body}: {}", stderr(&o));
+        }
+    }
+    // the active gear ratio has the same range
+    let cfg = d.join("active.toml");
+    let o = evdp(&["params", "--preset", "prototype", "--format", "toml"]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    let line = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("gear_ratio"))
+        .expect("gear_ratio line")
+        .to_string();
+    std::fs::write(&cfg, text.replace(&line, "gear_ratio = 1e300")).expect("write");
+    let o = evdp(&["params", "--config", s(&cfg)]);
+    assert_eq!(code(&o), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("[active].gear_ratio"), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+// ------------------------------------------------------------------------------ item 10
+
+#[test]
+fn rainflow_refuses_values_whose_range_would_overflow() {
+    let d = dir("rainflow");
+    let f = d.join("big.txt");
+    std::fs::write(&f, "1e308\n-1e308\n1e308\n").expect("write");
+    let o = evdp(&["rainflow", s(&f)]);
+    assert_eq!(code(&o), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("overflow"), "{}", stderr(&o));
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("null"));
+    // half the largest f64 still counts, with a finite range
+    std::fs::write(&f, "8e307\n-8e307\n8e307\n").expect("write");
+    let o = evdp(&["rainflow", s(&f)]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("json");
+    assert!(v[0]["range"].as_f64().expect("finite range") > 1.5e308);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn error_messages_do_not_repeat_their_cause() {
+    let o = evdp(&[
+        "replay",
+        s(&sample("flow-angle.mcap")),
+        "--record",
+        "/nonexistent-evdp-dir/o.mcap",
+        "--quiet",
+    ]);
+    let e = stderr(&o);
+    assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
+    let o = evdp(&[
+        "simulate",
+        "--duty",
+        "/nonexistent-evdp-dir/d.toml",
+        "--quiet",
+    ]);
+    let e = stderr(&o);
+    assert_eq!(code(&o), Some(2), "{e}");
+    assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
+}

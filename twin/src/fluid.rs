@@ -244,6 +244,78 @@ impl Fluid {
     }
 }
 
+impl FluidCoefficients {
+    /// Checks the coefficients as the active parameters are checked: every value finite;
+    /// reference temperature, pressure, density, specific heat, viscosity, conductivity and
+    /// bulk modulus > 0; the Barus coefficient >= 0; the entrained air fraction in [0, 0.5).
+    /// The error is `(field, value, unit, expected)`.
+    pub fn validate(&self) -> Result<(), (&'static str, f64, &'static str, &'static str)> {
+        let c = self;
+        let all = [
+            ("t0_k", c.t0_k, "K"),
+            ("p0_pa", c.p0_pa, "Pa"),
+            ("rho0_kg_m3", c.rho0_kg_m3, "kg/m^3"),
+            ("a10_per_pa", c.a10_per_pa, "1/Pa"),
+            ("a01_per_k", c.a01_per_k, "1/K"),
+            ("a11_per_pa_k", c.a11_per_pa_k, "1/(Pa K)"),
+            ("cp0_j_kg_k", c.cp0_j_kg_k, "J/(kg K)"),
+            ("b01_per_k", c.b01_per_k, "1/K"),
+            ("mu0_pa_s", c.mu0_pa_s, "Pa s"),
+            ("c10_per_pa", c.c10_per_pa, "1/Pa"),
+            ("c01_per_k", c.c01_per_k, "1/K"),
+            ("c02_per_k2", c.c02_per_k2, "1/K^2"),
+            ("c03_per_k3", c.c03_per_k3, "1/K^3"),
+            ("walther_a", c.walther_a, "-"),
+            ("walther_b", c.walther_b, "-"),
+            ("lambda0_w_m_k", c.lambda0_w_m_k, "W/(m K)"),
+            ("d01_per_k", c.d01_per_k, "1/K"),
+            ("alpha_p_per_k", c.alpha_p_per_k, "1/K"),
+            ("bulk_modulus_40c_pa", c.bulk_modulus_40c_pa, "Pa"),
+            (
+                "bulk_modulus_temp_coeff_per_k",
+                c.bulk_modulus_temp_coeff_per_k,
+                "1/K",
+            ),
+            (
+                "bulk_modulus_pressure_slope",
+                c.bulk_modulus_pressure_slope,
+                "-",
+            ),
+            ("entrained_air_fraction", c.entrained_air_fraction, "-"),
+        ];
+        for (n, v, u) in all {
+            if !v.is_finite() {
+                return Err((n, v, u, "a finite number"));
+            }
+        }
+        for (n, v, u) in [
+            ("t0_k", c.t0_k, "K"),
+            ("p0_pa", c.p0_pa, "Pa"),
+            ("rho0_kg_m3", c.rho0_kg_m3, "kg/m^3"),
+            ("cp0_j_kg_k", c.cp0_j_kg_k, "J/(kg K)"),
+            ("mu0_pa_s", c.mu0_pa_s, "Pa s"),
+            ("lambda0_w_m_k", c.lambda0_w_m_k, "W/(m K)"),
+            ("bulk_modulus_40c_pa", c.bulk_modulus_40c_pa, "Pa"),
+        ] {
+            if v <= 0.0 {
+                return Err((n, v, u, "> 0 (a physical property must be positive)"));
+            }
+        }
+        if c.c10_per_pa < 0.0 {
+            return Err(("c10_per_pa", c.c10_per_pa, "1/Pa", ">= 0 1/Pa"));
+        }
+        if !(0.0..0.5).contains(&c.entrained_air_fraction) {
+            return Err((
+                "entrained_air_fraction",
+                c.entrained_air_fraction,
+                "-",
+                ">= 0 and < 0.5",
+            ));
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

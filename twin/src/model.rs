@@ -612,6 +612,9 @@ impl Evdp {
             ("motor.kt", g("motor.kt")?, "N m/A"),
             ("motor.resistance_ohm", g("motor.resistance_ohm")?, "ohm"),
             ("motor.inductance_h", g("motor.inductance_h")?, "H"),
+            ("motor.inertia_kgm2", g("motor.inertia_kgm2")?, "kg m^2"),
+            ("gear.ratio", i_g, "-"),
+            ("screw.lead_m", lead, "m/rev"),
             ("pump.pistons", z, "-"),
         ] {
             if !(v.is_finite() && v > 0.0) {

@@ -91,6 +91,40 @@ pub enum ParamError {
     NoCatalogueRow { what: String },
 }
 
+/// Largest gear ratio accepted (`[active].gear_ratio` and the `gear.ratio` override).
+pub const MAX_GEAR_RATIO: f64 = 1000.0;
+
+/// Generated parameters that only make sense positive, by name (an override of one to 0 or
+/// below is refused like a bad active parameter): unit and what it is.
+fn positive_override(name: &str) -> Option<(&'static str, &'static str)> {
+    const EXACT: [(&str, &str, &str); 6] = [
+        ("motor.kt", "N m/A", "a torque constant"),
+        ("screw.lead_m", "m/rev", "a lead"),
+        ("swash.lever_arm_m", "m", "a lever arm"),
+        ("pump.pistons", "-", "a piston count"),
+        (
+            "pump.displacement_max_m3_per_rev",
+            "m^3/rev",
+            "a displacement",
+        ),
+        ("numerics.step_s", "s", "a step"),
+    ];
+    if let Some((_, u, w)) = EXACT.iter().find(|(n, _, _)| *n == name) {
+        return Some((u, w));
+    }
+    const SUFFIX: [(&str, &str, &str); 5] = [
+        ("_kgm2", "kg m^2", "an inertia"),
+        ("_kg", "kg", "a mass"),
+        ("_ohm", "ohm", "a resistance"),
+        ("inductance_h", "H", "an inductance"),
+        ("_hz", "Hz", "a frequency"),
+    ];
+    SUFFIX
+        .iter()
+        .find(|(sfx, _, _)| name.ends_with(sfx))
+        .map(|(_, u, w)| (*u, *w))
+}
+
 /// Motor model selector (MODEL.md 3.2.1).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -399,12 +433,12 @@ impl Config {
                 "> 0 V",
             );
         }
-        if !(a.gear_ratio.is_finite() && a.gear_ratio >= 1.0) {
+        if !(a.gear_ratio.is_finite() && (1.0..=MAX_GEAR_RATIO).contains(&a.gear_ratio)) {
             return bad(
                 "gear_ratio",
                 a.gear_ratio,
                 "-",
-                ">= 1 (1 = no gearbox; the gearbox reduces speed)",
+                ">= 1 and <= 1000 (1 = no gearbox; the gearbox reduces speed)",
             );
         }
         if !pos(a.ballscrew_lead_m) || a.ballscrew_lead_m > 0.1 {
@@ -421,16 +455,39 @@ impl Config {
             }
         }
         for (k, v) in &self.overrides {
-            if !v.is_finite() {
-                return Err(ParamError::OutOfRange {
+            let out = |unit: &str, expected: String| {
+                Err(ParamError::OutOfRange {
                     origin: o.clone(),
                     field: format!("[overrides].\"{k}\""),
                     value: *v,
-                    unit: String::new(),
-                    expected: "a finite number".into(),
-                });
+                    unit: unit.into(),
+                    expected,
+                })
+            };
+            if !v.is_finite() {
+                return out("", "a finite number".into());
+            }
+            if k == "gear.ratio" && !(1.0..=MAX_GEAR_RATIO).contains(v) {
+                return out(
+                    "-",
+                    ">= 1 and <= 1000 (as [active].gear_ratio; 1 = no gearbox)".into(),
+                );
+            }
+            if let Some((unit, what)) = positive_override(k) {
+                if *v <= 0.0 {
+                    return out(unit, format!("> 0 {unit} ({what} must be positive)"));
+                }
             }
         }
+        self.fluid
+            .validate()
+            .map_err(|(field, value, unit, expected)| ParamError::OutOfRange {
+                origin: o.clone(),
+                field: format!("[fluid].{field}"),
+                value,
+                unit: unit.into(),
+                expected: expected.into(),
+            })?;
         Ok(())
     }
 

@@ -103,6 +103,16 @@ pub enum RainflowError {
         /// The offending value.
         value: f64,
     },
+    /// A sample so large that a range (the difference of two samples) would overflow.
+    #[error("value {value:e} at index {index} of the series is beyond +-{limit:e}: the range of two such values would overflow (rescale the series)")]
+    TooLarge {
+        /// 0-based index of the sample.
+        index: usize,
+        /// The offending value.
+        value: f64,
+        /// [`MAX_ABS_VALUE`].
+        limit: f64,
+    },
     /// A line of text could not be read as a number.
     #[error("line {line}: cannot read {text:?}: {reason}")]
     Parse {
@@ -187,15 +197,26 @@ pub fn total_cycles(cycles: &[Cycle]) -> f64 {
     cycles.iter().map(|c| c.count).sum()
 }
 
-/// Check that the series is non-empty and finite.
+/// Largest magnitude of a sample: half the largest `f64`, so that every range (a difference
+/// of two samples) is finite.
+pub const MAX_ABS_VALUE: f64 = f64::MAX / 2.0;
+
+/// Check that the series is non-empty, finite and within +-[`MAX_ABS_VALUE`].
 pub fn validate_series(series: &[f64]) -> Result<(), RainflowError> {
     if series.is_empty() {
         return Err(RainflowError::Empty);
     }
-    match series.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(RainflowError::NonFinite {
+    if let Some(index) = series.iter().position(|v| !v.is_finite()) {
+        return Err(RainflowError::NonFinite {
             index,
             value: series[index],
+        });
+    }
+    match series.iter().position(|v| v.abs() > MAX_ABS_VALUE) {
+        Some(index) => Err(RainflowError::TooLarge {
+            index,
+            value: series[index],
+            limit: MAX_ABS_VALUE,
         }),
         None => Ok(()),
     }
@@ -216,7 +237,8 @@ fn make_cycle(p1: (usize, f64), p2: (usize, f64), count: f64) -> Cycle {
 ///
 /// Cycles are returned in the order they are counted, with the remaining residue (5.4.4
 /// step 6) last. Errors: [`RainflowError::Empty`] for an empty series,
-/// [`RainflowError::NonFinite`] naming the first NaN/infinite sample.
+/// [`RainflowError::NonFinite`] naming the first NaN/infinite sample,
+/// [`RainflowError::TooLarge`] for a sample beyond +-[`MAX_ABS_VALUE`].
 pub fn count_cycles(series: &[f64], policy: ResiduePolicy) -> Result<Vec<Cycle>, RainflowError> {
     validate_series(series)?;
     Ok(count_reversals(&reversals(series), policy))
@@ -741,8 +763,13 @@ mod tests {
         {
             for policy in [ResiduePolicy::HalfCycles, ResiduePolicy::FullCycles,
                            ResiduePolicy::Discard] {
-                let cycles = count_cycles(&s, policy).unwrap();
+                // samples beyond +-MAX_ABS_VALUE are refused (their ranges would overflow)
+                let Ok(cycles) = count_cycles(&s, policy) else {
+                    prop_assert!(s.iter().any(|v| v.abs() > MAX_ABS_VALUE));
+                    continue;
+                };
                 for c in &cycles {
+                    prop_assert!(c.range.is_finite(), "range {}", c.range);
                     prop_assert!(!c.range.is_nan() && !c.mean.is_nan());
                     prop_assert!(c.range >= 0.0);
                     prop_assert!(c.i_start < c.i_end && c.i_end < s.len());
