@@ -575,6 +575,7 @@ pub fn replay_through(
         );
         let mut items = rx.into_iter().flatten();
         let mut exhausted = false;
+        let (mut prev_stamp, mut read_count): (Option<u64>, u64) = (None, 0);
         while !exhausted {
             if stop.is_set() {
                 // stop reading: the reader thread ends when its queue is dropped below
@@ -584,6 +585,16 @@ pub fn replay_through(
             match items.next() {
                 Some(item) => {
                     let (m, data, s) = item.map_err(bad_input)?;
+                    let stamp = s.header.stamp.to_nanos();
+                    rig_io::runner::check_recorded_stamp(prev_stamp, stamp).map_err(|e| {
+                        bad_input(anyhow!(
+                            "{}: channel {topic}, message {}: {e}",
+                            input.display(),
+                            read_count
+                        ))
+                    })?;
+                    prev_stamp = Some(stamp);
+                    read_count += 1;
                     resampler.push(s, (m, data), &mut ready);
                 }
                 None => {

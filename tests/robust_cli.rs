@@ -574,3 +574,44 @@ fn error_messages_do_not_repeat_their_cause() {
     assert_eq!(code(&o), Some(2), "{e}");
     assert_eq!(e.matches("No such file or directory").count(), 1, "{e}");
 }
+
+// ------------------------------------------------------------------------------ item 7
+
+#[test]
+fn duplicate_zero_and_backward_stamps_are_refused_alike_by_replay_and_calibrate() {
+    use recordings::msgs::{topics, Header, RigSample};
+    use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
+    let d = dir("stamps");
+    let t0 = 1_767_225_600_000_000_000u64;
+    for (name, stamps) in [
+        (
+            "dup",
+            vec![t0, t0 + 1_000_000, t0 + 1_000_000, t0 + 2_000_000],
+        ),
+        ("zero", vec![0, 0, 0]),
+        ("back", vec![t0, t0 + 2_000_000, t0 + 1_000_000]),
+    ] {
+        let f = d.join(format!("{name}.mcap"));
+        let mut rec = Recorder::create(&f, &EvdpMetadata::default(), RecorderOptions::default())
+            .expect("create");
+        for (k, &t) in stamps.iter().enumerate() {
+            let s = RigSample {
+                header: Header::new(t, "rig"),
+                ..Default::default()
+            };
+            rec.write(topics::RIG_SAMPLE, t0 + k as u64, t, &s)
+                .expect("write");
+        }
+        rec.finish().expect("finish");
+        for cmd in ["replay", "calibrate"] {
+            let o = evdp(&[cmd, s(&f), "--preset", "prototype", "--quiet"]);
+            let e = stderr(&o);
+            assert_eq!(code(&o), Some(2), "{cmd} {name}: {e}");
+            assert!(
+                e.contains("need stamps > 0 ns, each later than the previous one"),
+                "{cmd} {name}: {e}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -111,10 +111,18 @@ impl RigData {
         };
         let mut reader =
             Reader::open(path, ReadOptions::default().topics([topic.to_string()])).map_err(rd)?;
-        let mut samples = Vec::new();
+        let mut samples: Vec<RigSample> = Vec::new();
         while let Some(item) = reader.next_message() {
             let m = item.map_err(rd)?;
             let s: RigSample = m.decode().map_err(rd)?;
+            // the same stamp rule as `replay` (no silent sorting)
+            let prev = samples.last().map(|p| p.header.stamp.to_nanos());
+            rig_io::runner::check_recorded_stamp(prev, s.header.stamp.to_nanos()).map_err(
+                |message| CalibError::BadInput {
+                    what: format!("{file}: channel {topic}, message {}", samples.len()),
+                    message,
+                },
+            )?;
             samples.push(s);
         }
         if samples.is_empty() {
@@ -129,7 +137,6 @@ impl RigData {
                 channels: chans.join(", "),
             });
         }
-        samples.sort_by_key(|s| s.header.stamp.to_nanos());
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())

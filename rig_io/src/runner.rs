@@ -13,6 +13,26 @@ use twin::model::{Evdp, Inputs, ModelError, Outputs, State};
 use twin::params::ModelParams;
 
 /// Errors of the runner.
+/// The one rule for the stamps of recorded rig samples (`replay`, `calibrate`, `report`, `demo`):
+/// every stamp is > 0 ns and later than the previous one (no duplicates, nothing out of order,
+/// nothing sorted silently). `prev` is the previous sample's stamp; the error text says the
+/// rule, the stamp and the previous one.
+pub fn check_recorded_stamp(prev: Option<u64>, stamp_ns: u64) -> Result<(), String> {
+    if stamp_ns == 0 {
+        return Err(
+            "stamp 0 ns: recorded rig samples need stamps > 0 ns, each later than the previous one"
+                .to_string(),
+        );
+    }
+    match prev {
+        Some(p) if stamp_ns <= p => Err(format!(
+            "stamp {stamp_ns} ns is {} the previous sample's {p} ns: recorded rig samples need stamps > 0 ns, each later than the previous one",
+            if stamp_ns == p { "equal to" } else { "before" }
+        )),
+        _ => Ok(()),
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum RunnerError {
     #[error("sample at t = {t_s:.6} s (stamp {stamp_ns} ns): field `{field}` is {value}, but the twin needs it ({expected})")]
