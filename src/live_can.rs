@@ -1112,7 +1112,10 @@ impl Signals {
         self.0.stop_signal().flag()
     }
 
+    /// Sets the stop flag (threads that watch it end, as before this type was shared) and
+    /// ends the helper thread.
     fn finish(self) {
+        self.0.stop_signal().set();
         self.0.finish()
     }
 }
