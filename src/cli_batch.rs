@@ -196,6 +196,8 @@ fn replay_case(c: &BatchCommon, input: &Path) -> CliResult<Value> {
         &mp,
         RunnerOptions::default(),
         None,
+        // a case is atomic (its file appears only when complete): a signal ends the process
+        &rig_io::signals::StopSignal::new(),
         true,
         false,
         None,

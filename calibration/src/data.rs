@@ -140,6 +140,14 @@ impl RigData {
                 log.implausible(m.log_time, &why);
                 continue;
             }
+            // the same stamp rule as `replay` (no silent sorting)
+            let prev = samples.last().map(|p: &RigSample| p.header.stamp.to_nanos());
+            rig_io::runner::check_recorded_stamp(prev, s.header.stamp.to_nanos()).map_err(
+                |message| CalibError::BadInput {
+                    what: format!("{file}: channel {topic}, message {}", samples.len()),
+                    message,
+                },
+            )?;
             samples.push(s);
         }
         log.reader_damages(reader.damages());
@@ -155,7 +163,6 @@ impl RigData {
                 channels: chans.join(", "),
             });
         }
-        samples.sort_by_key(|s| s.header.stamp.to_nanos());
         let name = path
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())

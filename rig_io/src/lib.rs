@@ -20,6 +20,7 @@ pub mod emulator;
 pub mod follow;
 pub mod ros2;
 pub mod runner;
+pub mod signals;
 pub mod stats;
 pub mod traces;
 pub mod variant;
