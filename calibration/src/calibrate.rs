@@ -2,9 +2,12 @@
 
 use crate::data::{replay_resampled, Prediction, RigData};
 use crate::error::CalibError;
+use crate::forms::{
+    join_lack_of_fit, Correlation, Fitted, Held, LackOfFit, LinearFit, ModelSelection,
+};
 use crate::frf::detect_dwells;
 use crate::motor::{fit_motor, with_servo, MotorFit, MotorFitOptions};
-use crate::pump::{fit_friction, fit_leakage, CoefficientFit};
+use crate::pump::{fit_flow, fit_leakage, fit_torque, CoefficientFit};
 use crate::sn::{fit_sn, FatigueCampaign, SnFit};
 use crate::steady::{detect, SteadyOptions, SteadyPoint};
 use crate::wear::{fit_wear, WearFit, WearSeries};
@@ -148,6 +151,77 @@ pub struct PumpFits {
     pub leakage_coefficient_m3: Option<CoefficientFit>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub friction_coefficient_m3: Option<CoefficientFit>,
+    /// The other fitted loss-form parameters, by parameter name (CONTRACT.md section 5 keys).
+    #[serde(flatten)]
+    pub fitted: BTreeMap<String, Fitted>,
+    /// Parameters of the forms that the recordings did not identify (held at their value).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub held: Vec<Held>,
+    /// The chosen terms of both fits; candidates of both fits (their `parameters` name the fit's
+    /// terms), criterion AICc; `flow` and `torque` in `fits` have each fit's own selection.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub model_selection: Option<ModelSelection>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub correlation: Option<Correlation>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lack_of_fit: Option<LackOfFit>,
+    /// The flow and torque fits in full.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub fits: BTreeMap<String, LinearFit>,
+}
+
+impl PumpFits {
+    /// Fill the block-level keys from the fits in `fits`.
+    fn finish(&mut self) {
+        let parts: Vec<&LinearFit> = ["flow", "torque"]
+            .iter()
+            .filter_map(|k| self.fits.get(*k))
+            .collect();
+        if parts.is_empty() {
+            return;
+        }
+        let mut chosen = Vec::new();
+        let mut candidates = Vec::new();
+        let mut names = Vec::new();
+        let mut blocks = Vec::new();
+        for f in &parts {
+            chosen.extend(f.model_selection.chosen.iter().cloned());
+            candidates.extend(f.model_selection.candidates.iter().cloned());
+            names.extend(f.correlation.names.iter().cloned());
+            blocks.push(&f.correlation.matrix);
+            for x in &f.fitted {
+                let short = x.parameter.as_str();
+                if short != "pump.leakage_coefficient_m3" && short != "pump.friction_coefficient_m3"
+                {
+                    self.fitted.insert(x.parameter.clone(), x.clone());
+                }
+            }
+            self.held.extend(f.held.iter().cloned());
+        }
+        // block-diagonal: the flow and torque fits use disjoint data columns
+        let n = names.len();
+        let mut matrix = vec![vec![0.0; n]; n];
+        let mut o = 0;
+        for b in blocks {
+            for (i, row) in b.iter().enumerate() {
+                for (j, v) in row.iter().enumerate() {
+                    matrix[o + i][o + j] = *v;
+                }
+            }
+            o += b.len();
+        }
+        self.model_selection = Some(ModelSelection {
+            chosen,
+            candidates,
+            criterion: "AICc".into(),
+        });
+        self.correlation = Some(Correlation { names, matrix });
+        let lof: Vec<(&str, &LackOfFit)> = parts
+            .iter()
+            .map(|f| (f.fit.as_str(), &f.lack_of_fit))
+            .collect();
+        self.lack_of_fit = Some(join_lack_of_fit(&lof));
+    }
 }
 
 /// Result of `calibrate` (serialised as its summary JSON).
@@ -219,24 +293,33 @@ pub fn calibrate(
     let mut pump = PumpFits::default();
     let mut overrides = BTreeMap::new();
     let t1 = Instant::now();
+    let mut flow_fit = None;
     if wanted(opts, FitKind::Leakage) {
-        match fit_leakage(&steady, mp) {
-            Ok(f) => {
-                overrides.insert(f.parameter.clone(), f.value);
+        match fit_flow(&steady, mp) {
+            Ok((lf, f)) => {
+                for x in lf.fitted.iter().filter(|x| x.in_twin) {
+                    overrides.insert(x.parameter.clone(), x.value);
+                }
                 pump.leakage_coefficient_m3 = Some(f);
+                pump.fits.insert("flow".into(), lf.clone());
+                flow_fit = Some(lf);
             }
             Err(e) => record(FitKind::Leakage, e, opts)?,
         }
     }
     if wanted(opts, FitKind::Friction) {
-        match fit_friction(&steady, mp) {
-            Ok(f) => {
-                overrides.insert(f.parameter.clone(), f.value);
+        match fit_torque(&steady, mp, flow_fit.as_ref()) {
+            Ok((lf, f)) => {
+                for x in lf.fitted.iter().filter(|x| x.in_twin) {
+                    overrides.insert(x.parameter.clone(), x.value);
+                }
                 pump.friction_coefficient_m3 = Some(f);
+                pump.fits.insert("torque".into(), lf);
             }
             Err(e) => record(FitKind::Friction, e, opts)?,
         }
     }
+    pump.finish();
     timing.insert("pump_fits".into(), t1.elapsed().as_secs_f64());
     // motor: the input with the most sine dwells
     let mut motor = None;

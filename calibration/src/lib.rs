@@ -17,6 +17,7 @@ pub mod calibrate;
 pub mod data;
 pub mod error;
 pub mod fit;
+pub mod forms;
 pub mod frf;
 pub mod motor;
 pub mod pump;

@@ -364,8 +364,13 @@ pub struct Evdp {
     pub z: f64,
     pub d_max: f64,
     pub alpha_max: f64,
-    /// d_max / tan(alpha_max): displacement per unit tan(alpha), m^3/rev.
+    /// g d_max / tan(alpha_max): displacement per unit tan(alpha), m^3/rev, with the
+    /// displacement gain g (`pump.displacement_gain`, 1 by default).
     d_per_tan: f64,
+    /// tan of the swash-angle sensor offset (`swash.angle_sensor_offset_rad`, 0 by default):
+    /// the twin's swash angle is the sensor's reading, the displacement follows the true
+    /// angle = reading - offset.
+    tan_angle_offset: f64,
     /// 1 / h (the mechanical step), 1/s.
     inv_dt_mech: f64,
     /// d_max / (2 tan(alpha_max)) = z A_piston R_pitch (the pistons' area moment about the
@@ -638,7 +643,8 @@ impl Evdp {
             z,
             d_max,
             alpha_max,
-            d_per_tan: d_max / alpha_max.tan(),
+            d_per_tan: d_max / alpha_max.tan() * p.get("pump.displacement_gain").unwrap_or(1.0),
+            tan_angle_offset: p.get("swash.angle_sensor_offset_rad").unwrap_or(0.0).tan(),
             inv_dt_mech: 1.0 / (n_mech as f64 * dt),
             zapr: d_max / (2.0 * alpha_max.tan()),
             piston_area: g("pump.piston_area_m2")?,
@@ -798,7 +804,18 @@ impl Evdp {
     /// Displacement (signed, over-centre), m^3/rev (MODEL.md 3.2.3 item 1); the step's formula.
     #[inline]
     pub fn displacement(&self, angle_rad: f64) -> f64 {
-        self.d_per_tan * angle_rad.tan()
+        self.d_per_tan * self.true_tan(angle_rad.tan())
+    }
+
+    /// tan of the true swash angle from tan of the sensor's reading (the offset removed; exact
+    /// identity at offset 0).
+    #[inline]
+    fn true_tan(&self, tan_reading: f64) -> f64 {
+        if self.tan_angle_offset == 0.0 {
+            tan_reading
+        } else {
+            (tan_reading - self.tan_angle_offset) / (1.0 + tan_reading * self.tan_angle_offset)
+        }
     }
 
     /// Steady pump characteristic (Eq. 4, Eq. 5, theoretical node) at displacement `d`
@@ -1325,7 +1342,7 @@ impl Evdp {
         st.shaft_angle_rad = phi;
         // the displacement at the end of the interval, where backward Euler takes the pressures
         // (the start's would lag the angle by h)
-        let d_p = self.d_per_tan * (self.k_lin * th_new / self.l_arm);
+        let d_p = self.d_per_tan * self.true_tan(self.k_lin * th_new / self.l_arm);
         let q_th = d_p * w_p / (2.0 * PI);
         let x = (d_p / self.d_max).abs();
         let gv = self.leakage_factor(x);

@@ -1009,6 +1009,20 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         Empirical,
         "[assumption] Wilson T_c, default 0",
     );
+    b.put(
+        "pump.displacement_gain",
+        1.0,
+        "-",
+        Empirical,
+        "[assumption] actual / nominal displacement at the same swash angle, default 1 (calibrate fits it, issue 13)",
+    );
+    b.put(
+        "swash.angle_sensor_offset_rad",
+        0.0,
+        "rad",
+        Empirical,
+        "[assumption] swash-angle sensor reading minus the true angle, default 0 (calibrate fits it, issue 13); the twin's swash angle is the reading, the displacement follows the true angle",
+    );
 
     // ---------------------------------------------------------------- gearbox (MODEL.md 2.2 step 1, Eq. 6)
     if i_g > 1.0 + 1e-9 {
