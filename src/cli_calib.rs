@@ -217,6 +217,7 @@ fn print_calibration(c: &Calibration) {
             f.residual_rms_before, f.residual_rms_after
         );
     }
+    crate::cli_fitform::print_pump_forms(c);
     if let Some(m) = &c.motor {
         for p in [&m.kt, &m.inertia, &m.damping] {
             row(&p.parameter, p.before, p.value, p.std_error);

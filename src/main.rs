@@ -4,6 +4,7 @@
 //! the expected unit or range), 1 runtime failure.
 
 mod cli_calib;
+mod cli_fitform;
 mod cli_live;
 mod cli_rig;
 mod cli_sim;

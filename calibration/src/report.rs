@@ -130,6 +130,10 @@ pub struct Verdict {
     /// The same judgement for the generated-parameter twin.
     pub generated_flow: String,
     pub generated_frf: String,
+    /// CONTRACT.md section 5: "pass" or "flagged" from the calibration's lack-of-fit blocks
+    /// ("no data" without a calibration), with their messages.
+    pub model_adequacy: String,
+    pub model_adequacy_messages: Vec<String>,
 }
 
 /// `summary.json`.
@@ -285,12 +289,15 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
             }
         }
     };
+    let (model_adequacy, model_adequacy_messages) = model_adequacy(inp.calibration);
     let verdict = Verdict {
         flow: judge_flow(flow.as_ref(), false),
         frf: judge_frf(frf.as_ref(), false),
         tolerances: tol,
         generated_flow: judge_flow(flow.as_ref(), true),
         generated_frf: judge_frf(frf.as_ref(), true),
+        model_adequacy,
+        model_adequacy_messages,
     };
     Ok(ReportSummary {
         flow,
@@ -313,6 +320,27 @@ fn calibration_brief(c: &Calibration) -> serde_json::Value {
     }
     if let Some(f) = &c.pump.friction_coefficient_m3 {
         v["pump.friction_coefficient_m3"] = serde_json::json!({"value": f.value, "std_error": f.std_error, "before": f.before, "after": f.after, "residual_rms_before": f.residual_rms_before, "residual_rms_after": f.residual_rms_after});
+    }
+    for (k, f) in [
+        (
+            "pump.leakage_coefficient_m3",
+            &c.pump.leakage_coefficient_m3,
+        ),
+        (
+            "pump.friction_coefficient_m3",
+            &c.pump.friction_coefficient_m3,
+        ),
+    ] {
+        if let Some(f) = f {
+            v[k]["ci95"] = serde_json::json!(f.ci95);
+            v[k]["ci_method"] = serde_json::json!(f.ci_method);
+        }
+    }
+    for (k, f) in &c.pump.fitted {
+        v[k.as_str()] = serde_json::json!({"value": f.value, "std_error": f.std_error, "ci95": f.ci95, "ci_method": f.ci_method, "before": f.before, "after": f.after});
+    }
+    if let Some(l) = &c.pump.lack_of_fit {
+        v["pump.lack_of_fit"] = serde_json::json!(l);
     }
     if let Some(m) = &c.motor {
         for p in [&m.kt, &m.inertia, &m.damping] {
@@ -975,7 +1003,7 @@ fn cell_badge(key: &str, v: f64, shown: String, verdict: &str) -> String {
 fn badge(v: &str) -> String {
     let cls = match v {
         "pass" => "pass",
-        "fail" => "fail",
+        "fail" | "flagged" => "fail",
         _ => "nodata",
     };
     format!(
@@ -1172,6 +1200,9 @@ td.num{{text-align:right;font-variant-numeric:tabular-nums}} .badge{{display:inl
             h.push_str("</ul>\n");
         }
     }
+    if let Some(c) = c {
+        h.push_str(&adequacy_section(s, c)?);
+    }
     // flow
     if let Some(f) = &s.flow {
         h.push_str("<h2>Steady flow</h2>\n<p class=\"note\">Settled windows detected from the data (angle, high-side pressure and delivered flow flat within their noise over 0.15 s); each point is the mean over its window. Error = twin - measured.</p>\n");
@@ -1301,4 +1332,126 @@ pub fn write(
     std::fs::write(dir.join("summary.json"), json + "\n")
         .map_err(io(dir.join("summary.json").display().to_string()))?;
     Ok(())
+}
+
+/// `verdict.model_adequacy` and its messages from the calibration's lack-of-fit blocks.
+fn model_adequacy(c: Option<&Calibration>) -> (String, Vec<String>) {
+    let Some(c) = c else {
+        return ("no data".into(), vec![]);
+    };
+    let mut msgs = Vec::new();
+    let mut flagged = false;
+    for (name, lf) in c.pump.fits.iter() {
+        flagged |= lf.lack_of_fit.flagged;
+        msgs.push(format!("pump {name} fit: {}", lf.lack_of_fit.message));
+    }
+    if msgs.is_empty() {
+        return (
+            "no data".into(),
+            vec!["no fit with a lack-of-fit test was done".into()],
+        );
+    }
+    (if flagged { "flagged" } else { "pass" }.into(), msgs)
+}
+
+/// Model adequacy: the verdict's messages and a residual plot per variable of each pump fit.
+fn adequacy_section(s: &ReportSummary, c: &Calibration) -> Result<String, CalibError> {
+    use std::fmt::Write as _;
+    let err = |e: Box<dyn std::error::Error>| CalibError::Io {
+        what: "plot".into(),
+        message: e.to_string(),
+    };
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<h2>Model adequacy: {}</h2>\n<ul class=\"note\">{}</ul>\n",
+        badge(&s.verdict.model_adequacy),
+        s.verdict
+            .model_adequacy_messages
+            .iter()
+            .map(|m| format!("<li>{}</li>", esc(m)))
+            .collect::<String>()
+    );
+    let fits = [
+        (
+            "flow",
+            c.pump.leakage_coefficient_m3.as_ref(),
+            60_000.0,
+            "residual (L/min)",
+        ),
+        (
+            "torque",
+            c.pump.friction_coefficient_m3.as_ref(),
+            1.0,
+            "residual (N m)",
+        ),
+    ];
+    for (name, f, scale, unit) in fits {
+        let Some(f) = f else { continue };
+        if let Some(lf) = c.pump.fits.get(name) {
+            let _ = write!(
+                h,
+                "<p class=\"note\">{name} fit: chosen by {} {}; held: {}.</p>\n",
+                esc(&lf.model_selection.criterion),
+                esc(&lf.model_selection.chosen.join(", ")),
+                esc(&lf
+                    .held
+                    .iter()
+                    .map(|x| format!("{} ({})", x.parameter, x.reason))
+                    .collect::<Vec<_>>()
+                    .join("; "))
+            );
+        }
+        let vars: [(&str, &str, fn(&crate::pump::PointResidual) -> f64); 3] = [
+            ("angle", "swash angle (deg)", |r| {
+                r.angle_rad.abs().to_degrees()
+            }),
+            ("pressure", "high-side pressure (MPa)", |r| {
+                r.pressure_pa / 1e6
+            }),
+            ("temperature", "case temperature (degC)", |r| {
+                r.case_temperature_k - 273.15
+            }),
+        ];
+        for (var, xl, sel) in vars {
+            let series = vec![
+                Series {
+                    label: "before the fit".into(),
+                    kind: Kind::Generated,
+                    color: GENERATED,
+                    points: f
+                        .residuals
+                        .iter()
+                        .map(|r| (sel(r), scale * r.before))
+                        .collect(),
+                },
+                Series {
+                    label: "after the fit".into(),
+                    kind: Kind::Refitted,
+                    color: REFITTED,
+                    points: f
+                        .residuals
+                        .iter()
+                        .map(|r| (sel(r), scale * r.after))
+                        .collect(),
+                },
+            ];
+            let svg = chart(
+                &format!("{name} residual (measured - model) against {var}"),
+                xl,
+                unit,
+                &series,
+                false,
+                (520, 300),
+                None,
+                Legend::UpperLeft,
+            )
+            .map_err(err)?;
+            let _ = write!(
+                h,
+                "<div class=\"plot\" title=\"{name} residuals against {var}\">{svg}</div>\n"
+            );
+        }
+    }
+    Ok(h)
 }
