@@ -7,6 +7,7 @@
 
 mod cli_batch;
 mod cli_calib;
+mod cli_fitform;
 mod cli_fmu;
 mod cli_follow;
 mod cli_import;

@@ -1046,6 +1046,13 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         "[assumption] k_v of g_v(x) = 1 + k_v (x - 1), default 0",
     );
     b.put(
+        "pump.turbulent_leakage_coefficient_m2",
+        0.0,
+        "m^2",
+        Empirical,
+        "[assumption] E_pt of the turbulent leakage E_pt sign(dp) sqrt(2 |dp| / rho) (orifice-type gap flow), default 0",
+    );
+    b.put(
         "pump.friction_displacement_slope",
         0.0,
         "-",
@@ -1065,6 +1072,20 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         "N m",
         Empirical,
         "[assumption] Wilson T_c, default 0",
+    );
+    b.put(
+        "pump.displacement_gain",
+        1.0,
+        "-",
+        Empirical,
+        "[assumption] actual / nominal displacement at the same swash angle, default 1 (calibrate fits it, issue 13)",
+    );
+    b.put(
+        "swash.angle_sensor_offset_rad",
+        0.0,
+        "rad",
+        Empirical,
+        "[assumption] swash-angle sensor reading minus the true angle, default 0 (calibrate fits it, issue 13); the twin's swash angle is the reading, the displacement follows the true angle",
     );
 
     // ---------------------------------------------------------------- gearbox (MODEL.md 2.2 step 1, Eq. 6)
