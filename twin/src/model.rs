@@ -379,6 +379,8 @@ pub struct Evdp {
     inv_transition: f64,
     pivot_offset: f64,
     pub e_pv: f64,
+    /// Turbulent leakage coefficient E_pt, m^2 (`pump.turbulent_leakage_coefficient_m2`).
+    pub e_pt: f64,
     pub e_pm: f64,
     k_v: f64,
     k_m: f64,
@@ -495,6 +497,11 @@ fn nusselt_cylinder(re: f64, pr: f64) -> f64 {
     };
     c * re.powf(m) * pr.cbrt()
 }
+
+/// Pressure difference (Pa) below which the turbulent leakage is linearised as laminar
+/// (conductance held at its value there), 1 kPa: far below any working pressure, so the flow
+/// there is negligible, and the conductance stays finite at dp = 0.
+pub const TURBULENT_DP_FLOOR_PA: f64 = 1e3;
 
 /// Solve backward Euler for a port volume with the piecewise-linear suction check valve and
 /// load valve exactly (the residual is monotone in the new pressure, so the root is unique).
@@ -649,6 +656,7 @@ impl Evdp {
             inv_transition: 1.0 / g("pump.port_transition_rad")?.max(1e-6),
             pivot_offset: g("pump.pivot_offset_m")?,
             e_pv: g("pump.leakage_coefficient_m3")?,
+            e_pt: g("pump.turbulent_leakage_coefficient_m2")?,
             e_pm: g("pump.friction_coefficient_m3")?,
             k_v: g("pump.leakage_displacement_slope")?,
             k_m: g("pump.friction_displacement_slope")?,
@@ -804,14 +812,48 @@ impl Evdp {
     /// Steady pump characteristic (Eq. 4, Eq. 5, theoretical node) at displacement `d`
     /// (m^3/rev), speed `w` (rad/s), high-side/low-side pressure difference `dp` (Pa) and gap
     /// viscosity `mu` (Pa s). Leakage from the high-pressure port to a case at the low pressure.
+    /// Without a density the turbulent leakage term is left out: see
+    /// [`Evdp::pump_point_with_density`].
     pub fn pump_point(&self, d: f64, w: f64, dp: f64, mu: f64) -> PumpPoint {
+        self.pump_point_with_density(d, w, dp, mu, f64::INFINITY)
+    }
+
+    /// [`Evdp::pump_point`] with the turbulent leakage term at the oil density `rho` (kg/m^3).
+    pub fn pump_point_with_density(&self, d: f64, w: f64, dp: f64, mu: f64, rho: f64) -> PumpPoint {
         let x = (d / self.d_max).abs();
         PumpPoint {
             flow_ideal_m3_s: d * w / (2.0 * PI),
-            flow_leak_m3_s: self.e_pv * dp / mu * self.leakage_factor(x),
+            flow_leak_m3_s: self.leakage_flow_m3_s(x, dp, mu, rho),
             torque_ideal_nm: d * dp / (2.0 * PI),
             torque_loss_nm: self.loss_torque_nm(x, d, w.abs(), dp.abs(), mu),
         }
+    }
+
+    /// Pump leakage, m^3/s, the one definition: laminar `E_pv dp / mu g_v(x)` plus turbulent
+    /// `E_pt sign(dp) sqrt(2 |dp| / rho)`, at relative displacement `x`, pressure difference `dp`
+    /// (Pa), gap viscosity `mu` (Pa s) and density `rho` (kg/m^3; infinite leaves the turbulent
+    /// term out). The step uses the same law as mass conductances ([`Evdp::turbulent_conductance`]).
+    #[inline]
+    pub fn leakage_flow_m3_s(&self, x: f64, dp: f64, mu: f64, rho: f64) -> f64 {
+        let laminar = self.e_pv * dp / mu * self.leakage_factor(x);
+        if self.e_pt == 0.0 || !rho.is_finite() {
+            return laminar;
+        }
+        laminar + self.e_pt * dp.signum() * (2.0 * dp.abs() / rho).sqrt()
+    }
+
+    /// Mass conductance (kg/(s Pa)) of the turbulent leakage term linearised as a secant through
+    /// the origin at the pressure difference `dp_prev` (Pa) of the step's start:
+    /// `m = rho E_pt sqrt(2 |dp| / rho) = G dp` with `G = E_pt sqrt(2 rho / |dp|)`, |dp| floored at
+    /// [`TURBULENT_DP_FLOOR_PA`] (below it the law is linear, so G stays finite at dp = 0). At a
+    /// steady state the secant is exact; the lag converges (contraction 1/2 per step when the
+    /// leakage dominates the node), checked by step halving in twin/tests/model.rs.
+    #[inline]
+    fn turbulent_conductance(&self, dp_prev: f64, rho: f64) -> f64 {
+        if self.e_pt == 0.0 {
+            return 0.0;
+        }
+        self.e_pt * (2.0 * rho / dp_prev.abs().max(TURBULENT_DP_FLOOR_PA)).sqrt()
     }
 
     /// Displacement dependence of the leakage (Eq. 4 with the slope `k_v`) at relative
@@ -1352,7 +1394,14 @@ impl Evdp {
             rho[A] * q_th
         }; // B -> A, kg/s
         let (ka, kb, ks) = (rho[A], rho[B], rho[SK]);
-        let (gma, gmb) = (gm[0] * gv, gm[1] * gv);
+        let (gma, gmb) = if self.e_pt == 0.0 {
+            (gm[0] * gv, gm[1] * gv)
+        } else {
+            (
+                gm[0] * gv + self.turbulent_conductance(p_a - p_dr0, rho[A]),
+                gm[1] * gv + self.turbulent_conductance(p_b - p_dr0, rho[B]),
+            )
+        };
         let (c_a, c_b) = (cm[A], cm[B]);
         let pa1 = solve_port(
             p_a,

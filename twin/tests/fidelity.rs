@@ -1,0 +1,132 @@
+//! Fidelity tests (issue 12): the loss laws of the running model against their closed forms,
+//! convergence under step halving. Run in release mode (`cargo test --release`).
+
+use std::f64::consts::PI;
+use twin::model::{Evdp, Inputs, Outputs, State};
+use twin::params::{estimate, Config, ModelParams};
+
+fn params(preset: &str, overrides: &[(&str, f64)]) -> ModelParams {
+    let mut cfg = Config::preset(preset).expect("preset");
+    for (k, v) in overrides {
+        cfg.overrides.insert(k.to_string(), *v);
+    }
+    estimate(&cfg).expect("estimate")
+}
+
+fn inputs(angle_deg: f64, load_pa: f64, ambient_k: f64) -> Inputs {
+    Inputs {
+        angle_cmd_rad: angle_deg.to_radians(),
+        shaft_speed_rad_s: 7000.0 * PI / 30.0,
+        load_pressure_pa: load_pa,
+        boost_pressure_pa: 0.5e6,
+        ambient_k,
+        hold_temperatures: true,
+    }
+}
+
+/// Runs `secs` and returns the mean leakage flow (m^3/s) and the mean outputs of interest over
+/// the last `avg_s`.
+fn run(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outputs {
+    let n = (secs / m.dt).round() as usize;
+    let n_avg = (avg_s / m.dt).round() as usize;
+    let mut acc = Outputs::default();
+    for k in 0..n {
+        let o = m.step(inp, st).expect("step");
+        if k >= n - n_avg {
+            acc.flow_leak_m3_s += o.flow_leak_m3_s / n_avg as f64;
+            acc.p_a_pa += o.p_a_pa / n_avg as f64;
+            acc.p_b_pa += o.p_b_pa / n_avg as f64;
+            acc.p_drain_pa += o.p_drain_pa / n_avg as f64;
+        }
+    }
+    acc
+}
+
+/// E_pt that makes the turbulent term carry half the nominal leakage of the seed's fit.
+fn half_turbulent(p: &ModelParams) -> f64 {
+    let g = |n: &str| p.get(n).expect(n);
+    let q_nom = (1.0 - g("pump.eta_v_nominal"))
+        * g("pump.displacement_max_m3_per_rev")
+        * g("pump.speed_nominal_rad_s")
+        / (2.0 * PI);
+    let rho = p
+        .fluid_model()
+        .density(g("pump.pressure_nominal_pa"), g("pump.fit_temperature_k"));
+    0.5 * q_nom / (2.0 * g("pump.pressure_nominal_pa") / rho).sqrt()
+}
+
+#[test]
+fn turbulent_leakage_follows_its_law_in_the_running_model() {
+    // at a steady state the step's secant conductance is exact: the leakage the running model
+    // reports equals the closed form E_pv dp/mu + E_pt sqrt(2 dp / rho) of both ports
+    let base = params("evdp37kw", &[]);
+    let e_pt = half_turbulent(&base);
+    assert!(e_pt > 0.0);
+    let p = params(
+        "evdp37kw",
+        &[("pump.turbulent_leakage_coefficient_m2", e_pt)],
+    );
+    let m = Evdp::new(&p).expect("model");
+    let t = 323.15;
+    let inp = inputs(18.0, 28e6, t);
+    let mut st = m.initial_state(&inp, t);
+    let o = run(&m, &mut st, &inp, 0.4, 0.1);
+    let f = p.fluid_model();
+    let port = |pp: f64| {
+        let mu = f.viscosity(0.5 * (pp + o.p_drain_pa), t);
+        m.leakage_flow_m3_s(1.0, pp - o.p_drain_pa, mu, f.density(pp, t))
+    };
+    let expected = port(o.p_a_pa) + port(o.p_b_pa);
+    let rel = (o.flow_leak_m3_s - expected).abs() / expected;
+    assert!(
+        rel < 2e-3,
+        "leakage {:e} m^3/s vs the closed form {expected:e} ({:.4} %)",
+        o.flow_leak_m3_s,
+        100.0 * rel
+    );
+    // and the term is really there: without it the leakage is about half
+    let m0 = Evdp::new(&base).expect("model");
+    let mut st0 = m0.initial_state(&inp, t);
+    let o0 = run(&m0, &mut st0, &inp, 0.4, 0.1);
+    let ratio = o.flow_leak_m3_s / o0.flow_leak_m3_s;
+    assert!(
+        (1.3..1.7).contains(&ratio),
+        "leakage with E_pt / without: {ratio}"
+    );
+}
+
+#[test]
+fn turbulent_leakage_converges_under_step_halving() {
+    // a load step 28 -> 1 MPa with the angle through centre (the transient the secant lags
+    // over): the mean leakage over 10-50 ms after the step at dt, dt/2 and dt/4 converges
+    // (measured: 0.26 % dt vs dt/2, 0.03 % dt/2 vs dt/4; the first 10 ms after the step differ by
+    // 7-13 % with or without the turbulent term, the pressure collapse of the existing model)
+    let base = params("evdp37kw", &[]);
+    let e_pt = half_turbulent(&base);
+    let mut res = Vec::new();
+    for dt in [100e-6, 50e-6, 25e-6] {
+        let p = params(
+            "evdp37kw",
+            &[
+                ("pump.turbulent_leakage_coefficient_m2", e_pt),
+                ("numerics.step_s", dt),
+            ],
+        );
+        let m = Evdp::new(&p).expect("model");
+        let t = 343.15;
+        let full = inputs(18.0, 28e6, t);
+        let mut st = m.initial_state(&full, t);
+        run(&m, &mut st, &full, 0.2, 0.01);
+        let unloaded = inputs(-4.0, 1e6, t);
+        run(&m, &mut st, &unloaded, 0.01, 0.01);
+        res.push(run(&m, &mut st, &unloaded, 0.04, 0.04).flow_leak_m3_s);
+    }
+    let rel = |a: f64, b: f64| (a - b).abs() / b.abs();
+    let (d1, d2) = (rel(res[0], res[1]), rel(res[1], res[2]));
+    assert!(
+        d1 < 5e-3 && d2 < 0.5 * d1,
+        "leakage after the step {res:?} m^3/s at dt, dt/2, dt/4: {:.3} %, {:.3} %",
+        100.0 * d1,
+        100.0 * d2
+    );
+}
