@@ -498,6 +498,132 @@ fn nusselt_cylinder(re: f64, pr: f64) -> f64 {
     c * re.powf(m) * pr.cbrt()
 }
 
+/// Inlet (boost) pressure at which the loss fits run the nominal point, Pa: the reference
+/// duty's (MODEL.md section 5).
+pub const NOMINAL_BOOST_PA: f64 = 0.5e6;
+
+/// The running model at the seed's nominal point (MODEL.md 2.3: full displacement, the nominal
+/// pressure as load, the nominal speed, boost [`NOMINAL_BOOST_PA`], every temperature held at
+/// `pump.fit_temperature_k`), means over 0.25-0.4 s.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct NominalPoint {
+    /// flow_a / flow_ideal (compressibility included).
+    pub eta_v: f64,
+    /// D (p_a - p_b) / (2 pi T_shaft).
+    pub eta_m: f64,
+    pub flow_ideal_m3_s: f64,
+    pub flow_a_m3_s: f64,
+    pub flow_leak_m3_s: f64,
+    pub torque_ideal_nm: f64,
+    pub torque_shaft_nm: f64,
+    /// Viscosity the step's pump loss torque uses there, Pa s.
+    pub friction_viscosity_pa_s: f64,
+}
+
+impl Evdp {
+    /// Run the nominal point (see [`NominalPoint`]); `p` must be the set this model was built
+    /// from.
+    pub fn nominal_point(&self, p: &ModelParams) -> Result<NominalPoint, ModelError> {
+        let t = p.get("pump.fit_temperature_k")?;
+        let inp = Inputs {
+            angle_cmd_rad: p.get("pump.swash_angle_max_rad")?,
+            shaft_speed_rad_s: p.get("pump.speed_nominal_rad_s")?,
+            load_pressure_pa: p.get("pump.pressure_nominal_pa")?,
+            boost_pressure_pa: NOMINAL_BOOST_PA,
+            ambient_k: t,
+            hold_temperatures: true,
+        };
+        let mut st = self.initial_state(&inp, t);
+        let n = (0.4 / self.dt).round() as usize;
+        let n0 = (0.25 / self.dt).round() as usize;
+        let mut r = NominalPoint::default();
+        let mut mu = 0.0;
+        for k in 0..n {
+            let o = self.step(&inp, &mut st)?;
+            if k >= n0 {
+                r.flow_ideal_m3_s += o.flow_ideal_m3_s;
+                r.flow_a_m3_s += o.flow_a_m3_s;
+                r.flow_leak_m3_s += o.flow_leak_m3_s;
+                r.torque_ideal_nm += o.displacement_m3_rev * (o.p_a_pa - o.p_b_pa) / (2.0 * PI);
+                r.torque_shaft_nm += o.shaft_torque_nm;
+                mu += st.cache.mu_gap[0].min(st.cache.mu_gap[1]);
+            }
+        }
+        let k = 1.0 / (n - n0) as f64;
+        r.flow_ideal_m3_s *= k;
+        r.flow_a_m3_s *= k;
+        r.flow_leak_m3_s *= k;
+        r.torque_ideal_nm *= k;
+        r.torque_shaft_nm *= k;
+        r.friction_viscosity_pa_s = mu * k;
+        r.eta_v = r.flow_a_m3_s / r.flow_ideal_m3_s;
+        r.eta_m = r.torque_ideal_nm / r.torque_shaft_nm;
+        Ok(r)
+    }
+}
+
+/// Refit `pump.leakage_coefficient_m3` (E_pv, Eq. 4) and `pump.friction_coefficient_m3`
+/// (E_pm, Eq. 5) on the running model (MODEL.md 2.3), so that the model that runs gives
+/// `pump.eta_v_nominal` and `pump.eta_m_nominal` at its nominal point ([`Evdp::nominal_point`]),
+/// with the compressibility of the delivered volume, the step's gap viscosities, the valve
+/// pressure drops and every other loss term as they are. The closed forms are the first guess;
+/// each iteration corrects the leakage by the delivered-flow error and the viscous friction by
+/// the shaft-torque error (both nearly linear: 2-3 iterations reach 1e-5). A coefficient the
+/// configuration overrides is left alone; if the model cannot be built or run the closed forms
+/// stay (the same error then comes from the caller's own model).
+pub(crate) fn fit_losses_on_running_model(
+    mp: &mut ModelParams,
+    fit_leak: bool,
+    fit_friction: bool,
+) {
+    if !(fit_leak || fit_friction) {
+        return;
+    }
+    let (Ok(eta_v), Ok(eta_m), Ok(w)) = (
+        mp.get("pump.eta_v_nominal"),
+        mp.get("pump.eta_m_nominal"),
+        mp.get("pump.speed_nominal_rad_s"),
+    ) else {
+        return;
+    };
+    const SRC: &str = "at the nominal point (full displacement, p_nom, S_nom, boost 0.5 MPa, oil held at T_fit) of the running model, compressibility included (MODEL.md 2.3)";
+    for _ in 0..4 {
+        let Ok(m) = Evdp::new(mp) else { return };
+        let Ok(np) = m.nominal_point(mp) else { return };
+        let err_v = np.eta_v - eta_v;
+        let err_m = np.eta_m - eta_m;
+        if err_v.abs() < 1e-5 && err_m.abs() < 1e-5 {
+            break;
+        }
+        if fit_leak && np.flow_leak_m3_s > 0.0 {
+            let target = np.flow_leak_m3_s + err_v * np.flow_ideal_m3_s;
+            let f = (target / np.flow_leak_m3_s).clamp(0.0, 10.0);
+            let _ = mp.set(
+                "pump.leakage_coefficient_m3",
+                m.e_pv * f,
+                &format!("Eq. 4 fitted to eta_v = {eta_v} {SRC}"),
+            );
+        }
+        if fit_friction {
+            let viscous = m.e_pm * np.friction_viscosity_pa_s * w.abs();
+            let d = np.torque_ideal_nm / eta_m - np.torque_shaft_nm;
+            if viscous > 0.0 {
+                let f = ((viscous + d) / viscous).clamp(0.0, 10.0);
+                let _ = mp.set(
+                    "pump.friction_coefficient_m3",
+                    m.e_pm * f,
+                    &format!("Eq. 5 fitted to eta_m = {eta_m} {SRC}"),
+                );
+            }
+        }
+        let _ = mp.set(
+            "pump.fit_viscosity_pa_s",
+            np.friction_viscosity_pa_s,
+            "the gap viscosity the step's pump friction uses at the nominal point (MODEL.md 2.3)",
+        );
+    }
+}
+
 /// Pressure difference (Pa) below which the turbulent leakage is linearised as laminar
 /// (conductance held at its value there), 1 kPa: far below any working pressure, so the flow
 /// there is negligible, and the conductance stays finite at dp = 0.

@@ -1656,6 +1656,11 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         index: BTreeMap::new(),
     };
     mp.rebuild_index();
+    crate::model::fit_losses_on_running_model(
+        &mut mp,
+        !cfg.overrides.contains_key("pump.leakage_coefficient_m3"),
+        !cfg.overrides.contains_key("pump.friction_coefficient_m3"),
+    );
     let _ = (f_g, u_n);
     Ok(mp)
 }
@@ -1737,12 +1742,15 @@ mod tests {
         .expect("cfg");
         let p = estimate(&cfg).expect("est");
         let base = estimate(&Config::preset("evdp37kw").expect("p")).expect("e");
-        assert!(
-            rel(
-                p.get("pump.leakage_coefficient_m3").expect("e"),
-                2.0 * base.get("pump.leakage_coefficient_m3").expect("e")
-            ) < 1e-9
-        );
+        // the leakage is fitted on the running model (compressibility takes ~2 % of the
+        // volumetric loss): eta_v 0.90 instead of 0.95 gives the running model 0.90 there, and
+        // needs well over twice the leakage (the closed form's exact 2x before issue 12)
+        let m = crate::model::Evdp::new(&p).expect("model");
+        let np = m.nominal_point(&p).expect("nominal");
+        assert!((np.eta_v - 0.90).abs() < 2e-4, "eta_v {}", np.eta_v);
+        let ratio = p.get("pump.leakage_coefficient_m3").expect("e")
+            / base.get("pump.leakage_coefficient_m3").expect("e");
+        assert!((2.2..3.5).contains(&ratio), "E_pv ratio {ratio}");
         let cfg = Config::from_toml_str(
             "preset = \"evdp37kw\"\n[overrides]\n\"motor.ktt\" = 0.03\n",
             "t",

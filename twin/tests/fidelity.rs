@@ -42,13 +42,12 @@ fn run(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outputs
     acc
 }
 
-/// E_pt that makes the turbulent term carry half the nominal leakage of the seed's fit.
+/// E_pt that makes the turbulent term carry half the running model's leakage at the nominal
+/// point.
 fn half_turbulent(p: &ModelParams) -> f64 {
     let g = |n: &str| p.get(n).expect(n);
-    let q_nom = (1.0 - g("pump.eta_v_nominal"))
-        * g("pump.displacement_max_m3_per_rev")
-        * g("pump.speed_nominal_rad_s")
-        / (2.0 * PI);
+    let m = Evdp::new(p).expect("model");
+    let q_nom = m.nominal_point(p).expect("nominal").flow_leak_m3_s;
     let rho = p
         .fluid_model()
         .density(g("pump.pressure_nominal_pa"), g("pump.fit_temperature_k"));
@@ -62,9 +61,15 @@ fn turbulent_leakage_follows_its_law_in_the_running_model() {
     let base = params("evdp37kw", &[]);
     let e_pt = half_turbulent(&base);
     assert!(e_pt > 0.0);
+    // E_pv held at the fit without the turbulent term (else the fit on the running model
+    // takes the turbulent share out of the laminar one)
+    let e_pv = base.get("pump.leakage_coefficient_m3").expect("e_pv");
     let p = params(
         "evdp37kw",
-        &[("pump.turbulent_leakage_coefficient_m2", e_pt)],
+        &[
+            ("pump.turbulent_leakage_coefficient_m2", e_pt),
+            ("pump.leakage_coefficient_m3", e_pv),
+        ],
     );
     let m = Evdp::new(&p).expect("model");
     let t = 323.15;
@@ -129,4 +134,47 @@ fn turbulent_leakage_converges_under_step_halving() {
         100.0 * d1,
         100.0 * d2
     );
+}
+
+/// eta_v = flow_a / flow_ideal and eta_m = D (p_a - p_b) / (2 pi T_shaft) of the full model at
+/// the seed's nominal point (full displacement, the nominal pressure as load, the nominal speed,
+/// boost 0.5 MPa), every temperature held at the fit temperature; means over 0.3-0.5 s.
+fn nominal_efficiencies(p: &ModelParams) -> (f64, f64) {
+    let g = |n: &str| p.get(n).expect(n);
+    let m = Evdp::new(p).expect("model");
+    let t = g("pump.fit_temperature_k");
+    let inp = Inputs {
+        angle_cmd_rad: g("pump.swash_angle_max_rad"),
+        shaft_speed_rad_s: g("pump.speed_nominal_rad_s"),
+        load_pressure_pa: g("pump.pressure_nominal_pa"),
+        boost_pressure_pa: 0.5e6,
+        ambient_k: t,
+        hold_temperatures: true,
+    };
+    let mut st = m.initial_state(&inp, t);
+    let n = (0.5 / m.dt).round() as usize;
+    let (mut q_a, mut q_i, mut t_th, mut t_sh) = (0.0, 0.0, 0.0, 0.0);
+    for k in 0..n {
+        let o = m.step(&inp, &mut st).expect("step");
+        if k >= 3 * n / 5 {
+            q_a += o.flow_a_m3_s;
+            q_i += o.flow_ideal_m3_s;
+            t_th += o.displacement_m3_rev * (o.p_a_pa - o.p_b_pa) / (2.0 * PI);
+            t_sh += o.shaft_torque_nm;
+        }
+    }
+    (q_a / q_i, t_th / t_sh)
+}
+
+#[test]
+fn running_model_gives_the_seed_efficiencies_at_the_nominal_point() {
+    // MODEL.md 2.3: eta_v = 0.95, eta_m = 0.90 at the nominal point, compressibility included,
+    // in the model that runs (not the steady characteristic pump_point)
+    for preset in ["evdp37kw", "prototype"] {
+        let p = params(preset, &[]);
+        let (eta_v, eta_m) = nominal_efficiencies(&p);
+        println!("{preset}: eta_v {eta_v:.5} eta_m {eta_m:.5}");
+        assert!((eta_v - 0.95).abs() < 0.002, "{preset} eta_v {eta_v}");
+        assert!((eta_m - 0.90).abs() < 0.002, "{preset} eta_m {eta_m}");
+    }
 }
