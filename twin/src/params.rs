@@ -549,6 +549,16 @@ pub fn suggest<'a>(name: &str, names: impl Iterator<Item = &'a str>) -> String {
     }
 }
 
+/// Wilson-type split of the pump's nominal loss torque (issue 12 item 2, [assumption], a typical
+/// split for axial piston units at their rating point): share proportional to the pressure
+/// (`pump.friction_pressure_coeff`), constant share (`pump.friction_constant_nm`); the rest is
+/// viscous (`pump.friction_coefficient_m3`, fitted on the running model).
+pub const FRICTION_PRESSURE_SHARE: f64 = 0.40;
+/// See [`FRICTION_PRESSURE_SHARE`].
+pub const FRICTION_CONSTANT_SHARE: f64 = 0.10;
+/// Default `pump.friction_displacement_slope` k_m (see its source text).
+pub const FRICTION_DISPLACEMENT_SLOPE: f64 = 0.30;
+
 /// Builder that records every value and consumes overrides.
 struct Builder<'a> {
     params: Vec<Param>,
@@ -974,19 +984,25 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         "Eq. 4 fit: E_pv = (1-eta_v) D_max S_nom/(2 pi) mu_nom/dp_nom",
     );
     let t_th_nom = d_max * p_nom / (2.0 * PI);
+    // Wilson-type split of the nominal loss torque T_pm,nom = T_th,nom (1/eta_m - 1) (issue 12
+    // item 2, MODEL.md 2.3): pressure-proportional (Coulomb) friction, constant drag, and the
+    // viscous rest that the fit on the running model adjusts
+    let t_pm_nom = t_th_nom * (1.0 / eta_m - 1.0);
+    let c_f_default = FRICTION_PRESSURE_SHARE * (1.0 / eta_m - 1.0);
+    let t_c_default = FRICTION_CONSTANT_SHARE * t_pm_nom;
     b.put(
         "pump.friction_coefficient_m3",
-        t_th_nom * (1.0 / eta_m - 1.0) / (mu_fit * w_nom),
+        (1.0 - FRICTION_PRESSURE_SHARE - FRICTION_CONSTANT_SHARE) * t_pm_nom / (mu_fit * w_nom),
         "m^3",
         Empirical,
-        "Eq. 5 fit: E_pm = T_th,nom (1/eta_m - 1)/(mu_nom S_nom)",
+        "Eq. 5 fit: E_pm = (viscous share) T_th,nom (1/eta_m - 1)/(mu_nom S_nom)",
     );
     b.put(
         "pump.leakage_displacement_slope",
         0.0,
         "-",
         Empirical,
-        "[assumption] k_v of g_v(x) = 1 + k_v (x - 1), default 0",
+        "[assumption] k_v of g_v(x) = 1 + k_v (x - 1), default 0: laminar gap leakage (piston-bore at its mean engagement, slippers, valve plate) is to first order independent of the stroke (MODEL.md 2.3)",
     );
     b.put(
         "pump.turbulent_leakage_coefficient_m2",
@@ -997,24 +1013,24 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     );
     b.put(
         "pump.friction_displacement_slope",
-        0.0,
+        FRICTION_DISPLACEMENT_SLOPE,
         "-",
         Empirical,
-        "[assumption] k_m of h_m(x) = 1 + k_m (x - 1), default 0",
+        "[assumption] k_m of h_m(x) = 1 + k_m (x - 1): the piston-bore share (~30 %) of the viscous drag scales with the piston speed, i.e. with the stroke x; slipper and valve-plate drag do not",
     );
     b.put(
         "pump.friction_pressure_coeff",
-        0.0,
+        c_f_default,
         "-",
         Empirical,
-        "[assumption] Wilson C_f, default 0",
+        "[assumption] Wilson C_f = 0.40 (1/eta_m - 1): 40 % of the nominal loss torque pressure-proportional (typical split for axial piston units; Wilson 1950, McCandlish & Dorey 1984 form, not readable here)",
     );
     b.put(
         "pump.friction_constant_nm",
-        0.0,
+        t_c_default,
         "N m",
         Empirical,
-        "[assumption] Wilson T_c, default 0",
+        "[assumption] Wilson T_c = 10 % of the nominal loss torque (seals, bearings: typical split)",
     );
 
     // ---------------------------------------------------------------- gearbox (MODEL.md 2.2 step 1, Eq. 6)

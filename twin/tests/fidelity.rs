@@ -141,12 +141,24 @@ fn turbulent_leakage_converges_under_step_halving() {
 /// boost 0.5 MPa), every temperature held at the fit temperature; means over 0.3-0.5 s.
 fn nominal_efficiencies(p: &ModelParams) -> (f64, f64) {
     let g = |n: &str| p.get(n).expect(n);
+    efficiencies_at(
+        p,
+        1.0,
+        g("pump.pressure_nominal_pa"),
+        g("pump.fit_temperature_k"),
+    )
+}
+
+/// [`nominal_efficiencies`] at relative displacement `x`, load pressure `load_pa` and every
+/// temperature held at `t`.
+fn efficiencies_at(p: &ModelParams, x: f64, load_pa: f64, t: f64) -> (f64, f64) {
+    let g = |n: &str| p.get(n).expect(n);
     let m = Evdp::new(p).expect("model");
-    let t = g("pump.fit_temperature_k");
+    let a_max = g("pump.swash_angle_max_rad");
     let inp = Inputs {
-        angle_cmd_rad: g("pump.swash_angle_max_rad"),
+        angle_cmd_rad: (x * a_max.tan()).atan(),
         shaft_speed_rad_s: g("pump.speed_nominal_rad_s"),
-        load_pressure_pa: g("pump.pressure_nominal_pa"),
+        load_pressure_pa: load_pa,
         boost_pressure_pa: 0.5e6,
         ambient_k: t,
         hold_temperatures: true,
@@ -176,5 +188,45 @@ fn running_model_gives_the_seed_efficiencies_at_the_nominal_point() {
         println!("{preset}: eta_v {eta_v:.5} eta_m {eta_m:.5}");
         assert!((eta_v - 0.95).abs() < 0.002, "{preset} eta_v {eta_v}");
         assert!((eta_m - 0.90).abs() < 0.002, "{preset} eta_m {eta_m}");
+    }
+}
+
+#[test]
+fn wilson_loss_terms_keep_the_hot_oil_efficiency_plausible() {
+    // issue 12 item 2: with only the viscous friction term the hydro-mechanical efficiency at
+    // full load in 140 degC oil was about 0.97 (viscous friction 0.23-0.25x nominal); with the
+    // pressure-proportional and constant terms on it stays well below that, and it falls at part
+    // displacement (the loss does not shrink with the ideal torque)
+    let p = params("evdp37kw", &[]);
+    assert!(p.get("pump.friction_pressure_coeff").expect("c_f") > 0.0);
+    assert!(p.get("pump.friction_constant_nm").expect("t_c") > 0.0);
+    let viscous_only = params(
+        "evdp37kw",
+        &[
+            ("pump.friction_pressure_coeff", 0.0),
+            ("pump.friction_constant_nm", 0.0),
+            ("pump.friction_displacement_slope", 0.0),
+        ],
+    );
+    let hot = 413.15;
+    let (_, eta_m) = efficiencies_at(&p, 1.0, 28e6, hot);
+    let (_, eta_m0) = efficiencies_at(&viscous_only, 1.0, 28e6, hot);
+    let (_, eta_m_part) = efficiencies_at(&p, 0.3, 10e6, hot);
+    println!(
+        "hot oil eta_m: Wilson {eta_m:.4}, viscous only {eta_m0:.4}, part load {eta_m_part:.4}"
+    );
+    assert!(eta_m0 > 0.96, "viscous-only hot-oil eta_m {eta_m0}");
+    assert!((0.90..0.95).contains(&eta_m), "hot-oil eta_m {eta_m}");
+    assert!(
+        eta_m_part < eta_m - 0.05,
+        "part-load hot-oil eta_m {eta_m_part}"
+    );
+    // and both sets still give the seed's values at the nominal point
+    for q in [&p, &viscous_only] {
+        let (v, m) = nominal_efficiencies(q);
+        assert!(
+            (v - 0.95).abs() < 0.002 && (m - 0.90).abs() < 0.002,
+            "{v} {m}"
+        );
     }
 }

@@ -527,11 +527,9 @@ fn seed_targets_on_the_reference_duty_and_sweep() {
     assert!((p.mass_total_kg() / 10.82 - 1.0).abs() < 0.10);
     let s = run_summary(&p, "evdp37kw-reference", Some(200.0));
     let eff = s.efficiency_total.full_load.expect("eff");
-    // upper bound 0.85 -> 0.86 (issue 12, item 1): with E_pv fitted on the running model the
-    // leakage at the fit point is ~3 % (compressibility takes the other 2 % of eta_v = 0.95),
-    // so the hot-oil leakage of the reference duty is lower: this 200 s figure is now 0.851
-    // (the 1800 s figure moved 0.779 -> 0.844); the Wilson terms of item 2 are to bring it back
-    assert!((0.75..=0.86).contains(&eff), "full-load efficiency {eff}");
+    // (issue 12: 0.851 after item 1 alone, the fit on the running model; the Wilson terms of
+    // item 2 brought it back into the band)
+    assert!((0.75..=0.85).contains(&eff), "full-load efficiency {eff}");
     assert_eq!(s.hottest_fluid_node, "drain");
     assert!(s.tracking.max_abs_error_rad.expect("trk") <= 0.1f64.to_radians());
     let m = Evdp::new(&p).expect("model");
