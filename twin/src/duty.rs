@@ -2432,17 +2432,18 @@ angle = [
         };
         check(0.0, 18.0, 28.0);
         check(1.0, 18.0, 28.0);
-        // square 14 +- 4 at 5 Hz from 2 s: high (18) for 2.0-2.1, low (10) for 2.1-2.2 ...
-        check(2.05, 18.0, 28.0 - 18.0 * 0.05);
-        check(2.15, 10.0, 28.0 - 18.0 * 0.15);
-        check(2.5, 10.0, 19.0); // 2.5 s is an edge: it belongs to the low half that starts there
-        check(2.55, 10.0, 28.0 - 18.0 * 0.55);
-        check(2.65, 18.0, 28.0 - 18.0 * 0.65);
+        // square 0 +- 4 at 5 Hz from 2 s (MODEL.md 5, revised), unloaded at 1 MPa: high (4) for
+        // 2.0-2.1, low (-4) for 2.1-2.2 ...
+        check(2.05, 4.0, 1.0);
+        check(2.15, -4.0, 1.0);
+        check(2.5, -4.0, 1.0); // 2.5 s is an edge: it belongs to the low half that starts there
+        check(2.55, -4.0, 1.0);
+        check(2.65, 4.0, 1.0);
         check(5.0, 5.4, 10.0);
         check(9.999, 5.4, 10.0);
         // cycle wrap: 1001 s = cycle 100 + 1 s
         check(1001.0, 18.0, 28.0);
-        check(1002.15, 10.0, 28.0 - 18.0 * 0.15);
+        check(1002.15, -4.0, 1.0);
         check(1795.0, 5.4, 10.0);
         // end of the run: the last value of the last cycle; beyond it: held
         check(1800.0, 5.4, 10.0);

@@ -230,3 +230,55 @@ fn wilson_loss_terms_keep_the_hot_oil_efficiency_plausible() {
         );
     }
 }
+
+#[test]
+fn reference_duty_2_to_3_s_is_unloaded_fast_control() {
+    // MODEL.md 5 (revised): over 2.2-2.9 s of the first cycle the seed has shaft and servo
+    // powers each about 1 kW and the efficiency outside 0-100 %. The corrected duty (0 +- 4 deg
+    // at 5 Hz, 1 MPa) gives the shaft power (measured 1542 W; the first reconstruction drew
+    // 22.4 kW); the servo power is NOT reproduced (measured: mean 53 W, positive part 71 W,
+    // |P| 89 W, copper 43 W) and the instantaneous efficiency stays in -0.000..0.139 (issue 12
+    // item 3, open). This test holds what is reproduced and the servo figure's order, so that a
+    // change that reaches the seed's 0.5-2 kW shows here.
+    use twin::duty::DutyCycle;
+    use twin::sim::{simulate, RunOptions};
+    let p = params("evdp37kw", &[]);
+    let m = Evdp::new(&p).expect("model");
+    let d = DutyCycle::builtin("evdp37kw-reference").expect("duty");
+    let opts = RunOptions {
+        max_time_s: Some(3.0),
+        record_every: 1,
+        probe_bandwidth: false,
+        ..Default::default()
+    };
+    let (mut shaft, mut servo, mut n) = (0.0, 0.0, 0.0);
+    let mut eff_max = f64::NEG_INFINITY;
+    simulate(
+        &m,
+        &p,
+        &d,
+        opts,
+        &mut |o: &Outputs| {
+            if (2.2..2.9).contains(&o.t_s) {
+                shaft += o.power_shaft_w;
+                servo += o.power_electric_w;
+                n += 1.0;
+                let p_in = o.power_shaft_w + o.power_electric_w;
+                if p_in.abs() > 1.0 {
+                    eff_max = eff_max.max(o.power_hydraulic_w / p_in);
+                }
+            }
+        },
+        &mut |_, _| true,
+    )
+    .expect("run");
+    let (shaft, servo) = (shaft / n, servo / n);
+    println!("2.2-2.9 s: shaft {shaft:.0} W, servo {servo:.0} W, efficiency max {eff_max:.3}");
+    assert!(n > 1000.0);
+    assert!(
+        (500.0..2000.0).contains(&shaft),
+        "mean shaft power {shaft} W"
+    );
+    assert!((10.0..500.0).contains(&servo), "mean servo power {servo} W");
+    assert!(eff_max < 0.3, "unloaded: efficiency up to {eff_max}");
+}
