@@ -42,13 +42,12 @@ fn run(m: &Evdp, st: &mut State, inp: &Inputs, secs: f64, avg_s: f64) -> Outputs
     acc
 }
 
-/// E_pt that makes the turbulent term carry half the nominal leakage of the seed's fit.
+/// E_pt that makes the turbulent term carry half the running model's leakage at the nominal
+/// point.
 fn half_turbulent(p: &ModelParams) -> f64 {
     let g = |n: &str| p.get(n).expect(n);
-    let q_nom = (1.0 - g("pump.eta_v_nominal"))
-        * g("pump.displacement_max_m3_per_rev")
-        * g("pump.speed_nominal_rad_s")
-        / (2.0 * PI);
+    let m = Evdp::new(p).expect("model");
+    let q_nom = m.nominal_point(p).expect("nominal").flow_leak_m3_s;
     let rho = p
         .fluid_model()
         .density(g("pump.pressure_nominal_pa"), g("pump.fit_temperature_k"));
@@ -62,9 +61,15 @@ fn turbulent_leakage_follows_its_law_in_the_running_model() {
     let base = params("evdp37kw", &[]);
     let e_pt = half_turbulent(&base);
     assert!(e_pt > 0.0);
+    // E_pv held at the fit without the turbulent term (else the fit on the running model
+    // takes the turbulent share out of the laminar one)
+    let e_pv = base.get("pump.leakage_coefficient_m3").expect("e_pv");
     let p = params(
         "evdp37kw",
-        &[("pump.turbulent_leakage_coefficient_m2", e_pt)],
+        &[
+            ("pump.turbulent_leakage_coefficient_m2", e_pt),
+            ("pump.leakage_coefficient_m3", e_pv),
+        ],
     );
     let m = Evdp::new(&p).expect("model");
     let t = 323.15;
@@ -129,4 +134,151 @@ fn turbulent_leakage_converges_under_step_halving() {
         100.0 * d1,
         100.0 * d2
     );
+}
+
+/// eta_v = flow_a / flow_ideal and eta_m = D (p_a - p_b) / (2 pi T_shaft) of the full model at
+/// the seed's nominal point (full displacement, the nominal pressure as load, the nominal speed,
+/// boost 0.5 MPa), every temperature held at the fit temperature; means over 0.3-0.5 s.
+fn nominal_efficiencies(p: &ModelParams) -> (f64, f64) {
+    let g = |n: &str| p.get(n).expect(n);
+    efficiencies_at(
+        p,
+        1.0,
+        g("pump.pressure_nominal_pa"),
+        g("pump.fit_temperature_k"),
+    )
+}
+
+/// [`nominal_efficiencies`] at relative displacement `x`, load pressure `load_pa` and every
+/// temperature held at `t`.
+fn efficiencies_at(p: &ModelParams, x: f64, load_pa: f64, t: f64) -> (f64, f64) {
+    let g = |n: &str| p.get(n).expect(n);
+    let m = Evdp::new(p).expect("model");
+    let a_max = g("pump.swash_angle_max_rad");
+    let inp = Inputs {
+        angle_cmd_rad: (x * a_max.tan()).atan(),
+        shaft_speed_rad_s: g("pump.speed_nominal_rad_s"),
+        load_pressure_pa: load_pa,
+        boost_pressure_pa: 0.5e6,
+        ambient_k: t,
+        hold_temperatures: true,
+    };
+    let mut st = m.initial_state(&inp, t);
+    let n = (0.5 / m.dt).round() as usize;
+    let (mut q_a, mut q_i, mut t_th, mut t_sh) = (0.0, 0.0, 0.0, 0.0);
+    for k in 0..n {
+        let o = m.step(&inp, &mut st).expect("step");
+        if k >= 3 * n / 5 {
+            q_a += o.flow_a_m3_s;
+            q_i += o.flow_ideal_m3_s;
+            t_th += o.displacement_m3_rev * (o.p_a_pa - o.p_b_pa) / (2.0 * PI);
+            t_sh += o.shaft_torque_nm;
+        }
+    }
+    (q_a / q_i, t_th / t_sh)
+}
+
+#[test]
+fn running_model_gives_the_seed_efficiencies_at_the_nominal_point() {
+    // MODEL.md 2.3: eta_v = 0.95, eta_m = 0.90 at the nominal point, compressibility included,
+    // in the model that runs (not the steady characteristic pump_point)
+    for preset in ["evdp37kw", "prototype"] {
+        let p = params(preset, &[]);
+        let (eta_v, eta_m) = nominal_efficiencies(&p);
+        println!("{preset}: eta_v {eta_v:.5} eta_m {eta_m:.5}");
+        assert!((eta_v - 0.95).abs() < 0.002, "{preset} eta_v {eta_v}");
+        assert!((eta_m - 0.90).abs() < 0.002, "{preset} eta_m {eta_m}");
+    }
+}
+
+#[test]
+fn wilson_loss_terms_keep_the_hot_oil_efficiency_plausible() {
+    // issue 12 item 2: with only the viscous friction term the hydro-mechanical efficiency at
+    // full load in 140 degC oil was about 0.97 (viscous friction 0.23-0.25x nominal); with the
+    // pressure-proportional and constant terms on it stays well below that, and it falls at part
+    // displacement (the loss does not shrink with the ideal torque)
+    let p = params("evdp37kw", &[]);
+    assert!(p.get("pump.friction_pressure_coeff").expect("c_f") > 0.0);
+    assert!(p.get("pump.friction_constant_nm").expect("t_c") > 0.0);
+    let viscous_only = params(
+        "evdp37kw",
+        &[
+            ("pump.friction_pressure_coeff", 0.0),
+            ("pump.friction_constant_nm", 0.0),
+            ("pump.friction_displacement_slope", 0.0),
+        ],
+    );
+    let hot = 413.15;
+    let (_, eta_m) = efficiencies_at(&p, 1.0, 28e6, hot);
+    let (_, eta_m0) = efficiencies_at(&viscous_only, 1.0, 28e6, hot);
+    let (_, eta_m_part) = efficiencies_at(&p, 0.3, 10e6, hot);
+    println!(
+        "hot oil eta_m: Wilson {eta_m:.4}, viscous only {eta_m0:.4}, part load {eta_m_part:.4}"
+    );
+    assert!(eta_m0 > 0.96, "viscous-only hot-oil eta_m {eta_m0}");
+    assert!((0.90..0.95).contains(&eta_m), "hot-oil eta_m {eta_m}");
+    assert!(
+        eta_m_part < eta_m - 0.05,
+        "part-load hot-oil eta_m {eta_m_part}"
+    );
+    // and both sets still give the seed's values at the nominal point
+    for q in [&p, &viscous_only] {
+        let (v, m) = nominal_efficiencies(q);
+        assert!(
+            (v - 0.95).abs() < 0.002 && (m - 0.90).abs() < 0.002,
+            "{v} {m}"
+        );
+    }
+}
+
+#[test]
+fn reference_duty_2_to_3_s_is_unloaded_fast_control() {
+    // MODEL.md 5 (revised): over 2.2-2.9 s of the first cycle the seed has shaft and servo
+    // powers each about 1 kW and the efficiency outside 0-100 %. The corrected duty (0 +- 4 deg
+    // at 5 Hz, 1 MPa) gives the shaft power (measured 1542 W; the first reconstruction drew
+    // 22.4 kW); the servo power is NOT reproduced (measured: mean 53 W, positive part 71 W,
+    // |P| 89 W, copper 43 W) and the instantaneous efficiency stays in -0.000..0.139 (issue 12
+    // item 3, open). This test holds what is reproduced and the servo figure's order, so that a
+    // change that reaches the seed's 0.5-2 kW shows here.
+    use twin::duty::DutyCycle;
+    use twin::sim::{simulate, RunOptions};
+    let p = params("evdp37kw", &[]);
+    let m = Evdp::new(&p).expect("model");
+    let d = DutyCycle::builtin("evdp37kw-reference").expect("duty");
+    let opts = RunOptions {
+        max_time_s: Some(3.0),
+        record_every: 1,
+        probe_bandwidth: false,
+        ..Default::default()
+    };
+    let (mut shaft, mut servo, mut n) = (0.0, 0.0, 0.0);
+    let mut eff_max = f64::NEG_INFINITY;
+    simulate(
+        &m,
+        &p,
+        &d,
+        opts,
+        &mut |o: &Outputs| {
+            if (2.2..2.9).contains(&o.t_s) {
+                shaft += o.power_shaft_w;
+                servo += o.power_electric_w;
+                n += 1.0;
+                let p_in = o.power_shaft_w + o.power_electric_w;
+                if p_in.abs() > 1.0 {
+                    eff_max = eff_max.max(o.power_hydraulic_w / p_in);
+                }
+            }
+        },
+        &mut |_, _| true,
+    )
+    .expect("run");
+    let (shaft, servo) = (shaft / n, servo / n);
+    println!("2.2-2.9 s: shaft {shaft:.0} W, servo {servo:.0} W, efficiency max {eff_max:.3}");
+    assert!(n > 1000.0);
+    assert!(
+        (500.0..2000.0).contains(&shaft),
+        "mean shaft power {shaft} W"
+    );
+    assert!((10.0..500.0).contains(&servo), "mean servo power {servo} W");
+    assert!(eff_max < 0.3, "unloaded: efficiency up to {eff_max}");
 }
