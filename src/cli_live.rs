@@ -43,7 +43,18 @@ pub struct LiveArgs {
     pub follow: crate::cli_follow::FollowArgs,
 }
 
+/// The longest `live --duration`, s (a year: longer runs are stopped by a signal, and a
+/// larger value would not fit the clock's `Duration`).
+pub const MAX_LIVE_DURATION_S: f64 = 365.0 * 86_400.0;
+
 pub fn cmd_live(a: &LiveArgs) -> CliResult<()> {
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0 && d <= MAX_LIVE_DURATION_S) {
+            return Err(bad_input(anyhow::anyhow!(
+                "--duration {d} s: expected > 0 s and at most {MAX_LIVE_DURATION_S} s (one year)"
+            )));
+        }
+    }
     {
         let mut inputs = crate::cli_output::model_inputs(&a.model);
         inputs.extend(a.alarms.as_deref());

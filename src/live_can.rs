@@ -865,11 +865,7 @@ fn load_alarms(path: Option<&Path>) -> CliResult<AlarmConfig> {
 
 /// `evdp live --bus can:IFACE`.
 pub fn live(a: &LiveArgs, iface: &str) -> CliResult<()> {
-    if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
-        }
-    }
+    // --duration is checked by cli_live::cmd_live
     if !a.allow_commands && (!a.send_command.is_empty() || a.stop_on_alarm) {
         return Err(bad_input(anyhow!(
             "{}: the twin is passive unless --allow-commands is given (it then may send RigCommand frames)",

@@ -271,11 +271,7 @@ impl<'a> Live<'a> {
 
 /// `evdp live --bus ros2[:ID]`.
 pub fn live(a: &LiveArgs, domain_id: u16) -> CliResult<()> {
-    if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            return Err(bad_input(anyhow!("--duration {d} s: must be > 0 s")));
-        }
-    }
+    // --duration is checked by cli_live::cmd_live
     let (cfg, mp) = a.model.params()?;
     let opts = RunnerOptions {
         follow: a.follow.options()?,

@@ -595,8 +595,10 @@ fn duplicate_zero_and_backward_stamps_are_refused_alike_by_replay_and_calibrate(
         let mut rec = Recorder::create(&f, &EvdpMetadata::default(), RecorderOptions::default())
             .expect("create");
         for (k, &t) in stamps.iter().enumerate() {
+            // plausible values (a 0 K case would be dropped as damage before the stamp rule)
             let s = RigSample {
                 header: Header::new(t, "rig"),
+                case_temperature: 320.0,
                 ..Default::default()
             };
             rec.write(topics::RIG_SAMPLE, t0 + k as u64, t, &s)

@@ -141,7 +141,9 @@ impl RigData {
                 continue;
             }
             // the same stamp rule as `replay` (no silent sorting)
-            let prev = samples.last().map(|p: &RigSample| p.header.stamp.to_nanos());
+            let prev = samples
+                .last()
+                .map(|p: &RigSample| p.header.stamp.to_nanos());
             rig_io::runner::check_recorded_stamp(prev, s.header.stamp.to_nanos()).map_err(
                 |message| CalibError::BadInput {
                     what: format!("{file}: channel {topic}, message {}", samples.len()),

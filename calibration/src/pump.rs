@@ -197,6 +197,15 @@ pub fn fit_flow(
     points: &[SteadyPoint],
     mp: &ModelParams,
 ) -> Result<(LinearFit, CoefficientFit), CalibError> {
+    fit_flow_forms(points, mp, false)
+}
+
+/// [`fit_flow`], or with `leakage_only` E_pv alone (every other form held at the model's value).
+fn fit_flow_forms(
+    points: &[SteadyPoint],
+    mp: &ModelParams,
+    leakage_only: bool,
+) -> Result<(LinearFit, CoefficientFit), CalibError> {
     const WHAT: &str = "pump flow forms (E_pv, Eq. 4)";
     let e0 = param(mp, "pump.leakage_coefficient_m3")?;
     let k_v = param(mp, "pump.leakage_displacement_slope")?;
@@ -375,6 +384,9 @@ pub fn fit_flow(
         (-0.05, 0.05),
         false,
     ));
+    if leakage_only {
+        terms.retain(|t| t.required);
+    }
     let problem = LinearProblem {
         fit: "flow".into(),
         z,
@@ -406,10 +418,11 @@ pub fn fit_flow(
     Ok((lf, cf))
 }
 
-/// Fit the leakage coefficient E_pv (Eq. 4) from settled flow points (the joint flow fit's
-/// E_pv).
+/// Fit the leakage coefficient E_pv (Eq. 4) alone from settled flow points, every other flow
+/// form held at the model's value: the wear series tracks the growth of E_pv from recording to
+/// recording, which the optional forms (chosen per recording) would otherwise absorb.
 pub fn fit_leakage(points: &[SteadyPoint], mp: &ModelParams) -> Result<CoefficientFit, CalibError> {
-    fit_flow(points, mp).map(|x| x.1)
+    fit_flow_forms(points, mp, true).map(|x| x.1)
 }
 
 /// Fit the torque loss forms (E_pm always; C_f, T_c and k_m where identified) from settled

@@ -48,8 +48,22 @@ fn flow_and_sweep_fits_recover_the_default_truth() {
         f.value,
         tv("pump.friction_coefficient_m3")
     );
+    // the standard errors come from the bootstrap over set points with the model selection
+    // repeated (issue 13: honest under model-form error), so they are a few per cent, not the
+    // Jacobian's 0.04 %; the 95 % intervals must cover the truth
+    for (fit, name) in [
+        (l, "pump.leakage_coefficient_m3"),
+        (f, "pump.friction_coefficient_m3"),
+    ] {
+        let t = tv(name);
+        assert!(
+            fit.ci95[0] <= t && t <= fit.ci95[1],
+            "{name}: interval {:?} misses the truth {t}",
+            fit.ci95
+        );
+    }
     assert!(
-        l.std_error > 0.0 && l.std_error < 0.01 * l.value && f.std_error > 0.0,
+        l.std_error > 0.0 && l.std_error < 0.05 * l.value && f.std_error > 0.0,
         "std errors {} {}",
         l.std_error,
         f.std_error

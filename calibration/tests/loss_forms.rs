@@ -121,8 +121,16 @@ fn sweep(mp: &ModelParams, t: &Truth, seed: u64) -> Vec<SteadyPoint> {
     out
 }
 
+/// The prototype with a viscous-only torque loss (the Wilson pressure, constant and
+/// displacement terms off), the twin this generator's torque predictions are written for: the
+/// pressure term C_f = 0.01 of the truth is then one the twin lacks.
 fn mp() -> ModelParams {
-    estimate(&Config::preset("prototype").expect("preset")).expect("params")
+    let cfg = Config::from_toml_str(
+        "preset = \"prototype\"\n[overrides]\n\"pump.friction_pressure_coeff\" = 0.0\n\"pump.friction_constant_nm\" = 0.0\n\"pump.friction_displacement_slope\" = 0.0\n",
+        "loss_forms test",
+    )
+    .expect("config");
+    estimate(&cfg).expect("params")
 }
 
 #[test]

@@ -262,20 +262,23 @@ pub struct RigSample {
 /// Physical limits of the RigSample fields: `(field, lowest, highest, unit, NaN allowed)`.
 /// A value outside them (or infinite, or NaN where the field is finite by contract) is damage,
 /// not data: no rig measures a pressure of 1e44 Pa or a swashplate angle of 1e300 rad. The
-/// limits are wide (about ten times what any EVDP reaches) so that they only catch damage.
+/// limits are wide (about ten times what any EVDP reaches) so that they only catch damage;
+/// the pressures are absolute, so a negative one is damage (issue 19 item 6). NaN is "not
+/// measured" (CONTRACT.md section 2) and allowed, except in the four fields that drive the twin
+/// (angle command, shaft speed, both port pressures): a sample without them cannot be used.
 use std::f64::consts::FRAC_PI_2;
 pub const RIG_SAMPLE_LIMITS: &[(&str, f64, f64, &str, bool)] = &[
     ("swash_angle_cmd", -FRAC_PI_2, FRAC_PI_2, "rad", false),
-    ("swash_angle", -FRAC_PI_2, FRAC_PI_2, "rad", false),
+    ("swash_angle", -FRAC_PI_2, FRAC_PI_2, "rad", true),
     ("shaft_speed", -5.0e3, 5.0e3, "rad/s", false),
     ("shaft_torque", -1.0e5, 1.0e5, "N m", true),
-    ("pressure_a", -1.0e6, 1.0e9, "Pa", false),
-    ("pressure_b", -1.0e6, 1.0e9, "Pa", false),
-    ("flow_a", -10.0, 10.0, "m^3/s", false),
-    ("flow_b", -10.0, 10.0, "m^3/s", false),
-    ("servo_current", -1.0e4, 1.0e4, "A", false),
-    ("servo_speed", -1.0e5, 1.0e5, "rad/s", false),
-    ("case_temperature", 1.0, 1.0e3, "K", false),
+    ("pressure_a", 0.0, 1.0e9, "Pa", false),
+    ("pressure_b", 0.0, 1.0e9, "Pa", false),
+    ("flow_a", -10.0, 10.0, "m^3/s", true),
+    ("flow_b", -10.0, 10.0, "m^3/s", true),
+    ("servo_current", -1.0e4, 1.0e4, "A", true),
+    ("servo_speed", -1.0e5, 1.0e5, "rad/s", true),
+    ("case_temperature", 1.0, 1.0e3, "K", true),
 ];
 
 impl RigSample {
@@ -615,6 +618,23 @@ impl RosMessage for CanFrame {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn negative_absolute_pressure_and_a_1e300_rad_command_are_implausible() {
+        let ok = |s: &RigSample| s.implausible(&|_| false);
+        assert_eq!(ok(&sample()), None);
+        let mut s = sample();
+        s.pressure_b = -2.0e3;
+        let why = ok(&s).expect("a negative absolute pressure is damage");
+        assert!(why.starts_with("pressure_b = -2e3 Pa"), "{why}");
+        let mut s = sample();
+        s.swash_angle_cmd = 1e300;
+        let why = ok(&s).expect("a 1e300 rad command is damage");
+        assert!(why.starts_with("swash_angle_cmd = 1e300 rad"), "{why}");
+        let mut s = sample();
+        s.pressure_a = 0.0; // vacuum is the lowest absolute pressure, not damage
+        assert_eq!(ok(&s), None);
+    }
 
     fn sample() -> RigSample {
         RigSample {

@@ -1069,13 +1069,6 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         "[assumption] E_pt of the turbulent leakage E_pt sign(dp) sqrt(2 |dp| / rho) (orifice-type gap flow), default 0",
     );
     b.put(
-        "pump.turbulent_leakage_coefficient_m2",
-        0.0,
-        "m^2",
-        Empirical,
-        "[assumption] E_pt of the turbulent leakage E_pt sign(dp) sqrt(2 |dp| / rho) (orifice-type gap flow), default 0",
-    );
-    b.put(
         "pump.friction_displacement_slope",
         FRICTION_DISPLACEMENT_SLOPE,
         "-",
