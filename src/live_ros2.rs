@@ -25,7 +25,6 @@
 use crate::cli_live::LiveArgs;
 use crate::cli_rig::{finish_threaded, open_recorder, run_info, EmulateArgs};
 use crate::{bad_input, CliResult, Failure};
-use anyhow::anyhow;
 use recordings::msgs::{topics, Diagnostics, Header};
 use recordings::writer::Recorder;
 use recordings::ThreadedRecorder;
