@@ -37,18 +37,22 @@
 //! sample time, `TwinStatus` every 100 ms of wall time (also during gaps: state `Gap`). The
 //! protocol command `RigCommand` only with `--allow-commands`.
 
+#[cfg(feature = "bus")]
 pub mod bus;
 pub mod dbc;
 pub mod mapping;
 pub mod rig;
 
+#[cfg(feature = "bus")]
 pub use bus::{AsyncBus, BusEvent, ErrorClass, LinkProblem, SyncBus, TimestampSource};
 pub use rig::{
     Assembled, Command, CommandKind, FrameClass, Quantity, RawFrame, RigCodec, Role,
     SampleAssembler, TwinStatusValues,
 };
 /// The socket layer and its runtime, re-exported for the CLI and tests (same versions).
+#[cfg(feature = "bus")]
 pub use socketcan;
+#[cfg(feature = "bus")]
 pub use tokio;
 
 /// The rig's CAN database (the repository's `rig_io/dbc/evdp_rig.dbc`).

@@ -18,9 +18,12 @@ pub mod clock {
 pub mod can;
 pub mod emulator;
 pub mod follow;
+#[cfg(feature = "bus")]
 pub mod ros2;
 pub mod runner;
+#[cfg(feature = "bus")]
 pub mod signals;
 pub mod stats;
+#[cfg(feature = "bus")]
 pub mod traces;
 pub mod variant;
