@@ -37,6 +37,10 @@
 //!   flow path), then fluid properties, Eq. 9 heat transfer and the winding resistance are
 //!   refreshed. Properties are never evaluated on the fast path.
 //!
+//! * per-piston option only: the pump node and the pressures on sub-steps of the mechanical step
+//!   (`numerics.piston_substep_s`, default 20 us), see [`ripple`](self::ripple) (module
+//!   twin/src/model/ripple.rs).
+//!
 //! Why the mechanics are not on the fast clock: they cost four times the electrical step, the
 //! twin must replay hundreds of times faster than real time (the replay goal is >= 500x), and
 //! nothing mechanical or hydraulic is faster than the 5 kHz speed loop that samples it.
@@ -52,6 +56,8 @@
 
 use crate::fluid::Fluid;
 use crate::params::{LoadMomentModel, ModelParams, MotorModel, ParamError};
+
+mod ripple;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -227,6 +233,10 @@ pub struct Held {
     pub loss_screw_w: f64,
     pub loss_swash_w: f64,
     pub loss_compression_w: f64,
+    /// Per-piston option: the swashplate moment averaged over the last mechanical interval's
+    /// sub-steps, N m (drives the next mechanical step); the averaged model's moment otherwise.
+    #[serde(default)]
+    pub load_moment_mean_nm: f64,
 }
 
 /// The full model state (serde snapshot-able).
@@ -383,6 +393,9 @@ pub struct Evdp {
     delta: f64,
     inv_transition: f64,
     pivot_offset: f64,
+    /// Per-piston option: sub-steps of the pump node and the pressures per mechanical step
+    /// (`numerics.piston_substep_s`, see twin/src/model/ripple.rs); 0 = the averaged pump node.
+    piston_substeps: u64,
     pub e_pv: f64,
     /// Turbulent leakage coefficient E_pt, m^2 (`pump.turbulent_leakage_coefficient_m2`).
     pub e_pt: f64,
@@ -634,6 +647,59 @@ pub(crate) fn fit_losses_on_running_model(
 /// there is negligible, and the conductance stays finite at dp = 0.
 pub const TURBULENT_DP_FLOOR_PA: f64 = 1e3;
 
+/// Mass flows of one pressure (sub-)step ([`Evdp::port_pressures`]), kg/s, and the new port and
+/// drain pressures, Pa.
+#[derive(Debug, Clone, Copy, Default)]
+struct PortFlows {
+    pa1: f64,
+    pb1: f64,
+    pd1: f64,
+    m_th: f64,
+    m_la: f64,
+    m_lb: f64,
+    m_cva: f64,
+    m_cvb: f64,
+    m_lva: f64,
+    m_lvb: f64,
+    m_dt: f64,
+    m_tm: f64,
+    m_ms: f64,
+}
+
+/// Masses moved over one mechanical interval, kg (what the thermal clock accumulates).
+#[derive(Debug, Clone, Copy, Default)]
+struct Masses {
+    th: f64,
+    la: f64,
+    lb: f64,
+    cva: f64,
+    cvb: f64,
+    lva: f64,
+    lvb: f64,
+    dt: f64,
+    tm: f64,
+    ms: f64,
+}
+
+impl PortFlows {
+    /// The masses these flows (and the pump's `m_th`) move over `h` seconds.
+    #[inline(always)]
+    fn masses(&self, m_th: f64, h: f64) -> Masses {
+        Masses {
+            th: m_th * h,
+            la: self.m_la * h,
+            lb: self.m_lb * h,
+            cva: self.m_cva * h,
+            cvb: self.m_cvb * h,
+            lva: self.m_lva * h,
+            lvb: self.m_lvb * h,
+            dt: self.m_dt * h,
+            tm: self.m_tm * h,
+            ms: self.m_ms * h,
+        }
+    }
+}
+
 /// Solve backward Euler for a port volume with the piecewise-linear suction check valve and
 /// load valve exactly (the residual is monotone in the new pressure, so the root is unique).
 /// `c` = V/(B dt) (m^3/(s Pa)); `q` = source flow; `g_l`, `p_dr` leakage to the case.
@@ -732,6 +798,10 @@ impl Evdp {
                 ),
             });
         }
+        let piston_substeps = match p.options.load_moment {
+            LoadMomentModel::Averaged => 0,
+            LoadMomentModel::PerPiston => ripple::substeps(p, n_mech as f64 * dt)?,
+        };
         let z = g("pump.pistons")?;
         let d_max = g("pump.displacement_max_m3_per_rev")?;
         let alpha_max = g("pump.swash_angle_max_rad")?;
@@ -790,6 +860,7 @@ impl Evdp {
             delta: g("pump.timing_delta_rad")?,
             inv_transition: 1.0 / g("pump.port_transition_rad")?.max(1e-6),
             pivot_offset: g("pump.pivot_offset_m")?,
+            piston_substeps,
             e_pv: g("pump.leakage_coefficient_m3")?,
             e_pt: g("pump.turbulent_leakage_coefficient_m2")?,
             e_pm: g("pump.friction_coefficient_m3")?,
@@ -1044,35 +1115,23 @@ impl Evdp {
         w_p: f64,
         phi: f64,
     ) -> f64 {
-        let t = angle_rad.tan();
-        let c2 = 1.0 / (1.0 + t * t);
-        let r = self.pitch_radius;
-        let zi = self.z.round() as usize;
-        let step = 2.0 * PI / self.z.round();
-        let (sd, cd) = step.sin_cos();
-        let (mut s, mut c) = phi.sin_cos();
-        let mut sum = 0.0;
-        let mut sum_f = 0.0;
-        for k in 0..zi {
-            let phik = phi + step * k as f64;
-            // kidney A spans [delta, pi + delta]; the pressure changes over a transition of
-            // `port_transition` around each switch (relief grooves), linearly
-            let psi = (phik - self.delta).rem_euclid(2.0 * PI);
-            let dist = if psi < PI {
-                psi.min(PI - psi)
-            } else {
-                -(psi - PI).min(2.0 * PI - psi)
-            };
-            let w_a = (0.5 + dist * self.inv_transition).clamp(0.0, 1.0);
-            let pk = p_b + w_a * (p_a - p_b);
-            let f = pk * self.piston_area + self.piston_mass * r * w_p * w_p * t * c;
-            sum += f * r * c;
-            sum_f += f;
-            let c_new = c * cd - s * sd;
-            s = s * cd + c * sd;
-            c = c_new;
-        }
-        sum / c2 - self.pivot_offset * t * sum_f
+        let s = self.piston_sums(phi);
+        self.moment_from_sums(&s, angle_rad.tan(), p_a, p_b, w_p)
+    }
+
+    /// Share of a cylinder at shaft angle `phik` (rad from bottom dead centre) open to kidney A,
+    /// 0..1: kidney A spans [delta, pi + delta]; the cylinder's connection changes over a
+    /// transition of `pump.port_transition_rad` around each switch (relief grooves), linearly.
+    /// The one definition for the per-piston moment and the per-piston flow.
+    #[inline]
+    fn kidney_a_weight(&self, phik: f64) -> f64 {
+        let psi = (phik - self.delta).rem_euclid(2.0 * PI);
+        let dist = if psi < PI {
+            psi.min(PI - psi)
+        } else {
+            -(psi - PI).min(2.0 * PI - psi)
+        };
+        (0.5 + dist * self.inv_transition).clamp(0.0, 1.0)
     }
 
     /// A state at rest on the operating point of `inputs`: angle at the command, pressures at
@@ -1146,6 +1205,7 @@ impl Evdp {
         // quantities of one mechanical step from this state on the holding torque (Kt i in
         // both motor models), taken from a copy so the state itself does not advance
         let mut probe = st;
+        probe.held.load_moment_mean_nm = m;
         probe.torque_e_sum_nm = self.kt * i_hold * self.n_mech as f64;
         let (p_s, p_set) = (
             inputs.boost_pressure_pa.max(self.p_min),
@@ -1477,9 +1537,9 @@ impl Evdp {
         let p_b = st.p_pa[B];
         let m_sw = match self.load_moment {
             LoadMomentModel::Averaged => self.load_moment_averaged_tan(tan_a, p_a, p_b, w_p),
-            LoadMomentModel::PerPiston => {
-                self.load_moment_per_piston(tan_a.atan(), p_a, p_b, w_p, st.shaft_angle_rad)
-            }
+            // the mean over the last interval's sub-steps (the ripple at 2 z n is not resolved
+            // by the mechanical step; its mean is what the swashplate integrates)
+            LoadMomentModel::PerPiston => st.held.load_moment_mean_nm,
         };
         let j_eff = self.j_fixed + self.j_sw * k_a * k_a;
         let b_lin = self.f_g + self.f_s * self.k_lin * self.k_lin + self.c_sw * k_a * k_a;
@@ -1506,6 +1566,7 @@ impl Evdp {
         let q_mr = t_rotor * w_new;
 
         // ------------------------------------------------ pump node (MODEL.md 3.2.3)
+        let phi0 = st.shaft_angle_rad;
         let mut phi = st.shaft_angle_rad + w_p * h;
         if !(0.0..2.0 * PI).contains(&phi) {
             phi = phi.rem_euclid(2.0 * PI);
@@ -1513,7 +1574,8 @@ impl Evdp {
         st.shaft_angle_rad = phi;
         // the displacement at the end of the interval, where backward Euler takes the pressures
         // (the start's would lag the angle by h)
-        let d_p = self.d_per_tan * self.true_tan(self.k_lin * th_new / self.l_arm);
+        let tan_new = self.true_tan(self.k_lin * th_new / self.l_arm);
+        let d_p = self.d_per_tan * tan_new;
         let q_th = d_p * w_p / (2.0 * PI);
         let x = (d_p / self.d_max).abs();
         let gv = self.leakage_factor(x);
@@ -1524,21 +1586,120 @@ impl Evdp {
         let t_shaft = d_p * (p_a - p_b) / (2.0 * PI) + w_p.signum() * t_pm + self.j_pump * dwp;
         let q_pm = t_pm * w_p.abs();
         // ------------------------------------------------ pressures (Eq. 12 in mass flows, Eq. 4 orifices)
-        // Every branch carries a mass flow rho_upstream * G * dp; node equations are
-        // dp/dt = B/(rho V) (sum m_in - sum m_out), solved by backward Euler (densities frozen
-        // over the step). Mass flows make the thermal network conserve energy exactly: the pump
-        // delivers the mass it draws, so at 28 MPa the delivered volume is ~2 % below the
-        // geometric flow (compressibility), and the ideal work that does not reach the delivered
-        // volume is the compression loss.
+        let (q_th, f, mi, m_sw_now, m_sw_mean) = if self.piston_substeps == 0 {
+            let m_th = if q_th >= 0.0 {
+                st.cache.rho[B] * q_th
+            } else {
+                st.cache.rho[A] * q_th
+            }; // B -> A, kg/s
+            let f = self.port_pressures(st, m_th, gv, 1.0, p_s, p_set);
+            let mi = f.masses(m_th, h);
+            (q_th, f, mi, m_sw, m_sw)
+        } else {
+            let tan_end = self.k_lin * th_new / self.l_arm;
+            self.pump_substeps(st, w_p, phi0, tan_a, tan_end, gv, p_s, p_set)
+        };
+        let (pa1, pb1, pd1) = (f.pa1, f.pb1, f.pd1);
+        let PortFlows {
+            m_la,
+            m_lb,
+            m_cva,
+            m_cvb,
+            m_lva,
+            m_lvb,
+            ..
+        } = f;
+        // volume flows at the conditions of the node they leave
+        let [inv_ka, inv_kb] = st.cache.inv_rho_ports;
+        let (q_la, q_lb) = (m_la * inv_ka, m_lb * inv_kb);
+        let (q_cva, q_cvb) = (m_cva * inv_ka, m_cvb * inv_kb); // as measured in the port
+        let (q_lva, q_lvb) = (m_lva * inv_ka, m_lvb * inv_kb);
+        let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
+        // compression loss: ideal work m dp / rho_suction minus delivered volume x dp
+        let (inv_suc, inv_del) = if q_th >= 0.0 {
+            (inv_kb, inv_ka)
+        } else {
+            (inv_ka, inv_kb)
+        };
+        let q_comp = f.m_th.abs() * (pa1 - pb1).abs() * (inv_suc - inv_del);
+
+        // ------------------------------------------------ accumulate for the thermal clock (kg, J)
+        let ac = &mut st.acc;
+        ac.v_th += mi.th;
+        ac.v_leak[0] += mi.la;
+        ac.v_leak[1] += mi.lb;
+        ac.v_cv[0] += mi.cva;
+        ac.v_cv[1] += mi.cvb;
+        ac.v_lv[0] += mi.lva;
+        ac.v_lv[1] += mi.lvb;
+        ac.v_dt += mi.dt;
+        ac.v_tm += mi.tm;
+        ac.v_ms += mi.ms;
+        ac.e_mr += q_mr * h;
+        ac.e_pm += q_pm * h;
+        ac.e_g += q_g * h;
+        ac.e_s += q_s * h;
+        ac.e_sw += q_sw * h;
+        ac.abs_motor_speed += w_new.abs() * h;
+        ac.abs_nut_speed += v_nut.abs() * h;
+        ac.shaft_speed += w_p.abs() * h;
+
+        let (p_del, p_suc) = if q_lva >= q_lvb {
+            (pa1, pb1)
+        } else {
+            (pb1, pa1)
+        };
+        let q_load = q_lva + q_lvb;
+        st.held = Held {
+            screw_force_n: -(m_sw - self.c_sw * a_dot) * cos2 / self.l_arm,
+            load_moment_nm: m_sw_now,
+            displacement_m3_rev: d_p,
+            shaft_speed_rad_s: w_p,
+            shaft_torque_nm: t_shaft,
+            flow_ideal_m3_s: q_th,
+            flow_a_m3_s: q_lva - q_cva,
+            flow_b_m3_s: q_lvb - q_cvb,
+            flow_load_m3_s: q_load,
+            flow_leak_m3_s: q_la + q_lb,
+            power_hydraulic_w: (p_del - p_suc) * q_load,
+            loss_rotor_w: q_mr,
+            loss_volumetric_w: q_pv,
+            loss_mechanical_w: q_pm,
+            loss_gear_w: q_g,
+            loss_screw_w: q_s,
+            loss_swash_w: q_sw,
+            loss_compression_w: q_comp,
+            load_moment_mean_nm: m_sw_mean,
+        };
+    }
+
+    /// The pressures of the five dynamic volumes over one (sub-)step by backward Euler (Eq. 12
+    /// in mass flows, Eq. 4 orifices) with the pump node's mass flow `m_th` (kg/s, B -> A), the
+    /// leakage's displacement factor `gv`, and the mechanical step's mass capacitances times
+    /// `c_scale` (1 on the mechanical step; the sub-step count on a sub-step). Writes the new
+    /// pressures into `st` and returns the branch mass flows.
+    ///
+    /// Every branch carries a mass flow rho_upstream * G * dp; node equations are
+    /// dp/dt = B/(rho V) (sum m_in - sum m_out), solved by backward Euler (densities frozen
+    /// over the step). Mass flows make the thermal network conserve energy exactly: the pump
+    /// delivers the mass it draws, so at 28 MPa the delivered volume is ~2 % below the
+    /// geometric flow (compressibility), and the ideal work that does not reach the delivered
+    /// volume is the compression loss.
+    #[inline(always)]
+    fn port_pressures(
+        &self,
+        st: &mut State,
+        m_th: f64,
+        gv: f64,
+        c_scale: f64,
+        p_s: f64,
+        p_set: f64,
+    ) -> PortFlows {
         let rho = st.cache.rho;
         let cm = st.cache.c_mass;
         let gm = st.cache.g_mass;
+        let (p_a, p_b) = (st.p_pa[A], st.p_pa[B]);
         let p_dr0 = st.p_pa[DR];
-        let m_th = if q_th >= 0.0 {
-            rho[B] * q_th
-        } else {
-            rho[A] * q_th
-        }; // B -> A, kg/s
         let (ka, kb, ks) = (rho[A], rho[B], rho[SK]);
         let (gma, gmb) = if self.e_pt == 0.0 {
             (gm[0] * gv, gm[1] * gv)
@@ -1548,7 +1709,7 @@ impl Evdp {
                 gm[1] * gv + self.turbulent_conductance(p_b - p_dr0, rho[B]),
             )
         };
-        let (c_a, c_b) = (cm[A], cm[B]);
+        let (c_a, c_b) = (cm[A] * c_scale, cm[B] * c_scale);
         let pa1 = solve_port(
             p_a,
             c_a,
@@ -1574,7 +1735,7 @@ impl Evdp {
         )
         .max(self.p_min);
         let (g_dt, g_tm, g_ms) = (gm[2], gm[3], gm[4]);
-        let (c_d, c_t, c_m) = (cm[DR], cm[TR], cm[MV]);
+        let (c_d, c_t, c_m) = (cm[DR] * c_scale, cm[TR] * c_scale, cm[MV] * c_scale);
         let pd1 = ((c_d * p_dr0 + gma * pa1 + gmb * pb1 + g_dt * st.p_pa[TR])
             / (c_d + gma + gmb + g_dt))
             .max(self.p_min);
@@ -1588,76 +1749,21 @@ impl Evdp {
         st.p_pa[TR] = pt1;
         st.p_pa[MV] = pm1;
         // mass flows, kg/s
-        let m_la = gma * (pa1 - pd1);
-        let m_lb = gmb * (pb1 - pd1);
-        let m_cva = ks * self.g_cv * (p_s - pa1).max(0.0);
-        let m_cvb = ks * self.g_cv * (p_s - pb1).max(0.0);
-        let m_lva = ka * self.g_lv * (pa1 - p_set).max(0.0);
-        let m_lvb = kb * self.g_lv * (pb1 - p_set).max(0.0);
-        let m_dt = g_dt * (pd1 - pt1);
-        let m_tm = g_tm * (pt1 - pm1);
-        let m_ms = g_ms * (pm1 - p_s);
-        // volume flows at the conditions of the node they leave
-        let [inv_ka, inv_kb] = st.cache.inv_rho_ports;
-        let (q_la, q_lb) = (m_la * inv_ka, m_lb * inv_kb);
-        let (q_cva, q_cvb) = (m_cva * inv_ka, m_cvb * inv_kb); // as measured in the port
-        let (q_lva, q_lvb) = (m_lva * inv_ka, m_lvb * inv_kb);
-        let q_pv = q_la * (pa1 - pd1) + q_lb * (pb1 - pd1);
-        // compression loss: ideal work m dp / rho_suction minus delivered volume x dp
-        let (inv_suc, inv_del) = if q_th >= 0.0 {
-            (inv_kb, inv_ka)
-        } else {
-            (inv_ka, inv_kb)
-        };
-        let q_comp = m_th.abs() * (pa1 - pb1).abs() * (inv_suc - inv_del);
-
-        // ------------------------------------------------ accumulate for the thermal clock (kg, J)
-        let ac = &mut st.acc;
-        ac.v_th += m_th * h;
-        ac.v_leak[0] += m_la * h;
-        ac.v_leak[1] += m_lb * h;
-        ac.v_cv[0] += m_cva * h;
-        ac.v_cv[1] += m_cvb * h;
-        ac.v_lv[0] += m_lva * h;
-        ac.v_lv[1] += m_lvb * h;
-        ac.v_dt += m_dt * h;
-        ac.v_tm += m_tm * h;
-        ac.v_ms += m_ms * h;
-        ac.e_mr += q_mr * h;
-        ac.e_pm += q_pm * h;
-        ac.e_g += q_g * h;
-        ac.e_s += q_s * h;
-        ac.e_sw += q_sw * h;
-        ac.abs_motor_speed += w_new.abs() * h;
-        ac.abs_nut_speed += v_nut.abs() * h;
-        ac.shaft_speed += w_p.abs() * h;
-
-        let (p_del, p_suc) = if q_lva >= q_lvb {
-            (pa1, pb1)
-        } else {
-            (pb1, pa1)
-        };
-        let q_load = q_lva + q_lvb;
-        st.held = Held {
-            screw_force_n: -(m_sw - self.c_sw * a_dot) * cos2 / self.l_arm,
-            load_moment_nm: m_sw,
-            displacement_m3_rev: d_p,
-            shaft_speed_rad_s: w_p,
-            shaft_torque_nm: t_shaft,
-            flow_ideal_m3_s: q_th,
-            flow_a_m3_s: q_lva - q_cva,
-            flow_b_m3_s: q_lvb - q_cvb,
-            flow_load_m3_s: q_load,
-            flow_leak_m3_s: q_la + q_lb,
-            power_hydraulic_w: (p_del - p_suc) * q_load,
-            loss_rotor_w: q_mr,
-            loss_volumetric_w: q_pv,
-            loss_mechanical_w: q_pm,
-            loss_gear_w: q_g,
-            loss_screw_w: q_s,
-            loss_swash_w: q_sw,
-            loss_compression_w: q_comp,
-        };
+        PortFlows {
+            pa1,
+            pb1,
+            pd1,
+            m_th,
+            m_la: gma * (pa1 - pd1),
+            m_lb: gmb * (pb1 - pd1),
+            m_cva: ks * self.g_cv * (p_s - pa1).max(0.0),
+            m_cvb: ks * self.g_cv * (p_s - pb1).max(0.0),
+            m_lva: ka * self.g_lv * (pa1 - p_set).max(0.0),
+            m_lvb: kb * self.g_lv * (pb1 - p_set).max(0.0),
+            m_dt: g_dt * (pd1 - pt1),
+            m_tm: g_tm * (pt1 - pm1),
+            m_ms: g_ms * (pm1 - p_s),
+        }
     }
 
     #[cold]

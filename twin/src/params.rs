@@ -143,7 +143,9 @@ pub enum LoadMomentModel {
     /// Revolution-averaged closed forms.
     #[default]
     Averaged,
-    /// Sum over pistons at the current shaft angle (ripple at z or 2z times shaft frequency).
+    /// Sum over pistons at the shaft angle, with the pump node and the pressures on a sub-step
+    /// (`numerics.piston_substep_s`) that resolves the kidney switching: flow, pressure and
+    /// moment ripple at 2 z n for odd z (twin/src/model/ripple.rs).
     PerPiston,
 }
 
@@ -1665,6 +1667,15 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
         Empirical,
         "[assumption] mechanics, pump node and pressures advance every N fast steps (multirate split: the current loop and the motor's electrical state every step)",
     );
+    if cfg.options.load_moment == LoadMomentModel::PerPiston {
+        b.put(
+            "numerics.piston_substep_s",
+            20e-6,
+            "s",
+            Empirical,
+            "[assumption] per-piston option: the pump node and the pressures advance on sub-steps of at most this length (0.84 deg of shaft at 7000 rpm: the kidney switching resolved; amplitude within 1 % of 10 us, twin/tests/ripple.rs)",
+        );
+    }
 
     // ---------------------------------------------------------------- life (MODEL.md 3.7)
     b.put(

@@ -663,7 +663,16 @@ fn dq_motor_and_per_piston_options_agree_with_defaults_on_average() {
         o0.load_moment_nm,
         o1.load_moment_nm
     );
-    assert!(((o0.flow_a_m3_s - o1.flow_a_m3_s) / o0.flow_a_m3_s).abs() < 1e-3);
+    // the per-piston kinematic flow carries the valve-plate timing delta and the transitions
+    // tau: mean D w / (2 pi) cos(delta) sin(tau/2) / (tau/2) (twin/tests/ripple.rs), -0.37 % at
+    // the defaults; both runs fit eta_v on their own running model
+    let (delta, tau) = (
+        alt.get("pump.timing_delta_rad").expect("d"),
+        alt.get("pump.port_transition_rad").expect("t"),
+    );
+    let factor = delta.cos() * (tau / 2.0).sin() / (tau / 2.0);
+    let ratio = o1.flow_a_m3_s / o0.flow_a_m3_s;
+    assert!((ratio - factor).abs() < 1e-3, "{ratio} vs {factor}");
 }
 
 #[test]
