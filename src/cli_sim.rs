@@ -371,6 +371,20 @@ pub fn spec_table(s: &Summary) -> String {
         "  hottest fluid node        {}\n",
         s.hottest_fluid_node
     ));
+    if let Some(th) = &s.thermal {
+        t.push_str(&format!(
+            "  heat sink                 peak {:.1} degC, final {:.1} degC\n",
+            th.heat_sink_peak_k - 273.15,
+            th.heat_sink_final_k - 273.15
+        ));
+        t.push_str(&format!(
+            "  drain over inlet          peak {:.1} K at {:.1} s, mean {:.1} K, final {:.1} K\n",
+            th.drain_rise_over_inlet_peak_k,
+            th.drain_rise_over_inlet_peak_time_s,
+            th.drain_rise_over_inlet_mean_k,
+            th.drain_rise_over_inlet_final_k
+        ));
+    }
     t.push_str(&format!(
         "  total efficiency          full load {}  part load {}\n",
         opt(s.efficiency_total.full_load, 100.0, 1) + " %",
@@ -413,8 +427,8 @@ pub fn spec_table(s: &Summary) -> String {
     ));
     if let (Some(l), Some(r)) = (&s.life_h, &s.reliability_at_50000h) {
         t.push_str(&format!(
-            "  life                      ball screw {:.3e} h, pump {:.3e} h, EVDP {:.3e} h\n",
-            l.ball_screw, l.pump, l.evdp
+            "  life                      ball screw {:.3e} h (ISO 3408-5 cubic mean; Eq. 17 cross-check {:.3e} h), pump {:.3e} h, EVDP {:.3e} h\n",
+            l.ball_screw, l.ball_screw_eq17, l.pump, l.evdp
         ));
         t.push_str(&format!(
             "  reliability at 50,000 h   ball screw {:.4}, pump {:.4}, EVDP {:.4}\n",

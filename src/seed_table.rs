@@ -161,6 +161,9 @@ fn render(
         kw(r.losses_w.part_load)
     ));
     t.push_str(&format!("| Peak fluid temperature | 175 degC in the drain | {:.1} degC in the {} | over the whole run |\n", peak_k - 273.15, peak_node));
+    if let Some(th) = &r.thermal {
+        t.push_str(&format!("| Heat sink / drain over inlet | (not in text) | sink peak {:.1} degC; drain {:.1} K over the inlet (peak), {:.1} K (mean) | the sink follows its UA and the duty's heat; the rise is the pump's own |\n", th.heat_sink_peak_k - 273.15, th.drain_rise_over_inlet_peak_k, th.drain_rise_over_inlet_mean_k));
+    }
     t.push_str(&format!("| Swept sine 8-20 Hz at 2.5 deg, worst gain | -0.3 dB | {:.2} dB | stepped sine, 10 periods correlated |\n", frf.worst_gain_db));
     t.push_str(&format!(
         "| Swept sine 8-20 Hz, worst phase | -43 deg | {:.1} deg | |\n",
@@ -181,7 +184,7 @@ fn render(
     t.push_str(&format!("| Prototype flow at 18 deg, 3.5 MPa | ~50.6 L/min (implied full flow) | {:.2} L/min | ideal {:.2} L/min at 40 degC |\n", q18 * 6e4, full_flow * 6e4));
     t.push_str(&format!("| Prototype response 10-20 Hz (generated parameters) | larger error above 10 Hz | worst {:.2} dB / {:.1} deg | seed Fig. 9A; no measured data here |\n", pg, pp));
     if let (Some(l), Some(rel)) = (&r.life_h, &r.reliability_at_50000h) {
-        t.push_str(&format!("| Weakest item (life) | pump | {} (ball screw {:.2e} h, pump {:.2e} h) | Eq. 17-18, constants are estimates |\n", if l.pump < l.ball_screw { "pump" } else { "ball screw" }, l.ball_screw, l.pump));
+        t.push_str(&format!("| Weakest item (life) | pump | {} (ball screw {:.2e} h, pump {:.2e} h) | ball screw ISO 3408-5 cubic mean (Eq. 17 cross-check {:.2e} h), pump Eq. 18; constants are estimates |\n", if l.pump < l.ball_screw { "pump" } else { "ball screw" }, l.ball_screw, l.pump, l.ball_screw_eq17));
         t.push_str(&format!("| Reliability at 50,000 h | (not in text) | ball screw {:.3}, pump {:.3} | Weibull slope 1.5 anchored at L10 |\n", rel.ball_screw, rel.pump));
     }
     t

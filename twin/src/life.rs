@@ -2,8 +2,12 @@
 //!
 //! * Ball screw fatigue, MODEL.md Eq. 17: rainflow cycles of the axial force
 //!   ([`crate::rainflow`]), Goodman mean-load correction, an S-N line ([`SnLine`]) and the
-//!   Palmgren-Miner sum ([`ball_screw_damage`]). The ISO 3408-5 cubic-mean rated life
-//!   ([`ball_screw_life_cubic_mean_h`]) is provided as a cross-check.
+//!   Palmgren-Miner sum ([`ball_screw_damage`]), and the ISO 3408-5 cubic-mean rated life
+//!   ([`ball_screw_life_cubic_mean_h`]). The run summary reports the ISO life as the primary
+//!   ball-screw life (`life_h.ball_screw`) and Eq. 17 as its cross-check
+//!   (`life_h.ball_screw_eq17`): Eq. 17 weights each counted cycle by its amplitude, so a
+//!   steady load carried over travel, which ISO 3408-5 counts revolution by revolution, adds
+//!   nothing to it.
 //! * Pump wear, MODEL.md Eq. 18: a bearing-life style law in pressure and speed, evaluated
 //!   either in the time domain ([`pump_wear_damage_time_domain`], the default) or over
 //!   rainflow cycles of the pressure ([`pump_wear_damage_rainflow`]).
@@ -469,7 +473,8 @@ pub fn try_ball_screw_life_cubic_mean_h(
 /// `L10 = (Ca / F_m)^3 10^6` revolutions with the revolution-weighted cubic mean load
 /// `F_m = (sum |F|^3 n / sum n)^(1/3)` (n = revolutions per sample interval,
 /// `|dx| / lead`, `|F|^3` trapezoidal), converted to hours at the history's average
-/// revolution rate (history duration `(len - 1) dt_s`). Cross-check of Eq. 17.
+/// revolution rate (history duration `(len - 1) dt_s`). The primary ball-screw life of the run
+/// summary (Eq. 17, [`ball_screw_damage`], is its cross-check).
 ///
 /// `+inf` when the nut does not move or the load is zero; NaN for invalid input (see
 /// [`try_ball_screw_life_cubic_mean_h`] for the error).

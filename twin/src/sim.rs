@@ -88,16 +88,53 @@ pub struct Frf {
     pub points: Vec<FrfPoint>,
 }
 
-/// Life figures (Eq. 17-18).
+/// Life figures, h (which method each is: [`LIFE_METHODS`], also in [`Summary::life_methods`]).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Life {
+    /// Ball-screw rated life L10, the primary figure: ISO 3408-5,
+    /// `L = (Ca / F_m)^3 1e6` revolutions with the revolution-weighted cubic mean load `F_m`
+    /// ([`life::ball_screw_life_cubic_mean_h`]), h.
     pub ball_screw: f64,
+    /// Pump wear life, Eq. 18 in the time domain (primary), h.
     pub pump: f64,
+    /// The smaller of `ball_screw` and `pump` (seed Step 3.4), h.
     pub evdp: f64,
-    /// ISO 3408-5 cubic-mean-load life of the ball screw, as a cross-check, h.
-    pub ball_screw_cubic_mean: f64,
-    /// Eq. 18 over rainflow cycles of pressure (the time-domain variant is `pump`), h.
+    /// Ball-screw life by MODEL.md Eq. 17 (Palmgren-Miner over rainflow cycles of the force,
+    /// Goodman-corrected), the cross-check: it weights cycles by their amplitude, so a steady
+    /// load carried over travel adds no damage, h.
+    pub ball_screw_eq17: f64,
+    /// Eq. 18 over rainflow cycles of pressure (cross-check of `pump`), h.
     pub pump_rainflow: f64,
+}
+
+/// What each field of [`Life`] is: (field, method); the first figure of each item is primary.
+pub const LIFE_METHODS: [(&str, &str); 5] = [
+    ("ball_screw", "primary: ISO 3408-5 L10 = (Ca/F_m)^3 x 1e6 rev, F_m the cubic mean of |F| weighted by the revolutions rolled, at the run's mean revolution rate"),
+    ("ball_screw_eq17", "cross-check: MODEL.md Eq. 17, Palmgren-Miner over rainflow cycles of the screw force (Goodman mean correction, ISO-consistent S-N line); ignores a steady load carried over travel"),
+    ("pump", "primary: MODEL.md Eq. 18, time domain over the pressure and speed history"),
+    ("pump_rainflow", "cross-check: MODEL.md Eq. 18 over rainflow cycles of the pressure"),
+    ("evdp", "the smaller of ball_screw and pump (seed Step 3.4)"),
+];
+
+/// The heat sink's temperature and the pump's own heating, reported apart: the drain (case)
+/// temperature is the inlet oil's (which follows the heat sink) plus the rise the pump's losses
+/// give it, and the two have different causes (the sink's UA and the duty's heat against the
+/// case's leakage and friction heat).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ThermalSplit {
+    /// Heat-sink fluid temperature, peak over the run, K.
+    pub heat_sink_peak_k: f64,
+    /// Heat-sink fluid temperature at the end of the run, K.
+    pub heat_sink_final_k: f64,
+    /// Drain (case) oil temperature minus the inlet (suction: the lower-pressure port) oil
+    /// temperature, peak over the run, K.
+    pub drain_rise_over_inlet_peak_k: f64,
+    /// Time of that peak, s.
+    pub drain_rise_over_inlet_peak_time_s: f64,
+    /// The same rise, mean over the run (over the thermal updates), K.
+    pub drain_rise_over_inlet_mean_k: f64,
+    /// The same rise at the end of the run, K.
+    pub drain_rise_over_inlet_final_k: f64,
 }
 
 /// Reliability at the evaluation time (Eq. 19).
@@ -135,6 +172,12 @@ pub struct Summary {
     pub reliability_at_50000h: Option<Reliability>,
     /// Life evaluated over this window (the last full duty cycle), s.
     pub life_window_s: Option<[f64; 2]>,
+    /// Which figure of `life_h` is primary and which a cross-check ([`LIFE_METHODS`]).
+    #[serde(default)]
+    pub life_methods: Option<BTreeMap<String, String>>,
+    /// Heat-sink temperature and drain-over-inlet rise, apart.
+    #[serde(default)]
+    pub thermal: Option<ThermalSplit>,
 }
 
 /// Options of a run.
@@ -337,6 +380,9 @@ pub fn simulate(
     let mut st = model.initial_state(&inp0, duty.initial_temperature_k());
     let mut peak_t = [f64::NEG_INFINITY; 9];
     let mut peak_time = [0.0; 9];
+    // drain over inlet (the lower-pressure port's oil): peak, its time, sum and count
+    let (mut rise_peak, mut rise_peak_t, mut rise_sum, mut rise_n) =
+        (f64::NEG_INFINITY, 0.0f64, 0.0f64, 0u64);
     let mut acc_full = WindowAcc::default();
     let mut acc_part = WindowAcc::default();
     let (mut trk_max, mut trk_sq, mut trk_n) = (0.0f64, 0.0f64, 0u64);
@@ -374,6 +420,13 @@ pub fn simulate(
                     peak_time[j] = t1;
                 }
             }
+            let rise = drain_rise_over_inlet_k(&o);
+            if rise > rise_peak {
+                rise_peak = rise;
+                rise_peak_t = t1;
+            }
+            rise_sum += rise;
+            rise_n += 1;
         }
         let in_last = t >= last_cycle_start - 1e-12 && t < last_cycle_end - 1e-12;
         if in_last {
@@ -528,7 +581,36 @@ pub fn simulate(
         life_h,
         reliability_at_50000h: reliability,
         life_window_s: life_window,
+        life_methods: life_h.map(|_| {
+            LIFE_METHODS
+                .iter()
+                .map(|(k, v)| (k.to_string(), v.to_string()))
+                .collect()
+        }),
+        thermal: (n_steps > 0).then(|| ThermalSplit {
+            heat_sink_peak_k: peak_t[5],
+            heat_sink_final_k: o.t_fluid_k[5],
+            drain_rise_over_inlet_peak_k: rise_peak,
+            drain_rise_over_inlet_peak_time_s: rise_peak_t,
+            drain_rise_over_inlet_mean_k: rise_sum / rise_n.max(1) as f64,
+            drain_rise_over_inlet_final_k: drain_rise_over_inlet_k(&o),
+        }),
     })
+}
+
+/// Drain (case) oil temperature over the inlet oil's, K: the inlet is the suction side, the
+/// port at the lower pressure (port B when the pump strokes positive; at equal pressures the
+/// mean of the two ports).
+pub fn drain_rise_over_inlet_k(o: &Outputs) -> f64 {
+    let (ta, tb) = (o.t_fluid_k[0], o.t_fluid_k[1]);
+    let t_in = if o.p_a_pa < o.p_b_pa {
+        ta
+    } else if o.p_b_pa < o.p_a_pa {
+        tb
+    } else {
+        0.5 * (ta + tb)
+    };
+    o.t_fluid_k[2] - t_in
 }
 
 fn finish_frf(
@@ -671,10 +753,10 @@ pub fn evaluate_life(
     };
     let duration = (force_n.len().saturating_sub(1)) as f64 * dt_s;
     let d_bs = life::ball_screw_damage(force_n, nut_position_m, &bs, ResiduePolicy::HalfCycles)?;
-    let l_bs = life::life_from_damage_h(d_bs, duration);
-    let l_bs_cubic =
-        life::try_ball_screw_life_cubic_mean_h(force_n, nut_position_m, dt_s, bs.ca_n, bs.lead_m)
-            .unwrap_or(f64::INFINITY);
+    let l_bs_eq17 = life::life_from_damage_h(d_bs, duration);
+    // primary: ISO 3408-5 (the histories were checked by the damage sum above)
+    let l_bs =
+        life::try_ball_screw_life_cubic_mean_h(force_n, nut_position_m, dt_s, bs.ca_n, bs.lead_m)?;
     let pw = PumpWearLife {
         alpha: g("life.pump_alpha")?,
         beta: g("life.pump_beta")?,
@@ -705,7 +787,7 @@ pub fn evaluate_life(
             ball_screw: l_bs,
             pump: l_p,
             evdp: life::evdp_life_h(l_bs, l_p),
-            ball_screw_cubic_mean: l_bs_cubic,
+            ball_screw_eq17: l_bs_eq17,
             pump_rainflow: l_pr,
         },
         Reliability {
