@@ -1,50 +1,153 @@
 //! A [`Recorder`] on a thread of its own, for loops that must not wait for compression, chunk
-//! flushes or the disk (`live`) or that want the writing on the second core (`replay`).
+//! flushes or the disk (`live`) or that want the writing on the second core (`replay`,
+//! `import`).
 //!
 //! Messages are CDR-encoded on the caller's thread (cheap) and handed over in batches through a
-//! bounded queue, so memory stays bounded under any burst. [`ThreadedRecorder::push`] never
-//! waits: when the queue is full the batch is dropped and its messages counted
-//! ([`ThreadedRecorder::dropped`]); [`ThreadedRecorder::push_wait`] waits for room instead
-//! (offline work, shutdown). Order is preserved, so the file is byte for byte what a
-//! single-threaded writer would produce. The thread calls [`Recorder::tick`] when idle, so the
+//! bounded queue, so memory stays bounded under any burst. A batch is one buffer of payload
+//! bytes and a list of (channel, times, end offset): no allocation and no shared counter per
+//! message, and emptied batches come back from the writer thread to be filled again.
+//! [`ThreadedRecorder::push`] never waits: when the queue is full the batch is dropped and its
+//! messages counted ([`ThreadedRecorder::dropped`]); [`ThreadedRecorder::push_wait`] waits for
+//! room instead (offline work, shutdown). Order is preserved, so the file is byte for byte what
+//! a single-threaded writer would produce. The thread calls [`Recorder::tick`] when idle, so the
 //! periodic flush happens even when messages stop. A write error stops the writing (the queue
 //! keeps draining) and is returned by [`ThreadedRecorder::finish`].
 
 use crate::msgs::RosMessage;
 use crate::writer::Recorder;
 use crate::{Error, Result};
-use std::collections::HashMap;
 use std::io::{Seek, Write};
 use std::sync::mpsc;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-/// One encoded message for the writer thread.
-struct Payload {
-    topic: Arc<str>,
-    type_name: Arc<str>,
-    schema_text: Arc<str>,
+/// One message of a batch: its channel (index into the channel table), times, and where its
+/// payload ends in the batch's buffer (it starts where the previous one ended).
+struct Slot {
+    channel: usize,
     log_time_ns: u64,
     publish_time_ns: u64,
+    end: usize,
+}
+
+/// Messages handed over together.
+#[derive(Default)]
+struct Batch {
+    slots: Vec<Slot>,
     data: Vec<u8>,
 }
 
+impl Batch {
+    fn clear(&mut self) {
+        self.slots.clear();
+        self.data.clear();
+    }
+}
+
+/// A channel as the caller named it: topic, type name, schema text.
+struct ChannelDef {
+    topic: String,
+    type_name: String,
+    schema_text: String,
+}
+
+/// Channel table, appended by the caller on a (topic, type) it had not used, read by the
+/// writer thread on a channel index it had not seen: taken once per channel, not per message.
+type ChannelTable = Arc<Mutex<Vec<ChannelDef>>>;
+
 type Joined<W> = (Recorder<W>, Option<Error>);
 
-/// A channel's topic, type name and schema text, shared by its payloads.
-type ChannelInfo = (Arc<str>, Arc<str>, Arc<str>);
+/// Batches emptied by the writer, kept for refilling (a few: beyond that they are freed).
+const SPARE_BATCHES: usize = 4;
 
 /// See the module documentation.
 pub struct ThreadedRecorder<W: Write + Seek + Send + 'static> {
-    tx: Option<mpsc::SyncSender<Vec<Payload>>>,
+    tx: Option<mpsc::SyncSender<Batch>>,
+    spare: mpsc::Receiver<Batch>,
     handle: Option<JoinHandle<Joined<W>>>,
-    batch: Vec<Payload>,
+    batch: Batch,
     batch_len: usize,
-    /// topic -> (type name, schema text), so each is built once
-    channels: HashMap<String, ChannelInfo>,
+    /// (topic, type name) of each channel index, in the caller's order
+    names: Vec<(String, String)>,
+    table: ChannelTable,
+    scratch: Vec<u8>,
     dropped: u64,
     file: String,
+}
+
+/// The writer thread's loop.
+fn run<W: Write + Seek>(
+    mut rec: Recorder<W>,
+    rx: mpsc::Receiver<Batch>,
+    spare: mpsc::SyncSender<Batch>,
+    table: ChannelTable,
+) -> Joined<W> {
+    let mut err: Option<Error> = None;
+    // the recorder's channel index for each of the caller's, once written to
+    let mut known: Vec<Option<usize>> = Vec::new();
+    loop {
+        let mut batch = match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(b) => b,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if err.is_none() {
+                    err = rec.tick().err();
+                }
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
+        if err.is_none() {
+            err = write_batch(&mut rec, &batch, &mut known, &table).err();
+        } // else keep draining; the error is reported by finish
+        batch.clear();
+        let _ = spare.try_send(batch); // when the caller holds enough spares, freed
+    }
+    (rec, err)
+}
+
+fn write_batch<W: Write + Seek>(
+    rec: &mut Recorder<W>,
+    batch: &Batch,
+    known: &mut Vec<Option<usize>>,
+    table: &ChannelTable,
+) -> Result<()> {
+    let mut start = 0;
+    for s in &batch.slots {
+        let payload = batch.data.get(start..s.end).unwrap_or_default();
+        start = s.end;
+        match known.get(s.channel).copied().flatten() {
+            Some(index) => rec.write_serialized_on(index, s.log_time_ns, s.publish_time_ns, payload)?,
+            None => {
+                // first message of this channel: by name, which registers it (or refuses a
+                // second type on a topic) at the same place in the file as a direct write
+                let index = {
+                    let t = table.lock().map_err(|_| Error::Thread {
+                        file: rec.file().to_string(),
+                        detail: "the channel table was poisoned".into(),
+                    })?;
+                    let d = t.get(s.channel).ok_or_else(|| Error::Thread {
+                        file: rec.file().to_string(),
+                        detail: format!("no channel {}", s.channel),
+                    })?;
+                    rec.write_serialized(
+                        &d.topic,
+                        &d.type_name,
+                        &d.schema_text,
+                        s.log_time_ns,
+                        s.publish_time_ns,
+                        payload,
+                    )?;
+                    rec.channel_index(&d.topic)
+                };
+                if known.len() <= s.channel {
+                    known.resize(s.channel + 1, None);
+                }
+                known[s.channel] = index;
+            }
+        }
+    }
+    Ok(())
 }
 
 impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
@@ -52,42 +155,13 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
     /// lowest delay; a few hundred for throughput), at most `queue_batches` batches wait.
     pub fn start(rec: Recorder<W>, batch_len: usize, queue_batches: usize) -> Result<Self> {
         let file = rec.file().to_string();
-        let (tx, rx) = mpsc::sync_channel::<Vec<Payload>>(queue_batches.max(1));
+        let (tx, rx) = mpsc::sync_channel::<Batch>(queue_batches.max(1));
+        let (spare_tx, spare) = mpsc::sync_channel::<Batch>(SPARE_BATCHES);
+        let table: ChannelTable = Arc::default();
+        let thread_table = Arc::clone(&table);
         let handle = std::thread::Builder::new()
             .name("evdp-recorder".into())
-            .spawn(move || {
-                let mut rec = rec;
-                let mut err: Option<Error> = None;
-                loop {
-                    let batch = match rx.recv_timeout(Duration::from_millis(200)) {
-                        Ok(b) => b,
-                        Err(mpsc::RecvTimeoutError::Timeout) => {
-                            if err.is_none() {
-                                err = rec.tick().err();
-                            }
-                            continue;
-                        }
-                        Err(mpsc::RecvTimeoutError::Disconnected) => break,
-                    };
-                    if err.is_some() {
-                        continue; // keep draining; the error is reported by finish
-                    }
-                    for p in batch {
-                        if let Err(e) = rec.write_serialized(
-                            &p.topic,
-                            &p.type_name,
-                            &p.schema_text,
-                            p.log_time_ns,
-                            p.publish_time_ns,
-                            &p.data,
-                        ) {
-                            err = Some(e);
-                            break;
-                        }
-                    }
-                }
-                (rec, err)
-            })
+            .spawn(move || run(rec, rx, spare_tx, thread_table))
             .map_err(|e| Error::Io {
                 file: file.clone(),
                 action: "starting the recorder thread",
@@ -96,10 +170,13 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         let batch_len = batch_len.max(1);
         Ok(ThreadedRecorder {
             tx: Some(tx),
+            spare,
             handle: Some(handle),
-            batch: Vec::with_capacity(batch_len),
+            batch: Batch::default(),
             batch_len,
-            channels: HashMap::new(),
+            names: Vec::new(),
+            table,
+            scratch: Vec::with_capacity(512),
             dropped: 0,
             file,
         })
@@ -111,39 +188,59 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         self.dropped
     }
 
+    /// The channel index of (`topic`, `type_name`), added to the table on first use.
     fn channel(
         &mut self,
         topic: &str,
         type_name: &str,
         schema_text: impl FnOnce() -> String,
-    ) -> ChannelInfo {
-        if let Some(c) = self.channels.get(topic) {
-            if &*c.1 == type_name {
-                return c.clone();
-            }
+    ) -> usize {
+        if let Some(i) = self
+            .names
+            .iter()
+            .position(|(t, ty)| t == topic && ty == type_name)
+        {
+            return i;
         }
-        let c: ChannelInfo = (
-            Arc::from(topic),
-            Arc::from(type_name),
-            Arc::from(schema_text()),
-        );
-        self.channels.insert(topic.to_string(), c.clone());
-        c
+        let def = ChannelDef {
+            topic: topic.to_string(),
+            type_name: type_name.to_string(),
+            schema_text: schema_text(),
+        };
+        // a poisoned table means the writer thread panicked: finish reports it
+        if let Ok(mut t) = self.table.lock() {
+            t.push(def);
+        }
+        self.names.push((topic.to_string(), type_name.to_string()));
+        self.names.len() - 1
     }
 
-    fn add(&mut self, p: Payload, wait: bool) {
-        self.batch.push(p);
-        if self.batch.len() >= self.batch_len {
+    /// Appends a message whose payload is already at the end of the batch's buffer.
+    fn add(&mut self, channel: usize, log_ns: u64, pub_ns: u64, wait: bool) {
+        self.batch.slots.push(Slot {
+            channel,
+            log_time_ns: log_ns,
+            publish_time_ns: pub_ns,
+            end: self.batch.data.len(),
+        });
+        if self.batch.slots.len() >= self.batch_len {
             self.send_batch(wait);
         }
     }
 
     fn send_batch(&mut self, wait: bool) {
-        if self.batch.is_empty() {
+        if self.batch.slots.is_empty() {
             return;
         }
-        let b = std::mem::replace(&mut self.batch, Vec::with_capacity(self.batch_len));
-        let n = b.len() as u64;
+        let next = match self.spare.try_recv() {
+            Ok(b) => b,
+            Err(_) => Batch {
+                slots: Vec::with_capacity(self.batch_len),
+                data: Vec::with_capacity(self.batch.data.capacity()),
+            },
+        };
+        let b = std::mem::replace(&mut self.batch, next);
+        let n = b.slots.len() as u64;
         let ok = match &self.tx {
             Some(tx) if wait => tx.send(b).is_ok(),
             Some(tx) => tx.try_send(b).is_ok(),
@@ -152,29 +249,6 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         if !ok {
             self.dropped += n;
         }
-    }
-
-    fn payload<M: RosMessage>(
-        &mut self,
-        topic: &str,
-        log_ns: u64,
-        pub_ns: u64,
-        msg: &M,
-    ) -> Result<Payload> {
-        let data = msg.encode().map_err(|source| Error::Encode {
-            file: self.file.clone(),
-            topic: topic.to_string(),
-            source,
-        })?;
-        let (topic, type_name, schema_text) = self.channel(topic, M::TYPE_NAME, M::schema_text);
-        Ok(Payload {
-            topic,
-            type_name,
-            schema_text,
-            log_time_ns: log_ns,
-            publish_time_ns: pub_ns,
-            data,
-        })
     }
 
     /// Queue a message without waiting (dropped and counted when the queue is full).
@@ -209,10 +283,17 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         wait: bool,
     ) -> Result<()> {
         // a message that does not encode is lost too: count it with the drops
-        let p = self
-            .payload(topic, log_ns, pub_ns, msg)
-            .inspect_err(|_| self.dropped += 1)?;
-        self.add(p, wait);
+        if let Err(source) = msg.encode_into(&mut self.scratch) {
+            self.dropped += 1;
+            return Err(Error::Encode {
+                file: self.file.clone(),
+                topic: topic.to_string(),
+                source,
+            });
+        }
+        let channel = self.channel(topic, M::TYPE_NAME, M::schema_text);
+        self.batch.data.extend_from_slice(&self.scratch);
+        self.add(channel, log_ns, pub_ns, wait);
         Ok(())
     }
 
@@ -226,19 +307,9 @@ impl<W: Write + Seek + Send + 'static> ThreadedRecorder<W> {
         pub_ns: u64,
         data: Vec<u8>,
     ) {
-        let (topic, type_name, schema_text) =
-            self.channel(topic, type_name, || schema_text.to_string());
-        self.add(
-            Payload {
-                topic,
-                type_name,
-                schema_text,
-                log_time_ns: log_ns,
-                publish_time_ns: pub_ns,
-                data,
-            },
-            true,
-        );
+        let channel = self.channel(topic, type_name, || schema_text.to_string());
+        self.batch.data.extend_from_slice(&data);
+        self.add(channel, log_ns, pub_ns, true);
     }
 
     /// Write everything queued and stop the thread; the recorder comes back for
@@ -311,6 +382,51 @@ mod tests {
         let (summary, got) = rec.finish_into_inner().expect("finish");
         assert_eq!(summary.messages, 5000);
         assert!(got.get_ref() == want.get_ref(), "files differ");
+    }
+
+    /// Two topics interleaved, a copied payload and batches that cut through them: the file is
+    /// byte for byte the direct writer's, and a second type on a topic fails as it does there.
+    #[test]
+    fn interleaved_topics_and_copied_payloads_match_direct_writes() {
+        use crate::msgs::CanFrame;
+        let frame = |k: u64| CanFrame::new(Header::new(1_000 + k, "can"), 0x100 + (k % 7) as u32, false, &k.to_le_bytes());
+        let copied = sample(99).encode().expect("encode");
+        let schema = RigSample::schema_text();
+        let mut direct = recorder();
+        for k in 0..3000 {
+            direct.write("/can/rx", 10 + k, 10 + k, &frame(k)).expect("w");
+            if k % 3 == 2 {
+                direct.write("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k)).expect("w");
+            }
+            if k % 1000 == 0 {
+                direct
+                    .write_serialized("/copied", "evdp_msgs/msg/RigSample", &schema, 10 + k, 5, &copied)
+                    .expect("w");
+            }
+        }
+        let (_, want) = direct.finish_into_inner().expect("finish");
+        let mut t = ThreadedRecorder::start(recorder(), 37, 2).expect("start");
+        for k in 0..3000 {
+            t.push_wait("/can/rx", 10 + k, 10 + k, &frame(k)).expect("push");
+            if k % 3 == 2 {
+                t.push_wait("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k)).expect("push");
+            }
+            if k % 1000 == 0 {
+                t.push_serialized_wait("/copied", "evdp_msgs/msg/RigSample", &schema, 10 + k, 5, copied.clone());
+            }
+        }
+        let (rec, dropped) = t.finish().expect("finish");
+        assert_eq!(dropped, 0);
+        let (summary, got) = rec.finish_into_inner().expect("finish");
+        assert_eq!(summary.messages, 3000 + 1000 + 3);
+        assert!(got.get_ref() == want.get_ref(), "files differ");
+
+        // a second type on a topic: the writer's error, through finish
+        let mut t = ThreadedRecorder::start(recorder(), 4, 2).expect("start");
+        t.push_wait("/x", 1, 1, &sample(1)).expect("push");
+        t.push_wait("/x", 2, 2, &frame(2)).expect("push");
+        let e = t.finish().err().expect("type conflict");
+        assert!(matches!(e, Error::TopicTypeConflict { .. }), "{e}");
     }
 
     /// A stream that stalls on every write (a slow disk).

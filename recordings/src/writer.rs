@@ -565,8 +565,51 @@ impl<W: Write + Seek> Recorder<W> {
         publish_time: u64,
         payload: &[u8],
     ) -> Result<()> {
-        // Log-time rule: close the chunk before the first message a full interval after the
-        // last flush, so chunks end on interval boundaries of log time.
+        self.apply_log_flush_rule(log_time)?;
+        let index = match self.channels.iter().position(|c| c.topic == topic) {
+            Some(index) => index,
+            None => self.register(topic, type_name, schema_text())?,
+        };
+        let entry = &self.channels[index];
+        if entry.type_name != type_name {
+            return Err(Error::TopicTypeConflict {
+                file: self.file.clone(),
+                topic: topic.to_string(),
+                existing: entry.type_name.clone(),
+                requested: type_name.to_string(),
+            });
+        }
+        self.write_on(index, log_time, publish_time, payload)
+    }
+
+    /// The index of `topic`'s channel (for [`write_serialized_on`](Self::write_serialized_on)),
+    /// None before its first message.
+    pub fn channel_index(&self, topic: &str) -> Option<usize> {
+        self.channels.iter().position(|c| c.topic == topic)
+    }
+
+    /// [`write_serialized`](Self::write_serialized) on a channel already written to, by its
+    /// [`channel_index`](Self::channel_index): no lookup by name (the recorder thread's path).
+    pub fn write_serialized_on(
+        &mut self,
+        channel: usize,
+        log_time_ns: u64,
+        publish_time_ns: u64,
+        payload: &[u8],
+    ) -> Result<()> {
+        if channel >= self.channels.len() {
+            return Err(Error::Thread {
+                file: self.file.clone(),
+                detail: format!("no channel with index {channel}"),
+            });
+        }
+        self.apply_log_flush_rule(log_time_ns)?;
+        self.write_on(channel, log_time_ns, publish_time_ns, payload)
+    }
+
+    /// Log-time rule: close the chunk before the first message a full interval after the last
+    /// flush, so chunks end on interval boundaries of log time.
+    fn apply_log_flush_rule(&mut self, log_time: u64) -> Result<()> {
         if let Some(interval) = self.options.flush_log_interval {
             match self.last_flush_log {
                 Some(last) if log_time >= last.saturating_add(duration_ns(interval)) => {
@@ -579,22 +622,20 @@ impl<W: Write + Seek> Recorder<W> {
                 Some(_) => {}
             }
         }
-        let index = match self.channels.iter().position(|c| c.topic == topic) {
-            Some(index) => index,
-            None => self.register(topic, type_name, schema_text())?,
-        };
+        Ok(())
+    }
+
+    /// Writes a message on the channel at `index` (registered, type checked).
+    fn write_on(
+        &mut self,
+        index: usize,
+        log_time: u64,
+        publish_time: u64,
+        payload: &[u8],
+    ) -> Result<()> {
         let entry = &mut self.channels[index];
-        if entry.type_name != type_name {
-            return Err(Error::TopicTypeConflict {
-                file: self.file.clone(),
-                topic: topic.to_string(),
-                existing: entry.type_name.clone(),
-                requested: type_name.to_string(),
-            });
-        }
-        let channel_id = entry.id;
         let header = mcap::records::MessageHeader {
-            channel_id,
+            channel_id: entry.id,
             sequence: entry.sequence,
             log_time,
             publish_time,
@@ -606,9 +647,14 @@ impl<W: Write + Seek> Recorder<W> {
             .writer
             .as_mut()
             .ok_or_else(|| Error::Finished { file: file.clone() })?;
-        writer
-            .write_to_known_channel(&header, payload)
-            .map_err(|e| writer_error(file, &format!("cannot write a message on {topic}"), e))?;
+        if let Err(e) = writer.write_to_known_channel(&header, payload) {
+            let topic = &self.channels[index].topic;
+            return Err(writer_error(
+                file,
+                &format!("cannot write a message on {topic}"),
+                e,
+            ));
+        }
         self.stats.messages += 1;
         self.unflushed = true;
         self.log_range = Some(match self.log_range {
