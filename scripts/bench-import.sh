@@ -2,7 +2,10 @@
 # Import speed for BENCHMARKS.md ("evdp import"): a candump -l log of FRAMES frames (default
 # 3 M; `FRAMES=21000000` makes the ~1 GB trace) of the rig's sample groups at 1 kHz, written by
 # a small generator (python3, no modules), then `evdp import` timed with /usr/bin/time (wall,
-# CPU, peak resident memory). The trace is made in $BENCH_DIR (default a temporary directory).
+# CPU, peak resident memory). The trace is made in $BENCH_DIR (default a temporary directory
+# under /tmp, removed at the end). `THREADS=1` runs the import once more under `perf record`
+# (software clock, where perf exists) and prints each thread's share of the CPU time: on a
+# machine shared with other work the per-thread CPU seconds are the steadier figure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --locked -q
@@ -41,3 +44,10 @@ echo "trace: $lines frames, $size bytes"
 read -r wall user sys rss < "$T/time"
 printf "evdp import candump: %.2f s wall (%.2f s user + %.2f s sys CPU over its 2 threads), %.2f M frames/s wall, %.2f M frames/s per CPU second, peak RSS %.0f MB, output %s bytes\n" \
   "$wall" "$user" "$sys" "$(echo "$lines / $wall / 1000000" | bc -l)" "$(echo "$lines / ($user + $sys) / 1000000" | bc -l)" "$(echo "$rss / 1024" | bc -l)" "$(stat -c %s "$T/out.mcap")"
+if [ "${THREADS:-0}" = 1 ] && command -v perf >/dev/null; then
+  rm -f "$T/out.mcap"
+  perf record -q -e cpu-clock -F 999 -o "$T/perf.data" "$B" import "$T/trace.log" --out "$T/out.mcap" --quiet 2>/dev/null
+  perf report -q -i "$T/perf.data" --sort comm 2>/dev/null | awk -v cpu="$(echo "$user + $sys" | bc -l)" \
+    '{ gsub("%", "", $1); printf "thread %s: %.1f %% of the CPU time (about %.2f s)\n", $2, $1, $1 / 100 * cpu }'
+  rm -f "$T/perf.data"
+fi

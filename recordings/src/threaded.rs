@@ -117,7 +117,9 @@ fn write_batch<W: Write + Seek>(
         let payload = batch.data.get(start..s.end).unwrap_or_default();
         start = s.end;
         match known.get(s.channel).copied().flatten() {
-            Some(index) => rec.write_serialized_on(index, s.log_time_ns, s.publish_time_ns, payload)?,
+            Some(index) => {
+                rec.write_serialized_on(index, s.log_time_ns, s.publish_time_ns, payload)?
+            }
             None => {
                 // first message of this channel: by name, which registers it (or refuses a
                 // second type on a topic) at the same place in the file as a direct write
@@ -389,30 +391,57 @@ mod tests {
     #[test]
     fn interleaved_topics_and_copied_payloads_match_direct_writes() {
         use crate::msgs::CanFrame;
-        let frame = |k: u64| CanFrame::new(Header::new(1_000 + k, "can"), 0x100 + (k % 7) as u32, false, &k.to_le_bytes());
+        let frame = |k: u64| {
+            CanFrame::new(
+                Header::new(1_000 + k, "can"),
+                0x100 + (k % 7) as u32,
+                false,
+                &k.to_le_bytes(),
+            )
+        };
         let copied = sample(99).encode().expect("encode");
         let schema = RigSample::schema_text();
         let mut direct = recorder();
         for k in 0..3000 {
-            direct.write("/can/rx", 10 + k, 10 + k, &frame(k)).expect("w");
+            direct
+                .write("/can/rx", 10 + k, 10 + k, &frame(k))
+                .expect("w");
             if k % 3 == 2 {
-                direct.write("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k)).expect("w");
+                direct
+                    .write("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k))
+                    .expect("w");
             }
             if k % 1000 == 0 {
                 direct
-                    .write_serialized("/copied", "evdp_msgs/msg/RigSample", &schema, 10 + k, 5, &copied)
+                    .write_serialized(
+                        "/copied",
+                        "evdp_msgs/msg/RigSample",
+                        &schema,
+                        10 + k,
+                        5,
+                        &copied,
+                    )
                     .expect("w");
             }
         }
         let (_, want) = direct.finish_into_inner().expect("finish");
         let mut t = ThreadedRecorder::start(recorder(), 37, 2).expect("start");
         for k in 0..3000 {
-            t.push_wait("/can/rx", 10 + k, 10 + k, &frame(k)).expect("push");
+            t.push_wait("/can/rx", 10 + k, 10 + k, &frame(k))
+                .expect("push");
             if k % 3 == 2 {
-                t.push_wait("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k)).expect("push");
+                t.push_wait("/evdp/rig/sample", 10 + k, 1000 + k, &sample(k))
+                    .expect("push");
             }
             if k % 1000 == 0 {
-                t.push_serialized_wait("/copied", "evdp_msgs/msg/RigSample", &schema, 10 + k, 5, copied.clone());
+                t.push_serialized_wait(
+                    "/copied",
+                    "evdp_msgs/msg/RigSample",
+                    &schema,
+                    10 + k,
+                    5,
+                    copied.clone(),
+                );
             }
         }
         let (rec, dropped) = t.finish().expect("finish");

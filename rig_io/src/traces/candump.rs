@@ -204,7 +204,9 @@ fn parse(line: &[u8]) -> Result<(u64, RawFrame, FrameKind), ParseError> {
 
 impl<R: Read> CandumpReader<R> {
     /// The next line's parse (None at the end of the file).
-    fn next_line(&mut self) -> Result<Option<Result<(u64, RawFrame, FrameKind), ParseError>>, TraceError> {
+    fn next_line(
+        &mut self,
+    ) -> Result<Option<Result<(u64, RawFrame, FrameKind), ParseError>>, TraceError> {
         self.scratch.clear();
         loop {
             let buf = match self.r.fill_buf() {
@@ -351,7 +353,11 @@ mod tests {
         // each line as the crate alone reads it
         for (line, rec) in text.lines().zip(&v) {
             let (t, f, k) = reference(line).expect("crate reads it");
-            assert_eq!((t * 1000, f, k), (rec.time_ns, rec.frame, rec.kind), "{line}");
+            assert_eq!(
+                (t * 1000, f, k),
+                (rec.time_ns, rec.frame, rec.kind),
+                "{line}"
+            );
         }
     }
 
@@ -369,7 +375,10 @@ mod tests {
             let (v, e) = all(text.as_bytes());
             assert_eq!(v.len(), 1, "{bad}");
             let e = e.expect("error").to_string();
-            assert!(e.contains("t.log: line 2") && e.contains(what), "{bad}: {e}");
+            assert!(
+                e.contains("t.log: line 2") && e.contains(what),
+                "{bad}: {e}"
+            );
         }
         // a line without an end longer than the limit: an error, not a buffer that grows
         let mut text = b"(1.000001) can0 100#01\n".to_vec();
@@ -397,7 +406,10 @@ mod tests {
         let b = r.next_record().expect("2").expect("some");
         assert!(r.next_record().expect("end").is_none());
         assert_eq!((a.time_ns, a.frame.len), (1_000_001_000, 8));
-        assert_eq!((b.frame.id, b.frame.extended, b.frame.len), (0x1FFF_FFFF, true, 0));
+        assert_eq!(
+            (b.frame.id, b.frame.extended, b.frame.len),
+            (0x1FFF_FFFF, true, 0)
+        );
         assert_eq!(r.bytes_read(), text.len() as u64);
     }
 
@@ -421,11 +433,15 @@ mod tests {
             "R[0-9A-F]?",
             "#[0-9A-F]([0-9A-F]{2}){0,12}",
         ];
-        let tail = prop_oneof![Just(String::new()), Just(" R".into()), Just(" T".into()), " ?[ a-z]{0,3}"];
+        let tail = prop_oneof![
+            Just(String::new()),
+            Just(" R".into()),
+            Just(" T".into()),
+            " ?[ a-z]{0,3}"
+        ];
         let sep = prop_oneof![Just(" ".to_string()), Just("  ".into()), Just("\t".into())];
-        (ts, sep, iface, Just(" "), id, data, tail).prop_map(|(ts, s, i, s2, id, d, t)| {
-            format!("{ts}{s}{i}{s2}{id}#{d}{t}")
-        })
+        (ts, sep, iface, Just(" "), id, data, tail)
+            .prop_map(|(ts, s, i, s2, id, d, t)| format!("{ts}{s}{i}{s2}{id}#{d}{t}"))
     }
 
     proptest! {
