@@ -38,8 +38,7 @@
 //!   refreshed. Properties are never evaluated on the fast path.
 //!
 //! * per-piston option only: the pump node and the pressures on sub-steps of the mechanical step
-//!   (`numerics.piston_substep_s`, default 20 us), see [`ripple`](self::ripple) (module
-//!   twin/src/model/ripple.rs).
+//!   (`numerics.piston_substep_s`, default 20 us), see twin/src/model/ripple.rs.
 //!
 //! Why the mechanics are not on the fast clock: they cost four times the electrical step, the
 //! twin must replay hundreds of times faster than real time (the replay goal is >= 500x), and
@@ -56,10 +55,10 @@
 
 use crate::fluid::Fluid;
 use crate::params::{LoadMomentModel, ModelParams, MotorModel, ParamError};
-
-mod ripple;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
+
+mod ripple;
 
 /// Boundary conditions and commands for one step (SI).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
