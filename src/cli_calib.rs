@@ -7,7 +7,7 @@ use crate::cli_rig::{
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::{anyhow, Context};
 use calibration::calibrate::{
-    calibrate, fitted_config, replay_all, CalibrateOptions, Calibration, FitKind, Replayed,
+    calibrate, fitted_config, replay_all_follow, CalibrateOptions, Calibration, FitKind, Replayed,
 };
 use calibration::data::{replay_resampled_with, Prediction, RigData};
 use calibration::report::{self, ReportInput, Tolerances};
@@ -60,6 +60,9 @@ pub struct CalibrateArgs {
     /// Topic of the rig samples.
     #[arg(long, default_value = topics::RIG_SAMPLE)]
     pub topic: String,
+    /// Which measured signals the calibration's replays follow (as `replay --follow`).
+    #[command(flatten)]
+    pub follow: crate::cli_follow::FollowArgs,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -232,6 +235,7 @@ fn print_calibration(c: &Calibration) {
                 .collect::<Vec<_>>(),
             m.wall_time_s
         );
+        crate::cli_fitform::print_motor_forms(m);
     }
     if let Some(s) = &c.ball_screw_sn {
         row(
@@ -331,8 +335,12 @@ pub fn cmd_calibrate(a: &CalibrateArgs) -> CliResult<()> {
         )?;
     }
     let (data, cfg, mp) = load_inputs(&a.inputs, &a.model, &a.topic)?;
-    let opts = load_options(&a.fit, a.fatigue.as_deref(), a.wear_series.as_deref())?;
-    let replayed = replay_all(data, &mp, REPLAY_RATE_HZ).map_err(fail)?;
+    let follow = a.follow.options()?;
+    let opts = CalibrateOptions {
+        follow,
+        ..load_options(&a.fit, a.fatigue.as_deref(), a.wear_series.as_deref())?
+    };
+    let replayed = replay_all_follow(data, &mp, REPLAY_RATE_HZ, follow).map_err(fail)?;
     let (_, _, text) = run_calibration(
         &replayed,
         &cfg,
@@ -394,6 +402,10 @@ pub struct ReportArgs {
     /// Topic of the rig samples.
     #[arg(long, default_value = topics::RIG_SAMPLE)]
     pub topic: String,
+    /// Which measured signals the report's replays (and its calibration's) follow, as
+    /// `replay --follow`: the report's residuals are then the replay's.
+    #[command(flatten)]
+    pub follow: crate::cli_follow::FollowArgs,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -426,6 +438,7 @@ fn write_report(
     cal: Option<&Calibration>,
     tol: Tolerances,
     label: &str,
+    follow: rig_io::follow::FollowOptions,
 ) -> CliResult<report::ReportSummary> {
     let input = ReportInput {
         recordings: data,
@@ -436,9 +449,62 @@ fn write_report(
         tolerances: tol,
         refitted_label: label.to_string(),
     };
-    let s = report::build(&input).map_err(fail)?;
+    let mut s = report::build(&input).map_err(fail)?;
+    s.replay = Some(replay_residuals(data, gen, refit, follow));
     report::write(dir, &s, cal).map_err(fail)?;
     Ok(s)
+}
+
+/// The report's replays as `evdp replay --summary` gives them: per recording, the RMS and
+/// largest absolute residual (measured - predicted, over the samples where both are finite) of
+/// the flows, and the follow options the replays used.
+fn replay_residuals(
+    data: &[RigData],
+    gen: &[Prediction],
+    refit: Option<&[Prediction]>,
+    follow: rig_io::follow::FollowOptions,
+) -> serde_json::Value {
+    let stats = |d: &RigData, p: &Prediction| {
+        let mut out = serde_json::Map::new();
+        for (name, meas, pred) in [
+            (
+                "flow_a_m3_s",
+                d.samples.iter().map(|s| s.flow_a).collect::<Vec<_>>(),
+                &p.flow_a,
+            ),
+            (
+                "flow_b_m3_s",
+                d.samples.iter().map(|s| s.flow_b).collect::<Vec<_>>(),
+                &p.flow_b,
+            ),
+        ] {
+            let r: Vec<f64> = meas
+                .iter()
+                .zip(pred.iter())
+                .map(|(m, p)| m - p)
+                .filter(|v| v.is_finite())
+                .collect();
+            if r.is_empty() {
+                continue;
+            }
+            let rms = (r.iter().map(|v| v * v).sum::<f64>() / r.len() as f64).sqrt();
+            let max = r.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            out.insert(name.into(), serde_json::json!({"rms": rms, "max_abs": max}));
+        }
+        serde_json::Value::Object(out)
+    };
+    let per = |preds: &[Prediction]| -> serde_json::Value {
+        data.iter()
+            .zip(preds)
+            .map(|(d, p)| (d.name.clone(), stats(d, p)))
+            .collect::<serde_json::Map<_, _>>()
+            .into()
+    };
+    let mut v = serde_json::json!({"follow": follow, "generated": per(gen)});
+    if let Some(r) = refit {
+        v["refitted"] = per(r);
+    }
+    v
 }
 
 fn print_verdict(s: &report::ReportSummary) {
@@ -484,7 +550,8 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
         )?;
     }
     let (data, cfg, mp) = load_inputs(&a.inputs, &a.model, &a.topic)?;
-    let replayed = replay_all(data, &mp, REPLAY_RATE_HZ).map_err(fail)?;
+    let follow = a.follow.options()?;
+    let replayed = replay_all_follow(data, &mp, REPLAY_RATE_HZ, follow).map_err(fail)?;
     let (refit_mp, cal, label) = if a.no_refit {
         (None, None, String::new())
     } else if let Some(p) = &a.fitted {
@@ -500,6 +567,7 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     } else {
         let opts = CalibrateOptions {
             replay_rate_hz: REPLAY_RATE_HZ,
+            follow,
             ..Default::default()
         };
         match calibrate(&replayed, &mp, &opts) {
@@ -526,11 +594,12 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
     // the refit replay takes the recordings and hands them back (in order) with its predictions
     let refit: Option<Vec<Prediction>> = match &refit_mp {
         Some(p) => {
-            let (back, pred): (Vec<RigData>, Vec<Prediction>) = replay_all(data, p, REPLAY_RATE_HZ)
-                .map_err(fail)?
-                .into_iter()
-                .map(|r| (r.data, r.pred))
-                .unzip();
+            let (back, pred): (Vec<RigData>, Vec<Prediction>) =
+                replay_all_follow(data, p, REPLAY_RATE_HZ, follow)
+                    .map_err(fail)?
+                    .into_iter()
+                    .map(|r| (r.data, r.pred))
+                    .unzip();
             data = back;
             Some(pred)
         }
@@ -545,6 +614,7 @@ pub fn cmd_report(a: &ReportArgs) -> CliResult<()> {
         cal.as_ref(),
         tol,
         &label,
+        follow,
     )?;
     if !a.quiet {
         print_verdict(&s);
@@ -794,6 +864,7 @@ pub fn cmd_demo(a: &DemoArgs) -> CliResult<()> {
         Some(&cal),
         Tolerances::default(),
         &fitted_path.display().to_string(),
+        rig_io::follow::FollowOptions::default(),
     )?;
     if !a.quiet {
         print_verdict(&s);

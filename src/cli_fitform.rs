@@ -54,3 +54,33 @@ pub fn print_pump_forms(c: &Calibration) {
         );
     }
 }
+
+/// The motor fit's intervals, held parameters, chosen model and lack of fit (issue 13 item 5).
+pub fn print_motor_forms(m: &calibration::motor::MotorFit) {
+    for p in [&m.kt, &m.inertia, &m.damping] {
+        match &p.held {
+            Some(why) => eprintln!("    held {} = {:.5e}: {why}", p.parameter, p.value),
+            None => eprintln!(
+                "    {} 95 % interval [{:.5e}, {:.5e}] ({}, {} replicates)",
+                p.parameter, p.ci95[0], p.ci95[1], p.ci_method, m.bootstrap_replicates
+            ),
+        }
+    }
+    eprintln!(
+        "    motor fit: chosen by AICc from {} candidates: {}",
+        m.model_selection.candidates.len(),
+        m.model_selection.chosen.join(", ")
+    );
+    eprintln!(
+        "    motor fit lack of fit: {} (p = {:.3e}, pattern {}): {}",
+        if m.lack_of_fit.flagged {
+            "FLAGGED"
+        } else {
+            "pass"
+        },
+        m.lack_of_fit.p_value,
+        m.lack_of_fit.pattern,
+        m.lack_of_fit.message
+    );
+    eprintln!("    drive voltage: {}", m.drive_voltage);
+}

@@ -1,6 +1,7 @@
-//! `--follow SIGNAL=MODE` and `--follow-config FILE` (a `[follow]` table) for `replay` and
-//! `live`: which measured signals the twin follows ([`rig_io::follow`]). `calibrate` and
-//! `report` replay with the default options (the same as `replay`'s default).
+//! `--follow SIGNAL=MODE` and `--follow-config FILE` (a `[follow]` table) for `replay`,
+//! `live`, `calibrate` and `report`: which measured signals the twin follows
+//! ([`rig_io::follow`]). The same options give the same replays everywhere, so calibrate,
+//! replay and report agree (`demo` and `batch` use the defaults).
 
 use crate::{bad_input, CliResult};
 use anyhow::{anyhow, Context};

@@ -195,3 +195,103 @@ fn variants_are_recorded_and_the_default_is_unchanged() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn report_and_calibrate_follow_the_same_signals_as_replay() {
+    // issue 13 item 1: "the same in replay, live and the calibration's replays, so calibrate,
+    // replay and report agree": with the same --follow, the report's replay residuals are
+    // replay's, and they change when the follow options change
+    let d = dir("agree");
+    let rec = d.join("bench.mcap");
+    ok(&evdp(&[
+        "rig",
+        "emulate",
+        "--preset",
+        "prototype",
+        "--protocol",
+        "flow-angle",
+        "--duration",
+        "6",
+        "--variant",
+        "bench",
+        "--record",
+        s(&rec),
+        "--quiet",
+    ]));
+    let replay_rms = |follow: &[&str]| {
+        let out = d.join(format!("replay{}.json", follow.len()));
+        let mut args = vec![
+            "replay",
+            s(&rec),
+            "--preset",
+            "prototype",
+            "--quiet",
+            "--summary",
+            s(&out),
+        ];
+        args.extend_from_slice(follow);
+        ok(&evdp(&args));
+        let j = json(&out);
+        (
+            j["rms"]["flow_a_m3_s"].as_f64().expect("rms"),
+            j["max_abs"]["flow_a_m3_s"].as_f64().expect("max"),
+        )
+    };
+    let report_rms = |follow: &[&str]| {
+        let out = d.join(format!("report{}", follow.len()));
+        let mut args = vec![
+            "report",
+            s(&rec),
+            "--preset",
+            "prototype",
+            "--no-refit",
+            "--quiet",
+            "--out",
+            s(&out),
+        ];
+        args.extend_from_slice(follow);
+        ok(&evdp(&args));
+        let j = json(&out.join("summary.json"));
+        let g = j["replay"]["generated"].as_object().expect("replay block");
+        assert_eq!(g.len(), 1);
+        let f = &g.values().next().expect("one")["flow_a_m3_s"];
+        (
+            f["rms"].as_f64().expect("rms"),
+            f["max_abs"].as_f64().expect("max"),
+            j["replay"]["follow"]["case_temperature"].clone(),
+        )
+    };
+    let predict = ["--follow", "case_temperature=predict"];
+    let (rp, mp) = replay_rms(&predict);
+    let (qp, np, fp) = report_rms(&predict);
+    let (rf, mf) = replay_rms(&[]);
+    let (qf, nf, ff) = report_rms(&[]);
+    eprintln!("flow_a residual rms: replay {rp:e} / report {qp:e} (predicted case temperature), replay {rf:e} / report {qf:e} (followed)");
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs());
+    assert!(
+        close(rp, qp) && close(mp, np),
+        "predict: replay {rp} {mp}, report {qp} {np}"
+    );
+    assert!(
+        close(rf, qf) && close(mf, nf),
+        "follow: replay {rf} {mf}, report {qf} {nf}"
+    );
+    assert!(
+        rp != rf,
+        "the follow mode must change the residuals: {rp} vs {rf}"
+    );
+    assert_eq!(fp, serde_json::json!("predict"));
+    assert_eq!(ff, serde_json::json!("follow"));
+    // calibrate takes the same option (and rejects a bad one naming it)
+    let o = evdp(&[
+        "calibrate",
+        s(&rec),
+        "--preset",
+        "prototype",
+        "--follow",
+        "flow_a=follow",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("flow_a"));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -1,6 +1,6 @@
 //! `evdp calibrate`: every fit the inputs support, the fitted-parameter overlay, the summary.
 
-use crate::data::{replay_resampled, Prediction, RigData};
+use crate::data::{replay_resampled_follow, Prediction, RigData};
 use crate::error::CalibError;
 use crate::forms::{
     join_lack_of_fit, Correlation, Fitted, Held, LackOfFit, LinearFit, ModelSelection,
@@ -12,6 +12,7 @@ use crate::sn::{fit_sn, FatigueCampaign, SnFit};
 use crate::steady::{detect, SteadyOptions, SteadyPoint};
 use crate::wear::{fit_wear, WearFit, WearSeries};
 use rayon::prelude::*;
+use rig_io::follow::FollowOptions;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -89,6 +90,9 @@ pub struct CalibrateOptions {
     pub replay_rate_hz: f64,
     pub fatigue: Option<(FatigueCampaign, PathBuf)>,
     pub wear: Option<(WearSeries, PathBuf)>,
+    /// Which measured signals the calibration's replays follow (`--follow`, as replay; the
+    /// motor fit's segments use this, not `motor.follow`).
+    pub follow: FollowOptions,
 }
 
 impl Default for CalibrateOptions {
@@ -100,6 +104,7 @@ impl Default for CalibrateOptions {
             replay_rate_hz: 1000.0,
             fatigue: None,
             wear: None,
+            follow: FollowOptions::default(),
         }
     }
 }
@@ -111,15 +116,26 @@ pub struct Replayed {
     pub pred: Prediction,
 }
 
-/// Replay recordings through the twin built from `mp` (in parallel).
+/// Replay recordings through the twin built from `mp` (in parallel), following what a bench
+/// measures (the default follow options, as `evdp replay`).
 pub fn replay_all(
     data: Vec<RigData>,
     mp: &ModelParams,
     rate_hz: f64,
 ) -> Result<Vec<Replayed>, CalibError> {
+    replay_all_follow(data, mp, rate_hz, FollowOptions::default())
+}
+
+/// [`replay_all`] with the follow options `follow` (`--follow`).
+pub fn replay_all_follow(
+    data: Vec<RigData>,
+    mp: &ModelParams,
+    rate_hz: f64,
+    follow: FollowOptions,
+) -> Result<Vec<Replayed>, CalibError> {
     data.into_par_iter()
         .map(|d| {
-            let pred = replay_resampled(mp, &d.samples, rate_hz, &d.name)?;
+            let pred = replay_resampled_follow(mp, &d.samples, rate_hz, &d.name, follow)?;
             Ok(Replayed { data: d, pred })
         })
         .collect()
@@ -331,7 +347,14 @@ pub fn calibrate(
             .max_by_key(|(_, i)| i.sine_dwells)
             .map(|(k, _)| k);
         let res = match best {
-            Some(k) if infos[k].sine_dwells > 0 => fit_motor(&inputs[k].data, mp, &opts.motor),
+            Some(k) if infos[k].sine_dwells > 0 => fit_motor(
+                &inputs[k].data,
+                mp,
+                &MotorFitOptions {
+                    follow: opts.follow,
+                    ..opts.motor
+                },
+            ),
             _ => Err(CalibError::MissingData {
                 fit: "motor.kt, motor.inertia_kgm2 and drivetrain damping".into(),
                 missing: "no input has a sinusoidal sweep of the swash angle command".into(),
@@ -371,7 +394,7 @@ pub fn calibrate(
                 let lever = mp.get("swash.lever_arm_m").map_err(|e| CalibError::BadInput { what: "parameters".into(), message: e.to_string() })?;
                 let mut hist = BTreeMap::new();
                 for r in inputs.iter().filter(|r| needed.contains(&r.data.name.as_str())) {
-                    let pred = if overrides.is_empty() { r.pred.clone() } else { replay_resampled(&fitted, &r.data.samples, opts.replay_rate_hz, &r.data.name)? };
+                    let pred = if overrides.is_empty() { r.pred.clone() } else { replay_resampled_follow(&fitted, &r.data.samples, opts.replay_rate_hz, &r.data.name, opts.follow)? };
                     let x: Vec<f64> = pred.swash_angle.iter().map(|a| lever * a.tan()).collect();
                     hist.insert(r.data.name.clone(), (pred.screw_force.clone(), x));
                 }
@@ -448,7 +471,7 @@ fn wear_fit(
         .iter()
         .map(|p| RigData::load(&dir.join(&p.recording), None))
         .collect::<Result<_, _>>()?;
-    let replayed = replay_all(data, mp, opts.replay_rate_hz)?;
+    let replayed = replay_all_follow(data, mp, opts.replay_rate_hz, opts.follow)?;
     let leak: Vec<(f64, f64)> = replayed
         .iter()
         .map(|r| {

@@ -292,6 +292,27 @@ pub fn replay_resampled(
     replay_resampled_opts(params, samples, min_rate_hz, what, RunnerOptions::default())
 }
 
+/// [`replay_resampled`] with the given follow options (`--follow`: which measured signals the
+/// twin follows, [`rig_io::follow`]), as `evdp replay --follow` runs it.
+pub fn replay_resampled_follow(
+    params: &ModelParams,
+    samples: &[RigSample],
+    min_rate_hz: f64,
+    what: &str,
+    follow: rig_io::follow::FollowOptions,
+) -> Result<Prediction, CalibError> {
+    replay_resampled_opts(
+        params,
+        samples,
+        min_rate_hz,
+        what,
+        RunnerOptions {
+            follow,
+            ..RunnerOptions::default()
+        },
+    )
+}
+
 /// [`replay_resampled`] with the runner's options (e.g. the initial node temperatures of a
 /// segment cut from a longer recording, [`thermal_state_after`]).
 pub fn replay_resampled_opts(
@@ -320,8 +341,13 @@ pub fn thermal_state_after(
     samples: &[RigSample],
     min_rate_hz: f64,
     what: &str,
+    follow: rig_io::follow::FollowOptions,
 ) -> Result<Option<rig_io::runner::ThermalState>, CalibError> {
-    let mut runner = new_runner(params, RunnerOptions::default(), what)?;
+    let opts = RunnerOptions {
+        follow,
+        ..RunnerOptions::default()
+    };
+    let mut runner = new_runner(params, opts, what)?;
     // the same replay as every other (a recorded sample's step computes its outputs, which
     // leaves the state bit for bit as `advance` would)
     run_resampled(&mut runner, samples, min_rate_hz, what, &mut |_, _, _| {

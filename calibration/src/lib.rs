@@ -20,6 +20,7 @@ pub mod fit;
 pub mod forms;
 pub mod frf;
 pub mod motor;
+pub mod motor_uq;
 pub mod pump;
 pub mod report;
 pub mod sn;

@@ -31,10 +31,12 @@
 use crate::data::{replay_resampled_opts, thermal_state_after, RigData, Signal};
 use crate::error::CalibError;
 use crate::fit::{least_squares, rms, LsqOptions};
+use crate::forms::{lack_of_fit, Correlation, LackOfFit, ModelSelection};
 use crate::frf::{
     detect_dwells, fit_sine, index_at, stepped_sine_frf_settled, Dwell, FrfPoint,
     SteppedSineOptions,
 };
+use crate::motor_uq::{percentile, Linearised};
 use rayon::prelude::*;
 use rig_io::runner::RunnerOptions;
 use rustfft::num_complex::Complex64;
@@ -53,6 +55,8 @@ pub struct MotorFitOptions {
     pub replay_rate_hz: f64,
     /// Fewest dwells, and the highest frequency the sweep must reach, Hz.
     pub min_dwells: usize,
+    /// Which measured signals the replayed segments follow (`--follow`; the same as replay).
+    pub follow: rig_io::follow::FollowOptions,
 }
 
 impl Default for MotorFitOptions {
@@ -62,6 +66,7 @@ impl Default for MotorFitOptions {
             lead_s: 0.6,
             replay_rate_hz: 1000.0,
             min_dwells: 3,
+            follow: rig_io::follow::FollowOptions::default(),
         }
     }
 }
@@ -72,10 +77,21 @@ pub struct ServoParam {
     pub parameter: String,
     pub unit: String,
     pub value: f64,
+    /// The larger of the block bootstrap's standard deviation and the Jacobian's.
     pub std_error: f64,
+    /// 95 % interval (CONTRACT.md section 5); for a held parameter the 2.5-97.5 % range of
+    /// the bootstrap replicates that chose it (the generated value where none did).
+    pub ci95: [f64; 2],
+    /// `bootstrap-blocks` (over the sweep's dwells), or `held` (not chosen: at its value).
+    pub ci_method: String,
+    /// Standard error from `s^2 (J^T J)^-1` (white-noise assumption), for comparison.
+    pub std_error_jacobian: f64,
     pub before: f64,
     pub after: f64,
     pub relative_change: f64,
+    /// Why the parameter was held at its generated value (None: fitted).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held: Option<String>,
 }
 
 /// Frequency response point before and after the fit.
@@ -99,8 +115,19 @@ pub struct MotorFit {
     /// The factor applied to `gear.viscous_nms_rad`, `screw.viscous_ns_m`, `swash.viscous_nms_rad`.
     pub damping_factor: f64,
     pub damping_factor_std_error: f64,
-    /// Correlation matrix of (ln Kt, ln J, ln b), row-major.
-    pub correlation: Vec<f64>,
+    /// CONTRACT.md section 5: candidates (damping free or held at its generated value) and
+    /// their AICc scores.
+    pub model_selection: ModelSelection,
+    /// Correlation of the chosen parameters (from the Jacobian at the solution).
+    pub correlation: Correlation,
+    /// CONTRACT.md section 5: residuals against the responses' own noise and the frequency.
+    pub lack_of_fit: LackOfFit,
+    /// Bootstrap replicates used, and how many were left out because their dwells did not
+    /// separate Kt from J (no drive-limited dwell drawn).
+    pub bootstrap_replicates: usize,
+    pub bootstrap_unidentified: usize,
+    /// Whether the drive voltage was used (the electrical equation `u = R i + L di/dt + Kt w`).
+    pub drive_voltage: String,
     /// RMS of the relative complex response errors before and after.
     pub residual_rms_before: f64,
     pub residual_rms_after: f64,
@@ -167,10 +194,37 @@ struct Feature {
     harmonic: usize,
     measured: Complex64,
     scale: f64,
+    /// Standard error of each component of the relative residual from the measured response's
+    /// own sine-fit residual (pure error of the lack-of-fit test).
+    se: f64,
 }
 
 fn response(t: &[f64], x: &[f64], y: &[f64], d: &Dwell, ns: usize) -> Option<Complex64> {
     response3(t, x, y, d, ns).map(|r| r.0)
+}
+
+/// [`response3`] and the standard error of each component of the harmonics' complex amplitude
+/// referred to `|x1|`: `resid_rms sqrt(2/n) / |x1|` (the sine fit's residual as white noise).
+fn response3_se(
+    t: &[f64],
+    x: &[f64],
+    y: &[f64],
+    d: &Dwell,
+    ns: usize,
+) -> Option<(Complex64, Complex64, f64)> {
+    let (t0, t1) = (d.crossings_s[ns], d.crossings_s[d.periods()]);
+    let (i0, i1) = (index_at(t, t0), index_at(t, t1));
+    if i1 <= i0 + 16 {
+        return None;
+    }
+    let fx = fit_sine(&t[i0..i1], &x[i0..i1], d.freq_hz, 1)?;
+    let fy = fit_sine(&t[i0..i1], &y[i0..i1], d.freq_hz, 3)?;
+    let (a, b) = response3(t, x, y, d, ns)?;
+    Some((
+        a,
+        b,
+        fy.resid_rms * (2.0 / fy.n.max(1) as f64).sqrt() / fx.c.norm(),
+    ))
 }
 
 /// First-harmonic response y1/x1 and third harmonic y3 referred to the phase of x1
@@ -239,8 +293,8 @@ pub fn fit_motor(
     let mut feats: Vec<Feature> = Vec::new();
     for (w, &ns) in used.iter().zip(&settle) {
         let (Some(ra), Some(rs)) = (
-            response3(t, &cmd, &ang, w, ns),
-            response3(t, &cmd, &spd, w, ns),
+            response3_se(t, &cmd, &ang, w, ns),
+            response3_se(t, &cmd, &spd, w, ns),
         ) else {
             continue;
         };
@@ -259,6 +313,7 @@ pub fn fit_motor(
                 harmonic: 1,
                 measured: r.0,
                 scale: r.0.norm(),
+                se: r.2 / r.0.norm(),
             });
             feats.push(Feature {
                 dwell: k,
@@ -266,16 +321,18 @@ pub fn fit_motor(
                 harmonic: 3,
                 measured: r.1,
                 scale: r.0.norm(),
+                se: r.2 / r.0.norm(),
             });
         }
         if saturated {
-            if let Some(rc) = response3(t, &cmd, &cur, w, ns) {
+            if let Some(rc) = response3_se(t, &cmd, &cur, w, ns) {
                 feats.push(Feature {
                     dwell: k,
                     signal: 2,
                     harmonic: 1,
                     measured: rc.0,
                     scale: rc.0.norm(),
+                    se: rc.2 / rc.0.norm(),
                 });
                 feats.push(Feature {
                     dwell: k,
@@ -283,6 +340,7 @@ pub fn fit_motor(
                     harmonic: 3,
                     measured: rc.1,
                     scale: rc.0.norm(),
+                    se: rc.2 / rc.0.norm(),
                 });
             }
         }
@@ -334,12 +392,14 @@ pub fn fit_motor(
             &d.samples[..i0],
             opts.replay_rate_hz,
             "motor fit (lead-up)",
+            opts.follow,
         )?
     } else {
         None
     };
     let runner_opts = RunnerOptions {
         thermal_start: warm,
+        follow: opts.follow,
         ..RunnerOptions::default()
     };
     // simulated features, plus the angle's first-harmonic response per dwell
@@ -491,44 +551,98 @@ pub fn fit_motor(
     let (phi, _, n3) =
         crate::fit::pattern_search(&|phi: &[f64]| cost(&to_theta(phi)), &phi0, 0.02, 0.001, 150);
     let theta_p = to_theta(&phi);
-    // the polished point's run gives both the final residuals and the "after" FRF
-    let sim_after = simulate(&theta_p);
-    let out = {
-        let r = sim_after
-            .as_ref()
-            .map(|x| resid_of(&x.0))
-            .ok_or_else(|| CalibError::Twin {
-                what: "motor fit".into(),
-                message: "the twin cannot be run at the polished parameters".into(),
-            })?;
-        let jm = crate::fit::numeric_jacobian(&resid, &theta_p, &r, 0.01).ok_or_else(|| {
-            CalibError::Twin {
-                what: "motor fit".into(),
-                message: "the Jacobian cannot be evaluated at the solution".into(),
-            }
-        })?;
-        crate::fit::outcome_from_jacobian(
-            theta_p.to_vec(),
-            r,
-            &jm,
-            out.evaluations + n3 + 3,
-            out.termination.clone(),
-        )
-        .map_err(|reason| CalibError::NotConverged {
-            fit: WHAT.into(),
-            reason,
-            fix: fix_sweep.into(),
-        })?
+    let twin_err = |message: &str| CalibError::Twin {
+        what: "motor fit".into(),
+        message: message.into(),
     };
-    let rel_se = |i: usize| out.se_theta[i];
-    if !(rel_se(0) < 0.05 && rel_se(1) < 0.05) {
+    // the polished point's run gives the full model's residuals; its Jacobian linearises the
+    // fit for the candidates and the bootstrap (crate::motor_uq)
+    let sim_full = simulate(&theta_p)
+        .ok_or_else(|| twin_err("the twin cannot be run at the polished parameters"))?;
+    let r_full = resid_of(&sim_full.0);
+    let jm_full = crate::fit::numeric_jacobian(&resid, &theta_p, &r_full, 0.01)
+        .ok_or_else(|| twin_err("the Jacobian cannot be evaluated at the solution"))?;
+    // block of each residual (two per feature: real and imaginary part) = its dwell
+    let block: Vec<usize> = feats.iter().flat_map(|f| [f.dwell, f.dwell]).collect();
+    let pure_se: Vec<f64> = feats.iter().flat_map(|f| [f.se, f.se]).collect();
+    let freq: Vec<f64> = feats
+        .iter()
+        .flat_map(|f| [dwells[f.dwell].0.freq_hz; 2])
+        .collect();
+    let seed = feats.iter().fold(0xC0FF_EE00_u64, |h, f| {
+        (h ^ f.measured.re.to_bits()).rotate_left(13) ^ f.measured.im.to_bits()
+    });
+    const NAMES: [&str; 3] = [
+        "motor.kt",
+        "motor.inertia_kgm2",
+        "drivetrain.viscous_equivalent_nms_rad",
+    ];
+    let lin_full = Linearised {
+        names: &NAMES,
+        required: &[true, true, false],
+        theta: &theta_p,
+        r: &r_full,
+        jm: &jm_full,
+        block: &block,
+        seed,
+    };
+    // candidates: the full model is the polished point itself; the one with the damping held
+    // at its generated value is proposed by the linearisation and evaluated by the twin
+    type Sim = (Vec<Complex64>, Vec<Complex64>);
+    let reduced: std::cell::RefCell<Option<([f64; 3], Sim)>> = std::cell::RefCell::new(None);
+    let rss_full: f64 = r_full.iter().map(|v| v * v).sum();
+    let (model_selection, solved) = lin_full.model_selection(&|set, st| {
+        if set.len() == 3 {
+            return Some(rss_full);
+        }
+        let th = [
+            theta_p[0] + st.delta[0],
+            theta_p[1] + st.delta[1],
+            theta_p[2] + st.delta[2],
+        ];
+        let sim = simulate(&th)?;
+        let rss = resid_of(&sim.0).iter().map(|v| v * v).sum();
+        *reduced.borrow_mut() = Some((th, sim));
+        Some(rss)
+    });
+    let full_chosen = model_selection.chosen.len() != 2;
+    let (theta_hat, sim_after, r_hat, jm_hat) = match (full_chosen, reduced.into_inner()) {
+        (false, Some((th, sim))) => {
+            let r = resid_of(&sim.0);
+            let jm = crate::fit::numeric_jacobian(&resid, &th, &r, 0.01)
+                .ok_or_else(|| twin_err("the Jacobian cannot be evaluated at the chosen model"))?;
+            (th.to_vec(), sim, r, jm)
+        }
+        _ => (theta_p.to_vec(), sim_full, r_full.clone(), jm_full.clone()),
+    };
+    let chosen: Vec<usize> = if full_chosen {
+        vec![0, 1, 2]
+    } else {
+        vec![0, 1]
+    };
+    let lin = Linearised {
+        theta: &theta_hat,
+        r: &r_hat,
+        jm: &jm_hat,
+        ..lin_full
+    };
+    let (se_j, correlation) =
+        lin.jacobian_errors(&chosen)
+            .ok_or_else(|| CalibError::NotConverged {
+                fit: WHAT.into(),
+                reason:
+                    "J^T J is singular: the parameters are not separately determined by this sweep"
+                        .into(),
+                fix: fix_sweep.into(),
+            })?;
+    if !(se_j[0] < 0.05 && se_j[1] < 0.05) {
         return Err(CalibError::NotConverged {
             fit: WHAT.into(),
-            reason: format!("Kt and J are not separately determined by this sweep (standard errors {:.1} % and {:.1} %)", 100.0 * rel_se(0), 100.0 * rel_se(1)),
+            reason: format!("Kt and J are not separately determined by this sweep (standard errors {:.1} % and {:.1} %)", 100.0 * se_j[0], 100.0 * se_j[1]),
             fix: format!("{fix_sweep}; the upper dwells must drive the servo into its current or voltage limit"),
         });
     }
-    let th = &out.theta;
+    let th = &theta_hat;
     let (kt, j, bf) = (kt0 * th[0].exp(), j0 * th[1].exp(), th[2].exp());
     // a result far outside the generated values means the data did not determine it
     for (name, x) in [
@@ -544,22 +658,101 @@ pub fn fit_motor(
             });
         }
     }
+    let (reps, unidentified) = lin.bootstrap();
     let alpha_mean = dwells.first().map(|x| x.0.mean).unwrap_or(0.0);
     let b0 = equivalent_damping(mp, alpha_mean)?;
     let fitted = with_servo(mp, kt, j, bf)?;
     let b1 = equivalent_damping(&fitted, alpha_mean)?;
-    let sp = |name: &str, unit: &str, before: f64, after: f64, se: f64| ServoParam {
-        parameter: name.into(),
-        unit: unit.into(),
-        value: after,
-        std_error: se,
-        before,
-        after,
-        relative_change: after / before - 1.0,
+    let held_reason = if full_chosen {
+        None
+    } else {
+        let d = solved
+            .iter()
+            .find(|s| s.0.len() == 3)
+            .map_or(f64::NAN, |s| s.2)
+            - solved
+                .iter()
+                .find(|s| s.0.len() == 2)
+                .map_or(f64::NAN, |s| s.2);
+        Some(if d.is_finite() {
+            format!("not chosen: freeing the drivetrain damping scores AICc {d:+.2} against the chosen model")
+        } else {
+            "not identified by this sweep".to_string()
+        })
     };
+    // parameter k (log-parameter theta_k, generated value base): value, interval, errors
+    let sp = |k: usize, name: &str, unit: &str, base: f64| -> ServoParam {
+        let value = base * theta_hat[k].exp();
+        let mut col: Vec<f64> = reps.iter().map(|v| v[k]).collect();
+        col.sort_by(|a, b| a.total_cmp(b));
+        let (ci95, std_error, se_jac, method, held) = match chosen.iter().position(|&c| c == k) {
+            Some(c) => {
+                let m = col.iter().sum::<f64>() / col.len().max(1) as f64;
+                let sd = (col.iter().map(|x| (x - m).powi(2)).sum::<f64>()
+                    / (col.len().max(2) - 1) as f64)
+                    .sqrt();
+                // the replicates that miss the drive-limited dwell move far along the Kt/J
+                // valley, so the percentile interval is lopsided (in the coverage test the
+                // truth fell on its short side in 14 of 56 cases): the interval is the union
+                // of the percentile interval and the normal one, estimate +- 1.96 times the
+                // larger of the bootstrap's and the Jacobian's standard deviation
+                let sd = if sd.is_finite() { sd } else { 0.0 };
+                let half = 1.96 * sd.max(se_j[c]);
+                let lo = percentile(&col, 0.025).min(theta_hat[k] - half);
+                let hi = percentile(&col, 0.975).max(theta_hat[k] + half);
+                let ci = if col.is_empty() {
+                    [
+                        base * (theta_hat[k] - 1.96 * se_j[c]).exp(),
+                        base * (theta_hat[k] + 1.96 * se_j[c]).exp(),
+                    ]
+                } else {
+                    [base * lo.exp(), base * hi.exp()]
+                };
+                (
+                    ci,
+                    value * sd.max(se_j[c]),
+                    value * se_j[c],
+                    "bootstrap-blocks",
+                    None,
+                )
+            }
+            None => {
+                let chose: Vec<f64> = col.iter().copied().filter(|x| *x != 0.0).collect();
+                let ci = if chose.is_empty() {
+                    [value, value]
+                } else {
+                    [
+                        (base * percentile(&chose, 0.025).exp()).min(value),
+                        (base * percentile(&chose, 0.975).exp()).max(value),
+                    ]
+                };
+                (ci, 0.0, 0.0, "held", held_reason.clone())
+            }
+        };
+        ServoParam {
+            parameter: name.into(),
+            unit: unit.into(),
+            value,
+            std_error,
+            ci95,
+            ci_method: method.into(),
+            std_error_jacobian: se_jac,
+            before: base,
+            after: value,
+            relative_change: value / base - 1.0,
+            held,
+        }
+    };
+    let lof = lack_of_fit(
+        &r_hat,
+        chosen.len(),
+        &pure_se,
+        LOF_SE_FLOOR,
+        &[("frequency".to_string(), freq)],
+    );
     // before/after frequency responses of the angle at the dwells
     let h_before = sim_before.map(|x| x.1).unwrap_or_default();
-    let h_after = sim_after.map(|x| x.1).unwrap_or_default();
+    let h_after = sim_after.1;
     let frf = target_frf
         .iter()
         .enumerate()
@@ -576,22 +769,33 @@ pub fn fit_motor(
             })
         })
         .collect();
+    let damping = sp(2, "drivetrain.viscous_equivalent_nms_rad", "N m s/rad", b0);
+    debug_assert!((damping.value - b1).abs() <= 1e-9 * b1.abs().max(1e-300));
     Ok(MotorFit {
-        kt: sp("motor.kt", "N m/A", kt0, kt, kt * out.se_theta[0]),
-        inertia: sp("motor.inertia_kgm2", "kg m^2", j0, j, j * out.se_theta[1]),
-        damping: sp("drivetrain.viscous_equivalent_nms_rad", "N m s/rad", b0, b1, b1 * out.se_theta[2]),
+        kt: sp(0, "motor.kt", "N m/A", kt0),
+        inertia: sp(1, "motor.inertia_kgm2", "kg m^2", j0),
         damping_factor: bf,
-        damping_factor_std_error: bf * out.se_theta[2],
-        correlation: out.correlation.clone(),
+        damping_factor_std_error: bf * damping.std_error / damping.value.max(1e-300),
+        damping,
+        model_selection,
+        correlation,
+        lack_of_fit: lof,
+        bootstrap_replicates: reps.len(),
+        bootstrap_unidentified: unidentified,
+        drive_voltage: "not used: RigSample has no drive-voltage field (CONTRACT.md section 2), so R and Kt cannot be fitted from the electrical equation u = R i + L di/dt + Kt w; Kt and J are told apart by the drive's current and voltage limits instead".into(),
         residual_rms_before: rms(&before),
-        residual_rms_after: rms(&out.residuals),
+        residual_rms_after: rms(&r_hat),
         residual_unit: "relative complex error of the angle and motor-speed responses (harmonics 1 and 3; and of the current where the drive is in its current limit) (-)".into(),
         dwells_used: dwells.iter().map(|x| x.0.freq_hz).collect(),
         segment_s: [t[i0], t[i1 - 1]],
-        evaluations: out.evaluations + n1 + n2,
+        evaluations: out.evaluations + n1 + n2 + n3 + 8,
         termination: out.termination,
-        method: "output-error (grey-box) fit of the stepped-sine responses (harmonics 1 and 3 of angle and motor speed, and of the current where it is limited) of a short replayed segment: scan of Kt/J, grid of Kt along it, then Levenberg-Marquardt on log-parameters with forward differences".into(),
+        method: "output-error (grey-box) fit of the stepped-sine responses (harmonics 1 and 3 of angle and motor speed, and of the current where it is limited) of a short replayed segment: scan of Kt/J, grid of Kt along it, Levenberg-Marquardt on log-parameters with forward differences, pattern-search polish; candidates (drivetrain damping free or held) by AICc; 95 % intervals by a block bootstrap over the dwells on the fit linearised at the solution".into(),
         frf,
         wall_time_s: wall.elapsed().as_secs_f64(),
     })
 }
+
+/// Floor of the pure error of a relative response residual (the replay's resampling and the
+/// twin's step make responses differ by about 0.1 % even between identical models).
+pub const LOF_SE_FLOOR: f64 = 1e-3;

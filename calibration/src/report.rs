@@ -151,6 +151,9 @@ pub struct ReportSummary {
     pub calibration: Option<serde_json::Value>,
     /// What was damaged or lost in the inputs (empty: nothing).
     pub damage: Vec<recordings::DamageEntry>,
+    /// The report's replays as `evdp replay --summary` gives them (filled by the caller).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<serde_json::Value>,
 }
 
 /// What the report is built from.
@@ -320,6 +323,7 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
             .iter()
             .flat_map(|d| d.damage.iter().cloned())
             .collect(),
+        replay: None,
     })
 }
 
@@ -368,8 +372,9 @@ fn calibration_brief(c: &Calibration) -> serde_json::Value {
     }
     if let Some(m) = &c.motor {
         for p in [&m.kt, &m.inertia, &m.damping] {
-            v[p.parameter.as_str()] = serde_json::json!({"value": p.value, "std_error": p.std_error, "before": p.before, "after": p.after});
+            v[p.parameter.as_str()] = serde_json::json!({"value": p.value, "std_error": p.std_error, "ci95": p.ci95, "ci_method": p.ci_method, "before": p.before, "after": p.after});
         }
+        v["motor.lack_of_fit"] = serde_json::json!(m.lack_of_fit);
     }
     v
 }
@@ -1389,6 +1394,10 @@ fn model_adequacy(c: Option<&Calibration>) -> (String, Vec<String>) {
     for (name, lf) in c.pump.fits.iter() {
         flagged |= lf.lack_of_fit.flagged;
         msgs.push(format!("pump {name} fit: {}", lf.lack_of_fit.message));
+    }
+    if let Some(m) = &c.motor {
+        flagged |= m.lack_of_fit.flagged;
+        msgs.push(format!("motor fit: {}", m.lack_of_fit.message));
     }
     if msgs.is_empty() {
         return (
