@@ -168,6 +168,7 @@ pub fn build(inp: &ReportInput) -> Result<ReportSummary, CalibError> {
             .iter()
             .flat_map(|d| d.damage.iter().cloned())
             .collect(),
+        replay: None,
     })
 }
 
@@ -216,8 +217,9 @@ fn calibration_brief(c: &Calibration) -> serde_json::Value {
     }
     if let Some(m) = &c.motor {
         for p in [&m.kt, &m.inertia, &m.damping] {
-            v[p.parameter.as_str()] = serde_json::json!({"value": p.value, "std_error": p.std_error, "before": p.before, "after": p.after});
+            v[p.parameter.as_str()] = serde_json::json!({"value": p.value, "std_error": p.std_error, "ci95": p.ci95, "ci_method": p.ci_method, "before": p.before, "after": p.after});
         }
+        v["motor.lack_of_fit"] = serde_json::json!(m.lack_of_fit);
     }
     v
 }
@@ -384,6 +386,10 @@ pub(super) fn model_adequacy(c: Option<&Calibration>) -> (String, Vec<String>) {
     for (name, lf) in c.pump.fits.iter() {
         flagged |= lf.lack_of_fit.flagged;
         msgs.push(format!("pump {name} fit: {}", lf.lack_of_fit.message));
+    }
+    if let Some(m) = &c.motor {
+        flagged |= m.lack_of_fit.flagged;
+        msgs.push(format!("motor fit: {}", m.lack_of_fit.message));
     }
     if msgs.is_empty() {
         return (

@@ -156,6 +156,9 @@ pub struct ReportSummary {
     pub calibration: Option<serde_json::Value>,
     /// What was damaged or lost in the inputs (empty: nothing).
     pub damage: Vec<recordings::DamageEntry>,
+    /// The report's replays as `evdp replay --summary` gives them (filled by the caller).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<serde_json::Value>,
 }
 
 /// What the report is built from.
