@@ -18,12 +18,14 @@ pub mod clock {
 pub mod can;
 pub mod emulator;
 pub mod follow;
+pub mod live;
 #[cfg(feature = "bus")]
 pub mod ros2;
 pub mod runner;
 #[cfg(feature = "bus")]
 pub mod signals;
 pub mod stats;
+pub mod stop;
 #[cfg(feature = "bus")]
 pub mod traces;
 pub mod variant;

@@ -8,72 +8,10 @@
 //! already has (the ROS 2 nodes). The first SIGINT or SIGTERM sets the flag; the run loop
 //! decides how to finish.
 
-use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
-use std::sync::Arc;
+pub use crate::stop::StopSignal;
+#[cfg(test)]
+use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
-use tokio::sync::Notify;
-
-/// A stop request: set by SIGINT or SIGTERM once watched, or by the program itself.
-#[derive(Clone, Debug, Default)]
-pub struct StopSignal {
-    flag: Arc<AtomicBool>,
-    /// 0 none, 1 SIGINT, 2 SIGTERM, 3 requested by the program.
-    reason: Arc<AtomicU8>,
-    notify: Arc<Notify>,
-}
-
-const REASONS: [&str; 4] = ["", "SIGINT", "SIGTERM", "stop requested"];
-
-impl StopSignal {
-    /// A stop signal nobody has set yet (no handlers: see [`SignalWatch`]).
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Whether a stop was requested.
-    pub fn is_set(&self) -> bool {
-        self.flag.load(Ordering::SeqCst)
-    }
-
-    /// Requests a stop (as a signal would).
-    pub fn set(&self) {
-        self.set_reason(3);
-    }
-
-    fn set_reason(&self, r: u8) {
-        let _ = self
-            .reason
-            .compare_exchange(0, r, Ordering::SeqCst, Ordering::SeqCst);
-        self.flag.store(true, Ordering::SeqCst);
-        self.notify.notify_waiters();
-        self.notify.notify_one();
-    }
-
-    /// What stopped the run: `SIGINT`, `SIGTERM` or `stop requested`; `None` while running.
-    pub fn reason(&self) -> Option<&'static str> {
-        if !self.is_set() {
-            return None;
-        }
-        let r = usize::from(self.reason.load(Ordering::SeqCst)).min(3);
-        Some(if r == 0 { REASONS[3] } else { REASONS[r] })
-    }
-
-    /// The flag itself, for loops that take an `Arc<AtomicBool>`.
-    pub fn flag(&self) -> Arc<AtomicBool> {
-        Arc::clone(&self.flag)
-    }
-
-    /// Completes when a stop is requested (for `tokio::select!`).
-    pub async fn notified(&self) {
-        while !self.is_set() {
-            let n = self.notify.notified();
-            if self.is_set() {
-                break;
-            }
-            n.await;
-        }
-    }
-}
 
 /// Installs SIGINT/SIGTERM handlers on `rt` that set `stop`. Returns once they are installed.
 pub fn watch_on(rt: &tokio::runtime::Runtime, stop: &StopSignal) -> std::io::Result<()> {
