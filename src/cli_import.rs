@@ -15,7 +15,7 @@
 //! is damaged: an error names the line or byte offset, and everything decoded before it is in
 //! the output; 1 runtime failure (e.g. the output cannot be written).
 
-use crate::cli_rig::{params_hash, recorder_options, run_info};
+use crate::run_record::{params_hash, recorder_options, run_info};
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::anyhow;
 use clap::{Args, ValueEnum};

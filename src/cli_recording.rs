@@ -358,7 +358,7 @@ fn copy(
         (note, input_name),
     );
     let file = AtomicFile::create(out).map_err(bad_input)?;
-    let mut options_w = crate::cli_rig::recorder_options(true);
+    let mut options_w = crate::run_record::recorder_options(true);
     options_w.flush_log_interval = None;
     let fail = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
     let mut rec = Recorder::new(

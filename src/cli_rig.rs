@@ -1,119 +1,19 @@
-//! `evdp rig emulate` (offline bus `none`), `evdp replay`, and the recording helpers shared by
-//! `simulate --out`, `live` and `replay`.
+//! `evdp rig emulate` (offline bus `none`; the buses: `emulate_bus`) and `evdp replay`.
 
 use crate::{bad_input, CliResult, Failure, ModelSource};
 use anyhow::{anyhow, Context};
 use clap::Args;
 use recordings::msgs::{topics, Diagnostics, Header, RigSample};
 use recordings::reader::{inspect, ReadOptions, Reader};
-use recordings::writer::{EvdpMetadata, Recorder, RecorderOptions};
 use rig_io::emulator::{protocol_duties, Emulator, Truth, DEFAULT_EPOCH_NS};
 use rig_io::runner::{Resampler, Runner, RunnerOptions};
-use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Seek, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use twin::params::{self, Config, ModelParams};
 
-/// Everything a recording needs to describe the model it was made with.
-pub struct RunInfo {
-    pub params_toml: String,
-    pub metadata: EvdpMetadata,
-}
-
-/// Hash of a parameter set (SHA-256 of its TOML text, hex).
-pub fn params_hash(params_toml: &str) -> String {
-    let d = Sha256::digest(params_toml.as_bytes());
-    d.iter().map(|b| format!("{b:02x}")).collect()
-}
-
-/// Metadata and `params.toml` of a run.
-pub fn run_info(
-    cfg: &Config,
-    mp: &ModelParams,
-    synthetic: bool,
-    extra: &[(&str, String)],
-) -> CliResult<RunInfo> {
-    let params_toml = params::config_toml(cfg, mp);
-    let metadata = EvdpMetadata {
-        program_version: format!("evdp {}", env!("CARGO_PKG_VERSION")),
-        parameter_hash: params_hash(&params_toml),
-        step_size_s: mp.get("numerics.step_s").map_err(bad_input)?,
-        integrator: twin::sim::INTEGRATOR.to_string(),
-        synthetic,
-        extra: extra
-            .iter()
-            .map(|(k, v)| (k.to_string(), v.clone()))
-            .collect(),
-    };
-    Ok(RunInfo {
-        params_toml,
-        metadata,
-    })
-}
-
-/// Recorder options: deterministic output (no wall-clock chunking) when `deterministic`.
-pub fn recorder_options(deterministic: bool) -> RecorderOptions {
-    let mut o = RecorderOptions::default();
-    // zstd level 1: about 2x faster than the default level for ~10 % larger files of noisy
-    // float data (measured on replay outputs)
-    o.compression_level = 1;
-    if deterministic {
-        o.flush_wall_interval = None;
-    }
-    o
-}
-
-/// Create a recording with `params.toml` attached.
-pub fn open_recorder(
-    path: &Path,
-    info: &RunInfo,
-    deterministic: bool,
-) -> CliResult<Recorder<BufWriter<std::fs::File>>> {
-    let mut rec = Recorder::create(path, &info.metadata, recorder_options(deterministic))
-        .map_err(crate::cli_output::io_failure)?;
-    rec.attach(
-        "params.toml",
-        "application/toml",
-        info.params_toml.as_bytes(),
-    )
-    .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
-    Ok(rec)
-}
-
-/// Finish a recording, reporting its summary on stderr.
-/// Stop a [`recordings::ThreadedRecorder`] and finish its file; messages it had to drop (a full
-/// queue) are reported on stderr, not fatal (live mode counts them).
-pub fn finish_threaded<W: Write + Seek + Send + 'static>(
-    rec: recordings::ThreadedRecorder<W>,
-    path: &Path,
-    quiet: bool,
-) -> CliResult<()> {
-    let (rec, dropped) = rec
-        .finish()
-        .with_context(|| format!("recording {}", path.display()))?;
-    if dropped > 0 {
-        eprintln!(
-            "warning: {}: {dropped} messages were dropped because the recorder fell behind (queue full)",
-            path.display()
-        );
-    }
-    finish_recorder(rec, path, quiet)
-}
-
-pub fn finish_recorder<W: Write + Seek>(
-    rec: Recorder<W>,
-    path: &Path,
-    quiet: bool,
-) -> CliResult<()> {
-    let file = rec.file().to_string();
-    let s = rec.finish().with_context(|| format!("finishing {file}"))?;
-    if !quiet {
-        eprintln!("wrote {} ({} messages)", path.display(), s.messages);
-    }
-    Ok(())
-}
+// re-exported for cli_calib
+pub use crate::run_record::{finish_recorder, open_recorder, run_info};
 
 // ------------------------------------------------------------------------------ rig emulate
 
@@ -122,8 +22,8 @@ pub struct EmulateArgs {
     #[command(flatten)]
     pub model: ModelSource,
     /// Bus to drive: `none` (offline, as fast as possible), `can:IFACE`, `ros2[:DOMAIN_ID]`.
-    #[arg(long, default_value = "none")]
-    pub bus: String,
+    #[arg(long, default_value = "none", value_parser = crate::bus_arg::parse_bus)]
+    pub bus: crate::bus_arg::BusArg,
     /// Test protocol (seed Step 4.2): flow-angle, flow-pressure, frequency-sweep, or all.
     #[arg(long, default_value = "all")]
     pub protocol: String,
@@ -248,7 +148,7 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
     if let Some(v) = &a.variant {
         truth.variant = rig_io::variant::Variant::named(v).map_err(bad_input)?;
     }
-    if a.speed.is_some() && a.bus != "none" {
+    if a.speed.is_some() && a.bus != crate::bus_arg::BusArg::None {
         return Err(bad_input(anyhow!(
             "--speed applies to --bus none only (--bus {} runs in real time)",
             a.bus
@@ -291,9 +191,6 @@ pub fn emulate_inputs(a: &EmulateArgs) -> Vec<&Path> {
 
 pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     crate::cli_output::refuse_inputs(&[("--record", a.record.as_deref())], &emulate_inputs(a))?;
-    if a.bus != "none" {
-        return crate::cli_live::emulate_on_bus(a);
-    }
     let EmulationSetup {
         cfg,
         mp,

@@ -145,7 +145,7 @@ pub fn run_duty(
 /// Where `simulate --out` writes, and how often.
 pub struct McapOut<'a> {
     pub path: &'a std::path::Path,
-    pub info: crate::cli_rig::RunInfo,
+    pub info: crate::run_record::RunInfo,
     pub every: u64,
 }
 
@@ -186,7 +186,7 @@ pub fn run_duty_recorded(
     let csv_every = opts.record_every.max(1);
     let (mut recorder, mcap_every, mcap_path) = match &mcap {
         Some(m) => (
-            Some(crate::cli_rig::open_recorder(m.path, &m.info, true)?),
+            Some(crate::run_record::open_recorder(m.path, &m.info, true)?),
             m.every.max(1),
             Some(m.path),
         ),
@@ -247,7 +247,7 @@ pub fn run_duty_recorded(
         return Err(anyhow::Error::from(e).into());
     }
     if let (Some(r), Some(p)) = (recorder, mcap_path) {
-        crate::cli_rig::finish_recorder(r, p, quiet)?;
+        crate::run_record::finish_recorder(r, p, quiet)?;
     }
     if let Some(w) = writer {
         let f = w
@@ -307,7 +307,7 @@ pub fn cmd_simulate(a: &SimulateArgs) -> CliResult<()> {
     let mcap = match &a.out {
         Some(p) => Some(McapOut {
             path: p,
-            info: crate::cli_rig::run_info(
+            info: crate::run_record::run_info(
                 &_cfg,
                 &mp,
                 false,

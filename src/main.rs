@@ -5,6 +5,7 @@
 //! input), 1 runtime failure (also an output that cannot be written), 3 finished but input data
 //! were damaged or lost (README "Exit codes, outputs and signals").
 
+mod bus_arg;
 mod cli_batch;
 mod cli_calib;
 mod cli_fitform;
@@ -17,8 +18,9 @@ mod cli_recording;
 mod cli_rig;
 mod cli_sim;
 mod cli_study;
-mod live_can;
-mod live_ros2;
+mod emulate_bus;
+mod rt;
+mod run_record;
 mod seed_table;
 mod shard;
 
@@ -258,7 +260,7 @@ fn run(cli: Cli) -> CliResult<()> {
         Cmd::Batch(a) => cli_batch::cmd_batch(&a),
         Cmd::Rig {
             cmd: RigCmd::Emulate(a),
-        } => cli_rig::cmd_emulate(&a),
+        } => emulate_bus::cmd_emulate(&a),
         Cmd::Replay(a) => cli_rig::cmd_replay(&a),
         Cmd::Import(a) => cli_import::cmd_import(&a),
         Cmd::Recording { cmd } => cli_recording::cmd_recording(&cmd),

@@ -39,6 +39,11 @@ pub mod memory;
 #[cfg(test)]
 mod tests;
 
+#[cfg(feature = "bus")]
+pub mod can;
+#[cfg(feature = "bus")]
+pub mod ros2;
+
 
 use crate::runner::{Runner, RunnerError, RunnerOptions, TWIN_FRAME_ID};
 use crate::stats::Durations;
