@@ -1,7 +1,7 @@
 //! The rig over SocketCAN: the rig's CAN database (`rig_io/dbc/evdp_rig.dbc`, embedded as
 //! [`DBC_TEXT`]), a DBC codec ([`dbc`]), the rig's signal set on it ([`rig`]), and the socket
 //! layer ([`bus`]). `evdp live --bus can:IFACE` and `evdp rig emulate --bus can:IFACE` are
-//! built on these (src/live_can.rs).
+//! built on these (`rig_io::live::can`, the live loop's SocketCAN link, and src/emulate_bus/can.rs).
 //!
 //! # Only through the DBC
 //! Frames are decoded and encoded only through the DBC: identifiers, lengths, bit layout,
