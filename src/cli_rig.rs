@@ -163,6 +163,9 @@ pub struct EmulateArgs {
     /// 1000000) or `max` (as fast as possible, the default). The other buses run in real time.
     #[arg(long)]
     pub speed: Option<String>,
+    /// With `--bus none`: the emulated rig samples live in Foxglove.
+    #[command(flatten)]
+    pub foxglove: crate::cli_foxglove::FoxgloveArgs,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -291,7 +294,14 @@ pub fn emulate_inputs(a: &EmulateArgs) -> Vec<&Path> {
 
 pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     crate::cli_output::refuse_inputs(&[("--record", a.record.as_deref())], &emulate_inputs(a))?;
+    let fox_opts = crate::cli_foxglove::check(&a.foxglove)?;
     if a.bus != "none" {
+        if fox_opts.is_some() {
+            return Err(bad_input(anyhow!(
+                "--foxglove applies to `rig emulate --bus none` (--bus {}: not yet; the samples are on the bus, see `evdp live --foxglove`)",
+                a.bus
+            )));
+        }
         return crate::cli_live::emulate_on_bus(a);
     }
     let EmulationSetup {
@@ -344,6 +354,14 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     let signals = rig_io::signals::SignalWatch::start()
         .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
     let stop = signals.stop_signal();
+    let fox = crate::cli_foxglove::start(
+        &a.foxglove,
+        fox_opts,
+        &[rig_io::foxglove::ChannelSpec::of::<RigSample>(
+            topics::RIG_SAMPLE,
+        )],
+        &|| stop.is_set(),
+    )?;
     let pb = crate::cli_sim::progress_bar(total, a.quiet, &format!("emulate {what}"));
     let mut n = 0u64;
     let wall0 = Instant::now();
@@ -356,6 +374,9 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
         if let Some(x) = speed {
             pace(x, (em.time_s() * 1e9) as u64, wall0);
+        }
+        if let Some(f) = &fox {
+            f.publish_message(topics::RIG_SAMPLE, e.log_time_ns, &e.sample);
         }
         if let Some(r) = rec.as_mut() {
             r.write(
@@ -372,6 +393,7 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
         }
     }
     pb.finish_and_clear();
+    crate::cli_foxglove::finish(fox, a.quiet);
     let stopped_by = signals.received();
     signals.finish();
     let (produced, dropped) = em.counts();
@@ -422,6 +444,9 @@ pub struct ReplayArgs {
     pub timing: bool,
     #[command(flatten)]
     pub follow: crate::cli_follow::FollowArgs,
+    /// The rig samples, predictions, residuals and diagnostics live in Foxglove.
+    #[command(flatten)]
+    pub foxglove: crate::cli_foxglove::FoxgloveArgs,
     #[arg(long)]
     pub quiet: bool,
 }
@@ -483,6 +508,9 @@ pub struct ResidualStats {
     /// the end.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stopped_by: Option<String>,
+    /// The `--foxglove` server's counters (absent without it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub foxglove: Option<rig_io::foxglove::FoxgloveStats>,
 }
 
 /// `evdp replay` resamples recordings slower than this (Hz) before the runner, as the
@@ -760,6 +788,7 @@ pub fn replay_through(
 
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let speed = parse_speed(&a.speed)?;
+    let fox_opts = crate::cli_foxglove::check(&a.foxglove)?;
     {
         let mut inputs = crate::cli_output::model_inputs(&a.model);
         inputs.push(&a.input);
@@ -801,6 +830,26 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         None => None,
     };
     let rig_schema = <RigSample as recordings::msgs::RosMessage>::schema_text();
+    // SIGINT/SIGTERM stop the replay; the recording is finished and the summary written
+    // (`stopped_by`), exit 0
+    let signals = rig_io::signals::SignalWatch::start()
+        .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
+    let fox = {
+        use rig_io::foxglove::ChannelSpec;
+        use recordings::msgs::{Residual, TwinPrediction};
+        let stop = signals.stop_signal();
+        crate::cli_foxglove::start(
+            &a.foxglove,
+            fox_opts,
+            &[
+                ChannelSpec::of::<RigSample>(&a.topic),
+                ChannelSpec::of::<TwinPrediction>(topics::TWIN_PREDICTION),
+                ChannelSpec::of::<Residual>(topics::TWIN_RESIDUAL),
+                ChannelSpec::of::<Diagnostics>(topics::TWIN_DIAGNOSTICS),
+            ],
+            &|| stop.is_set(),
+        )?
+    };
     let mut last_diag_ns: Option<u64> = None;
     let mut n = 0u64;
     let mut step_wall = Duration::ZERO;
@@ -820,21 +869,29 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
             step_wall += d;
             step_max = step_max.max(d);
         }
-        if let Some(w) = writer.as_mut() {
+        // the live view first: it takes the payloads by reference, the recorder by value
+        if let Some(f) = &fox {
+            f.publish(&a.topic, m.log_time, data.as_deref().unwrap_or_default());
+            f.publish_message(topics::TWIN_PREDICTION, m.log_time, pred);
+            f.publish_message(topics::TWIN_RESIDUAL, m.log_time, res);
+        }
+        if writer.is_some() || fox.is_some() {
             let stamp = pred.header.stamp.to_nanos();
             let fail = |e: recordings::Error| Failure::from(anyhow::Error::from(e));
-            w.push_serialized_wait(
-                &a.topic,
-                <RigSample as recordings::msgs::RosMessage>::TYPE_NAME,
-                &rig_schema,
-                m.log_time,
-                m.publish_time,
-                data.unwrap_or_default(),
-            );
-            w.push_wait(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
-                .map_err(fail)?;
-            w.push_wait(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
-                .map_err(fail)?;
+            if let Some(w) = writer.as_mut() {
+                w.push_serialized_wait(
+                    &a.topic,
+                    <RigSample as recordings::msgs::RosMessage>::TYPE_NAME,
+                    &rig_schema,
+                    m.log_time,
+                    m.publish_time,
+                    data.unwrap_or_default(),
+                );
+                w.push_wait(topics::TWIN_PREDICTION, m.log_time, stamp, pred)
+                    .map_err(fail)?;
+                w.push_wait(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
+                    .map_err(fail)?;
+            }
             if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
                 last_diag_ns = Some(m.log_time);
                 let d = Diagnostics {
@@ -860,10 +917,21 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                     unknown_frames: 0,
                     error_frames: 0,
                     real_time_factor: f64::NAN,
-                    status: "replay".into(),
+                    // without --foxglove exactly "replay" (recordings stay byte-identical)
+                    status: match &fox {
+                        None => "replay".into(),
+                        Some(f) => {
+                            format!("replay; {}", crate::cli_foxglove::status(&f.stats()))
+                        }
+                    },
                 };
-                w.push_wait(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
-                    .map_err(fail)?;
+                if let Some(f) = &fox {
+                    f.publish_message(topics::TWIN_DIAGNOSTICS, m.log_time, &d);
+                }
+                if let Some(w) = writer.as_mut() {
+                    w.push_wait(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
+                        .map_err(fail)?;
+                }
             }
         }
         Ok(())
@@ -879,10 +947,6 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         }
     };
     let t0 = Instant::now();
-    // SIGINT/SIGTERM stop the replay; the recording is finished and the summary written
-    // (`stopped_by`), exit 0
-    let signals = rig_io::signals::SignalWatch::start()
-        .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
     let result = replay_through(
         &a.input,
         &a.topic,
@@ -891,7 +955,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         speed,
         &signals.stop_signal(),
         a.quiet,
-        a.record.is_some(),
+        a.record.is_some() || fox.is_some(),
         range_ns,
         &mut sink,
     );
@@ -910,8 +974,11 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         None => None,
     };
     signals.finish();
-    let stats = result?;
     let wall = t0.elapsed().as_secs_f64();
+    // after the wall time: the server gives its clients half a second to read their backlog
+    let fox_stats = crate::cli_foxglove::finish(fox, a.quiet);
+    let mut stats = result?;
+    stats.foxglove = fox_stats;
     if let (Some(r), Some(p)) = (rec, &a.record) {
         finish_recorder(r, p, a.quiet)?;
     }

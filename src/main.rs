@@ -10,6 +10,7 @@ mod cli_calib;
 mod cli_fitform;
 mod cli_fmu;
 mod cli_follow;
+mod cli_foxglove;
 mod cli_import;
 mod cli_live;
 mod cli_output;

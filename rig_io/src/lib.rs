@@ -18,6 +18,8 @@ pub mod clock {
 pub mod can;
 pub mod emulator;
 pub mod follow;
+#[cfg(feature = "foxglove")]
+pub mod foxglove;
 #[cfg(feature = "bus")]
 pub mod ros2;
 pub mod runner;
