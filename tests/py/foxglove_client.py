@@ -159,6 +159,17 @@ def plain(v):
     return v
 
 
+def json_safe(v):
+    # NaN ("not measured", CONTRACT.md 2) is not JSON: null in the report
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [json_safe(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
 def same(a, b):
     if isinstance(a, dict):
         return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
@@ -238,9 +249,9 @@ def compare(received_path, mcap_path):
         "time_first": rec["times"][0] if rec["times"] else None,
         "time_last": rec["times"][-1] if rec["times"] else None,
         "mcap_log_time_range": [min(k[1] for k in mcap_msgs), max(k[1] for k in mcap_msgs)] if mcap_msgs else None,
-        "first_decoded": samples,
+        "first_decoded": json_safe(samples),
     }
-    print(json.dumps(report))
+    print(json.dumps(report, allow_nan=False))
 
 
 def main():
