@@ -18,8 +18,9 @@ pub struct FoxgloveArgs {
     /// 127.0.0.1:8765 when given without a value; port 0 picks a free port, printed on
     /// stderr): the same topics, ros2msg schemas and CDR payloads as the --record file, stamped
     /// with the recording's times. In the Foxglove app: Open connection > Foxglove WebSocket >
-    /// ws://HOST:PORT. The server never slows the run: messages a full queue cannot take are
-    /// dropped and counted (`foxglove` in the summary and the diagnostics).
+    /// ws://HOST:PORT. The run never waits for the server: messages a full queue cannot take
+    /// are dropped and counted (`foxglove` in the summary and the diagnostics). Give it after
+    /// the input file (a value right after it is taken as HOST:PORT).
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = DEFAULT_ADDR)]
     pub foxglove: Option<String>,
     /// With --foxglove: before the first sample, wait up to this long (s, at most 86400) for a
