@@ -13,32 +13,40 @@ B=target/release/evdp
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
 samples=$($B recording info "$IN" --json | "$PY" -c 'import json,sys; print(sum(c["count"] for c in json.load(sys.stdin)["channels"] if c["topic"]=="/evdp/rig/sample"))')
-best() { sort -g | head -1; }
-wall() { local t0 t1; t0=$(date +%s.%N); "$@" >/dev/null 2>&1; t1=$(date +%s.%N); echo "$t1 - $t0" | bc -l; }
-report() { printf "%-44s %6.3f s wall, %8.0f samples/s\n" "$1" "$2" "$(echo "$samples / $2" | bc -l)"; }
-echo "input: $IN ($samples RigSample), best of $N, $(nproc) cores, load $(cut -d' ' -f1 /proc/loadavg)"
-w=$(for _ in $(seq "$N"); do wall $B replay "$IN" --speed max --quiet; done | best)
-report "replay --speed max" "$w"
-w=$(for _ in $(seq "$N"); do wall $B replay "$IN" --speed max --quiet --foxglove 127.0.0.1:0; done | best)
-report "replay --speed max --foxglove, no client" "$w"
-# one client: evdp waits for its subscription (--foxglove-wait), the clock starts at the
-# first sample (evdp's own "replayed ... in X s" line, printed without --quiet)
-one_client() {
+# each run prints "WALL CPU": evdp's own "replayed N samples in X s" (the replay loop, without
+# start-up, the --foxglove-wait and the server's linger) and the process's user+sys CPU, s
+run() {
   local log="$T/evdp.log"
-  $B replay "$IN" --speed max --foxglove 127.0.0.1:0 --foxglove-wait 60 --summary "$T/s.json" 2>"$log" &
+  /usr/bin/time -f "cpu %U %S" -o "$T/time" "$@" 2>"$log" >/dev/null &
   local pid=$!
-  local addr=""
-  for _ in $(seq 500); do
-    addr=$(sed -n 's/^foxglove: serving ws:\/\///p' "$log" | head -1)
-    [ -n "$addr" ] && break
-    sleep 0.02
-  done
-  "$PY" tests/py/foxglove_client.py listen "ws://$addr" "$T/r.json" --timeout 120 --count-only >/dev/null
+  if [ "${CLIENT:-0}" = 1 ]; then
+    local addr=""
+    for _ in $(seq 1000); do
+      addr=$(sed -n 's/^foxglove: serving ws:\/\///p' "$log" | head -1)
+      [ -n "$addr" ] && break
+      sleep 0.02
+    done
+    "$PY" tests/py/foxglove_client.py listen "ws://$addr" "$T/r.json" --timeout 120 --count-only >/dev/null
+  fi
   wait "$pid"
-  sed -n 's/^replayed [0-9]* samples in \([0-9.]*\) s.*/\1/p' "$log"
+  local w c
+  w=$(sed -n 's/^replayed [0-9]* samples in \([0-9.]*\) s.*/\1/p' "$log")
+  c=$(awk '/^cpu/ {print $2 + $3}' "$T/time")
+  echo "$w $c"
 }
-w=$(for _ in $(seq "$N"); do one_client; done | best)
-report "replay --speed max --foxglove, one client" "$w"
+measure() {
+  local label=$1; shift
+  for _ in $(seq "$N"); do run "$@"; done >"$T/runs"
+  local w c
+  w=$(cut -d' ' -f1 "$T/runs" | sort -g | head -1)
+  c=$(cut -d' ' -f2 "$T/runs" | sort -g | awk '{a[NR]=$1} END {print a[int((NR+1)/2)]}')
+  printf "%-42s best %5.2f s wall (%7.0f samples/s), median CPU %5.2f s\n" "$label" "$w" "$(echo "$samples / $w" | bc -l)" "$c"
+}
+echo "input: $IN ($samples RigSample), $N runs each, $(nproc) cores, load $(cut -d' ' -f1 /proc/loadavg)"
+measure "replay --speed max" $B replay "$IN" --speed max
+measure "  --foxglove 127.0.0.1:0, no client" $B replay "$IN" --speed max --foxglove 127.0.0.1:0
+# one client: evdp waits for its subscription, then replays as fast as it can
+CLIENT=1 measure "  --foxglove 127.0.0.1:0, one client" $B replay "$IN" --speed max --foxglove 127.0.0.1:0 --foxglove-wait 60 --summary "$T/s.json"
 "$PY" - "$T/s.json" "$T/r.json" <<'PY'
 import json, sys
 f = json.load(open(sys.argv[1]))["foxglove"]
