@@ -68,6 +68,8 @@ pub struct LiveArgs {
     pub follow: crate::cli_follow::FollowArgs,
     #[command(flatten)]
     pub rt: RtArgs,
+    #[command(flatten)]
+    pub foxglove: crate::cli_foxglove::FoxgloveArgs,
 }
 
 /// The longest `live --duration`, s (a year: longer runs are stopped by a signal, and a
@@ -88,6 +90,8 @@ struct LiveOptions {
     summary: Option<PathBuf>,
     quiet: bool,
     rt: RtOptions,
+    foxglove: Option<rig_io::foxglove::FoxgloveOptions>,
+    foxglove_args: crate::cli_foxglove::FoxgloveArgs,
 }
 
 /// One `--send-command` value: `stop`, `start`, `start:PROTOCOL` or `start:PROTOCOL:SECONDS`.
@@ -236,6 +240,8 @@ impl LiveArgs {
             summary: self.summary.clone(),
             quiet: self.quiet,
             rt: self.rt.options()?,
+            foxglove: crate::cli_foxglove::check(&self.foxglove)?,
+            foxglove_args: self.foxglove.clone(),
         })
     }
 }
@@ -285,6 +291,45 @@ impl MessageSink for RecorderSink {
     }
 }
 
+/// The Foxglove server as a tap of the loop: each message encoded to the recording's CDR
+/// bytes and handed to the server's bounded queue (never waits; full queue: dropped, counted).
+struct FoxgloveTap {
+    sink: Arc<rig_io::foxglove::FoxgloveSink>,
+    buf: Vec<u8>,
+}
+
+impl MessageSink for FoxgloveTap {
+    fn name(&self) -> &str {
+        "foxglove"
+    }
+
+    fn offer(&mut self, m: &TapMessage<'_>) {
+        self.buf.clear();
+        if m.msg.encode_into(&mut self.buf).is_ok() {
+            self.sink.publish(m.topic, m.log_ns, &self.buf);
+        }
+    }
+
+    fn dropped(&self) -> u64 {
+        self.sink.stats().dropped
+    }
+}
+
+/// The channels `live` serves over Foxglove: those of its recording.
+fn live_channels() -> Vec<rig_io::foxglove::ChannelSpec> {
+    use recordings::msgs::{CanFrame, Diagnostics, Residual, TwinPrediction};
+    use rig_io::foxglove::ChannelSpec;
+    use rig_io::live::{DIAGNOSTICS_TOPIC, PREDICTION_TOPIC, RESIDUAL_TOPIC, SAMPLE_TOPIC};
+    vec![
+        ChannelSpec::of::<RigSample>(SAMPLE_TOPIC),
+        ChannelSpec::of::<TwinPrediction>(PREDICTION_TOPIC),
+        ChannelSpec::of::<Residual>(RESIDUAL_TOPIC),
+        ChannelSpec::of::<Diagnostics>(DIAGNOSTICS_TOPIC),
+        ChannelSpec::of::<CanFrame>("/can/rx"),
+        ChannelSpec::of::<CanFrame>("/can/tx"),
+    ]
+}
+
 /// Opens the recording (`extra` metadata, `attach` files) if `--record`.
 fn recorder(
     o: &LiveOptions,
@@ -317,10 +362,23 @@ fn run_loop<L: Link + Send + 'static>(
     rec: Option<&Arc<Mutex<Option<FileRecorder>>>>,
     stop: &StopSignal,
     name: &str,
-) -> CliResult<LiveOutcome<L>> {
+) -> CliResult<(LiveOutcome<L>, Option<rig_io::foxglove::FoxgloveStats>)> {
     let mut taps = Taps::default();
     if let Some(r) = rec {
         taps.push(Box::new(RecorderSink(Arc::clone(r))));
+    }
+    let fox = crate::cli_foxglove::start(
+        &o.foxglove_args,
+        o.foxglove.clone(),
+        &live_channels(),
+        &|| stop.is_set(),
+    )?
+    .map(Arc::new);
+    if let Some(f) = &fox {
+        taps.push(Box::new(FoxgloveTap {
+            sink: Arc::clone(f),
+            buf: Vec::with_capacity(1024),
+        }));
     }
     let cx = Ctx {
         taps,
@@ -345,6 +403,14 @@ fn run_loop<L: Link + Send + 'static>(
         h.join()
             .map_err(|_| fail(anyhow!("the twin thread panicked")))?
     })
+    .map(|out| {
+        // the loop (and its taps) are gone: the server is ours alone again
+        let stats = fox.map(|f| match Arc::try_unwrap(f) {
+            Ok(sink) => crate::cli_foxglove::finish(Some(sink), o.quiet).unwrap_or_default(),
+            Err(shared) => shared.stats(),
+        });
+        (out, stats)
+    })
 }
 
 /// Start-up commands: only the CAN link carries them (checked in `options`).
@@ -361,13 +427,16 @@ fn send_commands<L: Link + 'static>(link: &mut L, cx: &mut Ctx, cmds: &[StartCom
 /// Prints the end of the run, writes `--summary`, finishes the recording.
 fn finish<L>(
     o: &LiveOptions,
-    out: &LiveOutcome<L>,
+    (out, fox): &(LiveOutcome<L>, Option<rig_io::foxglove::FoxgloveStats>),
     rec: Option<Arc<Mutex<Option<FileRecorder>>>>,
 ) -> CliResult<()> {
     let s = &out.summary;
     let mut v = serde_json::to_value(s).map_err(|e| fail(anyhow::Error::from(e)))?;
     if let Some(m) = v.as_object_mut() {
         m.insert("realtime".into(), serde_json::json!(o.rt.describe()));
+        if let Some(f) = fox {
+            m.insert("foxglove".into(), serde_json::json!(f));
+        }
     }
     if !o.quiet {
         let lat = if s.latency_s.count == 0 {
@@ -490,7 +559,7 @@ fn live_ros2(o: &LiveOptions, domain_id: u16) -> CliResult<()> {
     }
     let out = run_loop(o, Ros2Link::new(node, domain_id), rec.as_ref(), &stop, &bus);
     let mut out = out?;
-    out.link.shutdown();
+    out.0.link.shutdown();
     finish(o, &out, rec)
 }
 

@@ -69,6 +69,12 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
 }
 
 fn refuse(a: &EmulateArgs) -> CliResult<()> {
+    if crate::cli_foxglove::check(&a.foxglove)?.is_some() {
+        return Err(bad_input(anyhow!(
+            "--foxglove applies to `rig emulate --bus none` (--bus {}: not yet; the samples are on the bus, see `evdp live --foxglove`)",
+            a.bus
+        )));
+    }
     crate::cli_output::refuse_inputs(
         &[("--record", a.record.as_deref())],
         &crate::cli_rig::emulate_inputs(a),
