@@ -27,5 +27,13 @@ export EVDP_REQUIRE_NETNS=1    # DDS tests run in network namespaces they create
 export EVDP_REQUIRE_VCAN=1     # vcan tests run directly where AF_CAN exists, else in a qemu VM
 export EVDP_REQUIRE_SLURM=1    # sharded runs under a real single-node Slurm (slurmctld+slurmd+munged the test starts) and GNU parallel
 
+# --- lints: clippy on every crate and target, warnings are errors ------------------------
+# (clippy ships with rustup's default profile; a minimal profile lacks it)
+if ! cargo clippy --version >/dev/null 2>&1; then
+  echo "scripts/test.sh: cargo clippy is missing (rustup component add clippy)" >&2
+  exit 1
+fi
+cargo clippy --workspace --all-targets --release --locked -- -D warnings
+
 # --- Rust tests -------------------------------------------------------------------------
 cargo test --release --workspace --locked "$@"

@@ -159,11 +159,8 @@ pub fn run_duty_recorded(
     quiet: bool,
 ) -> CliResult<Summary> {
     let model = Evdp::new(mp).map_err(bad_input)?;
-    duty.validate_against(
-        mp.get("pump.swash_angle_max_rad")
-            .map_err(|e| bad_input(e))?,
-    )
-    .map_err(bad_input)?;
+    duty.validate_against(mp.get("pump.swash_angle_max_rad").map_err(bad_input)?)
+        .map_err(bad_input)?;
     let total = opts
         .max_time_s
         .map_or(duty.duration_s(), |m| m.min(duty.duration_s()));
@@ -208,14 +205,14 @@ pub fn run_duty_recorded(
         let k = k_rec * rec_every;
         k_rec += 1;
         if let Some(w) = writer.as_mut() {
-            if io_err.is_none() && k % csv_every == 0 {
+            if io_err.is_none() && k.is_multiple_of(csv_every) {
                 if let Err(e) = writeln!(w, "{}", csv_row(o)) {
                     io_err = Some(e);
                 }
             }
         }
         if let Some(r) = recorder.as_mut() {
-            if mcap_err.is_none() && k % mcap_every == 0 {
+            if mcap_err.is_none() && k.is_multiple_of(mcap_every) {
                 let t_ns = epoch_ns + (o.t_s * 1e9).round() as u64;
                 let pred = rig_io::runner::prediction_from(
                     o,

@@ -1172,7 +1172,7 @@ fn vcan_python_can_peer_drives_the_twin() {
         .as_f64()
         .expect("angle");
     assert!(last > 0.0 && last < 0.12, "{last}");
-    assert!(n(&sm, "samples") as u64 >= n_samples * 9 / 10, "{sm}");
+    assert!(n(&sm, "samples") >= n_samples * 9 / 10, "{sm}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -1802,7 +1802,7 @@ fn vcan_bench_latency_and_burst() {
                 std::thread::sleep(due - now);
             }
             frames.clear();
-            if k % 100 == 0 {
+            if k.is_multiple_of(100) {
                 codec.rig_latest_frames(&sample, &mut frames);
             }
             while frames.len() < 20 {
@@ -1913,7 +1913,7 @@ fn can_path_compute_native() {
             break;
         }
         frames.clear();
-        if k % 100 == 0 {
+        if k.is_multiple_of(100) {
             codec.rig_latest_frames(&e.sample, &mut frames);
         }
         codec.rig_group_frames(&e.sample, k, "Running", Some(0), &mut frames);

@@ -69,8 +69,7 @@ fn check(args: &[&str]) -> Option<serde_json::Value> {
             // the importers may print their own lines: the result is the last JSON line
             let last = out
                 .lines()
-                .filter(|l| l.starts_with("{\"ok\""))
-                .last()
+                .rfind(|l| l.starts_with("{\"ok\""))
                 .unwrap_or("");
             Some(serde_json::from_str(last).expect("checker JSON"))
         }

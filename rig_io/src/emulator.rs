@@ -35,7 +35,10 @@ pub enum EmulatorError {
         expected: &'static str,
     },
     #[error("{origin}: {source}")]
-    Param { origin: String, source: ParamError },
+    Param {
+        origin: String,
+        source: Box<ParamError>,
+    },
     #[error(transparent)]
     Model(#[from] ModelError),
     #[error("unknown protocol `{name}` (valid: flow-angle, flow-pressure, frequency-sweep, all)")]
@@ -261,26 +264,26 @@ impl Truth {
         for (k, f) in &self.scale {
             let v = p.get(k).map_err(|e| EmulatorError::Param {
                 origin: origin.into(),
-                source: unknown(k, nominal, e),
+                source: Box::new(unknown(k, nominal, e)),
             })?;
             p.set(k, v * f, &format!("emulator truth: generated x {f}"))
                 .map_err(|e| EmulatorError::Param {
                     origin: origin.into(),
-                    source: e,
+                    source: Box::new(e),
                 })?;
         }
         for (k, v) in &self.set {
             p.set(k, *v, "emulator truth: set")
                 .map_err(|e| EmulatorError::Param {
                     origin: origin.into(),
-                    source: e,
+                    source: Box::new(e),
                 })?;
         }
         if let Some(w) = &self.wear {
             let name = "pump.leakage_coefficient_m3";
             let e = p.get(name).map_err(|e| EmulatorError::Param {
                 origin: origin.into(),
-                source: e,
+                source: Box::new(e),
             })?;
             let f = w.leakage_factor();
             p.set(
@@ -294,7 +297,7 @@ impl Truth {
             )
             .map_err(|e| EmulatorError::Param {
                 origin: origin.into(),
-                source: e,
+                source: Box::new(e),
             })?;
         }
         Ok(p)
@@ -552,7 +555,7 @@ impl Emulator {
                 .get("pump.swash_angle_max_rad")
                 .map_err(|e| EmulatorError::Param {
                     origin: "params".into(),
-                    source: e,
+                    source: Box::new(e),
                 })?;
         for d in &duties {
             d.validate_against(max_a)?;

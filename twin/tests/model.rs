@@ -180,13 +180,13 @@ fn thermal_network_conserves_energy_without_ambient_exchange() {
         let o = m.step(&inp, &mut st).expect("step");
         e_in += (o.power_shaft_w + o.power_electric_w) * m.dt;
         if st.t_fluid_k != before.t_fluid_k || st.t_solid_k != before.t_solid_k {
-            for i in 0..6 {
+            for (i, &volume_m3) in vols.iter().enumerate() {
                 let tm = 0.5 * (st.t_fluid_k[i] + before.t_fluid_k[i]);
-                let c = before.cache.rho[i] * vols[i] * m.fluid.specific_heat(tm);
+                let c = before.cache.rho[i] * volume_m3 * m.fluid.specific_heat(tm);
                 e_stored += c * (st.t_fluid_k[i] - before.t_fluid_k[i]);
             }
-            for i in 0..3 {
-                e_stored += caps_solid[i] * (st.t_solid_k[i] - before.t_solid_k[i]);
+            for (i, &cap) in caps_solid.iter().enumerate() {
+                e_stored += cap * (st.t_solid_k[i] - before.t_solid_k[i]);
             }
         }
     }

@@ -192,9 +192,9 @@ fn attachment_parser_rejects_short_records() {
     assert!(parse_no_panic(&b, "CRC 0, data changed").is_ok());
 
     // any single changed byte is rejected (structure or CRC), never a panic
-    for at in 0..body.len() {
-        for v in [0x00, 0xFF, body[at] ^ 0x80] {
-            if v != body[at] {
+    for (at, &orig) in body.iter().enumerate() {
+        for v in [0x00, 0xFF, orig ^ 0x80] {
+            if v != orig {
                 let case = format!("byte {at} = {v:#04X}");
                 parse_no_panic(&with(at, &[v]), &case).expect_err(&case);
             }

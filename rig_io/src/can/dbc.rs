@@ -116,7 +116,11 @@ impl SignalDef {
                 for _ in 0..self.size {
                     let byte = data.get((pos / 8) as usize).copied().unwrap_or(0);
                     v = (v << 1) | u64::from((byte >> (pos % 8)) & 1);
-                    pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+                    pos = if pos.is_multiple_of(8) {
+                        pos + 15
+                    } else {
+                        pos - 1
+                    };
                 }
                 v
             }
@@ -142,7 +146,11 @@ impl SignalDef {
                         let bit = ((v >> i) & 1) as u8;
                         *byte = (*byte & !(1 << (pos % 8))) | (bit << (pos % 8));
                     }
-                    pos = if pos % 8 == 0 { pos + 15 } else { pos - 1 };
+                    pos = if pos.is_multiple_of(8) {
+                        pos + 15
+                    } else {
+                        pos - 1
+                    };
                 }
             }
         }
