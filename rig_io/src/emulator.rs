@@ -19,6 +19,7 @@ use twin::model::{Evdp, ModelError, Outputs, State};
 use twin::params::{ModelParams, ParamError};
 use twin::sim::inputs_at;
 
+use crate::faults::spec::{FaultKind, FaultSpec, FaultSpecError, SensorField};
 use crate::variant::{PlantOut, Variant, VariantState};
 
 /// Errors of the emulator.
@@ -44,6 +45,12 @@ pub enum EmulatorError {
     Duty(#[from] twin::duty::DutyError),
     #[error("unknown variant `{name}` (valid: {})", crate::variant::VARIANTS.join(", "))]
     UnknownVariant { name: String },
+    #[error("{origin}: {source}")]
+    Fault {
+        origin: String,
+        #[source]
+        source: FaultSpecError,
+    },
 }
 
 /// How the emulated plant differs from the generated parameters.
@@ -70,6 +77,10 @@ pub struct Truth {
     /// variant, the twin's own structure).
     #[serde(default, skip_serializing_if = "Variant::is_default")]
     pub variant: Variant,
+    /// Faults injected during the run ([`crate::faults::spec`], `rig emulate --fault`; empty:
+    /// a healthy rig).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub faults: Vec<FaultSpec>,
 }
 
 /// One block of a pump's operating history: hours run at a pressure difference and speed.
@@ -202,6 +213,7 @@ impl Default for Truth {
             sensors: SensorModels::default(),
             wear: None,
             variant: Variant::default(),
+            faults: Vec::new(),
         }
     }
 }
@@ -216,6 +228,7 @@ impl Truth {
             sensors: SensorModels::default(),
             wear: None,
             variant: Variant::default(),
+            faults: Vec::new(),
         }
     }
 
@@ -251,6 +264,12 @@ impl Truth {
         t.variant.validate(origin)?;
         if let Some(w) = &t.wear {
             w.validate(origin)?;
+        }
+        for f in &t.faults {
+            f.validate().map_err(|source| EmulatorError::Fault {
+                origin: origin.into(),
+                source,
+            })?;
         }
         Ok(t)
     }
@@ -527,6 +546,39 @@ pub struct Emulator {
     produced: u64,
     /// The plant variant's states (None: the default variant, nothing added).
     variant: Option<VariantState>,
+    /// Injected faults (None: a healthy rig, the emulator as before byte for byte).
+    faults: Option<Box<FaultState>>,
+}
+
+/// The faults of a run and what they need: the true parameters they scale, the factors applied
+/// to the plant so far and the readings a stuck sensor holds.
+struct FaultState {
+    specs: Vec<(FaultSpec, FaultKind)>,
+    base: ModelParams,
+    /// Factors on E_pv, E_pm and Kt in the plant now.
+    applied: [f64; 3],
+    /// The last reading of each sensor of [`SensorField::ALL`] before it stuck.
+    last_read: [f64; 5],
+}
+
+/// Relative change of a fault's factor after which the plant is rebuilt (a ramp of +60 % over
+/// 300 s: one rebuild every 50 ms of emulated time).
+const FAULT_FACTOR_STEP: f64 = 1e-4;
+
+impl FaultState {
+    fn factors(&self, t_s: f64) -> [f64; 3] {
+        let mut f = [1.0; 3];
+        for (spec, kind) in &self.specs {
+            let i = match kind {
+                FaultKind::Leakage => 0,
+                FaultKind::Friction => 1,
+                FaultKind::Kt => 2,
+                _ => continue,
+            };
+            f[i] *= spec.factor(t_s);
+        }
+        f
+    }
 }
 
 /// Default epoch of emulated recordings: 2026-01-01T00:00:00Z (fixed so runs are reproducible).
@@ -574,6 +626,7 @@ impl Emulator {
             dropped: 0,
             produced: 0,
             variant: None,
+            faults: None,
         })
     }
 
@@ -586,7 +639,81 @@ impl Emulator {
         epoch_ns: u64,
     ) -> Result<Self, EmulatorError> {
         Emulator::new(truth_params, duties, truth.sensors, epoch_ns)?
-            .with_variant(truth.variant.clone())
+            .with_variant(truth.variant.clone())?
+            .with_faults(&truth.faults, truth_params)
+    }
+
+    /// Inject `faults` ([`crate::faults::spec`]) into the plant of the true parameters
+    /// `truth_params` (none: the emulator as it is, byte for byte).
+    pub fn with_faults(
+        mut self,
+        faults: &[FaultSpec],
+        truth_params: &ModelParams,
+    ) -> Result<Self, EmulatorError> {
+        if faults.is_empty() {
+            self.faults = None;
+            return Ok(self);
+        }
+        let mut specs = Vec::with_capacity(faults.len());
+        for f in faults {
+            let kind = f.fault_kind().map_err(|source| EmulatorError::Fault {
+                origin: "emulator".into(),
+                source,
+            })?;
+            if let Some(name) = kind.parameter() {
+                truth_params.get(name).map_err(|e| EmulatorError::Param {
+                    origin: format!("fault {}", f.spec),
+                    source: e,
+                })?;
+            }
+            specs.push((f.clone(), kind));
+        }
+        self.faults = Some(Box::new(FaultState {
+            specs,
+            base: truth_params.clone(),
+            applied: [1.0; 3],
+            last_read: [f64::NAN; 5],
+        }));
+        Ok(self)
+    }
+
+    /// Rebuild the plant when a parameter fault's factor at `t_s` has moved.
+    fn apply_parameter_faults(&mut self, t_s: f64) -> Result<(), EmulatorError> {
+        let Some(fs) = self.faults.as_mut() else {
+            return Ok(());
+        };
+        let f = fs.factors(t_s);
+        if f
+            .iter()
+            .zip(fs.applied)
+            .all(|(a, b)| (a - b).abs() <= FAULT_FACTOR_STEP * b.abs())
+        {
+            return Ok(());
+        }
+        let mut p = fs.base.clone();
+        for (name, factor) in [
+            "pump.leakage_coefficient_m3",
+            "pump.friction_coefficient_m3",
+            "motor.kt",
+        ]
+        .into_iter()
+        .zip(f)
+        {
+            if factor != 1.0 {
+                let v = fs.base.get(name).map_err(|e| EmulatorError::Param {
+                    origin: "fault".into(),
+                    source: e,
+                })?;
+                p.set(name, v * factor, "emulator fault")
+                    .map_err(|e| EmulatorError::Param {
+                        origin: "fault".into(),
+                        source: e,
+                    })?;
+            }
+        }
+        self.model = Evdp::new(&p)?;
+        fs.applied = f;
+        Ok(())
     }
 
     /// The plant with the structure of `variant` around the twin's step (the default variant
@@ -621,6 +748,9 @@ impl Emulator {
     /// Advance to the next sample instant and read the sensors. `None` at the end.
     pub fn next_sample(&mut self) -> Result<Option<Emitted>, EmulatorError> {
         loop {
+            if self.faults.is_some() {
+                self.apply_parameter_faults(self.time_s())?;
+            }
             let Some(duty) = self.duties.get(self.duty_idx) else {
                 return Ok(None);
             };
@@ -653,7 +783,7 @@ impl Emulator {
                 }
                 self.state.t_solid_k[2] += f * (t_set - self.state.t_solid_k[2]);
             }
-            let sample = self.read();
+            let sample = self.read(t_meas);
             if self.sensors.dropout_probability > 0.0
                 && rand::Rng::gen::<f64>(&mut self.rng) < self.sensors.dropout_probability
             {
@@ -673,7 +803,7 @@ impl Emulator {
         }
     }
 
-    fn read(&mut self) -> RigSample {
+    fn read(&mut self, t_s: f64) -> RigSample {
         let mut o = self.last;
         if let Some(v) = self.variant.as_mut() {
             let p = PlantOut {
@@ -696,9 +826,25 @@ impl Emulator {
             o.flow_a_m3_s = m.flow_a_m3_s;
             o.flow_b_m3_s = m.flow_b_m3_s;
         }
+        if let Some(fs) = self.faults.as_ref() {
+            // bias and drift: an offset in the transducer, before its noise and quantisation
+            for (spec, kind) in &fs.specs {
+                let Some(field) = kind.sensor() else { continue };
+                let off = spec.offset(*kind, t_s);
+                if off != 0.0 {
+                    match field {
+                        SensorField::SwashAngle => o.angle_rad += off,
+                        SensorField::FlowA => o.flow_a_m3_s += off,
+                        SensorField::FlowB => o.flow_b_m3_s += off,
+                        SensorField::PressureA => o.p_a_pa += off,
+                        SensorField::PressureB => o.p_b_pa += off,
+                    }
+                }
+            }
+        }
         let s = self.sensors;
         let r = &mut self.rng;
-        RigSample {
+        let mut sample = RigSample {
             header: Header::default(),
             swash_angle_cmd: o.angle_cmd_rad,
             swash_angle: s.swash_angle.read(o.angle_rad, r),
@@ -715,7 +861,29 @@ impl Emulator {
             servo_current: s.servo_current.read(o.current_a, r),
             servo_speed: s.servo_speed.read(o.motor_speed_rad_s, r),
             case_temperature: s.case_temperature.read(o.t_fluid_k[2], r),
+        };
+        if let Some(fs) = self.faults.as_mut() {
+            // a stuck sensor holds its last reading before the fault
+            for (i, field) in SensorField::ALL.into_iter().enumerate() {
+                let stuck = fs
+                    .specs
+                    .iter()
+                    .any(|(sp, k)| *k == FaultKind::Stuck(field) && sp.active(t_s));
+                let v = match field {
+                    SensorField::SwashAngle => &mut sample.swash_angle,
+                    SensorField::FlowA => &mut sample.flow_a,
+                    SensorField::FlowB => &mut sample.flow_b,
+                    SensorField::PressureA => &mut sample.pressure_a,
+                    SensorField::PressureB => &mut sample.pressure_b,
+                };
+                if stuck && fs.last_read[i].is_finite() {
+                    *v = fs.last_read[i];
+                } else {
+                    fs.last_read[i] = *v;
+                }
+            }
         }
+        sample
     }
 }
 

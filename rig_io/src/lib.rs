@@ -17,6 +17,7 @@ pub mod clock {
 }
 pub mod can;
 pub mod emulator;
+pub mod faults;
 pub mod follow;
 #[cfg(feature = "bus")]
 pub mod ros2;

@@ -224,6 +224,8 @@ pub struct Runner {
     observer: ThermalObserver,
     /// The first sample's shaft speed, boost and load pressure (the values of a `predict`ed one).
     held: Option<[f64; 3]>,
+    /// The fault detector, fed once per answered sample (None: no fault detection).
+    detector: Option<Box<crate::faults::FaultDetector>>,
 }
 
 impl Runner {
@@ -243,7 +245,24 @@ impl Runner {
             prev_inputs: None,
             observer: ThermalObserver::new(&opts.follow),
             held: None,
+            detector: None,
         })
+    }
+
+    /// Run `detector` beside the twin: it sees every answered sample with the twin's state and
+    /// residual ([`crate::faults::detector`]).
+    pub fn set_fault_detector(&mut self, detector: crate::faults::FaultDetector) {
+        self.detector = Some(Box::new(detector));
+    }
+
+    /// The fault detector, if one runs.
+    pub fn fault_detector(&self) -> Option<&crate::faults::FaultDetector> {
+        self.detector.as_deref()
+    }
+
+    /// The fault detector, if one runs (to take its new decisions).
+    pub fn fault_detector_mut(&mut self) -> Option<&mut crate::faults::FaultDetector> {
+        self.detector.as_deref_mut()
     }
 
     /// Counters so far.
@@ -356,6 +375,9 @@ impl Runner {
         self.advance(s)?;
         self.stats.samples += 1;
         self.answer_into(s, pred, res);
+        if let (Some(d), Some(st)) = (self.detector.as_mut(), self.state.as_ref()) {
+            d.observe(&self.model, st, &self.last, s, res);
+        }
         self.correct(s);
         Ok(())
     }
