@@ -201,7 +201,9 @@ fn replay_case(c: &BatchCommon, input: &Path) -> CliResult<Value> {
         true,
         false,
         None,
-        &mut |_, _, _, _| Ok(()),
+        // the detector with `replay`'s defaults, so a case is what `replay --summary` writes
+        Some(rig_io::faults::DetectorConfig::default()),
+        &mut |_, _, _, _, _| Ok(()),
     )?;
     Ok(json!({ "replay": serde_json::to_value(&stats).context("replay summary")? }))
 }

@@ -143,6 +143,15 @@ pub struct EmulateArgs {
     /// truth file's `[variant]`, else `default`.
     #[arg(long, value_name = "NAME")]
     pub variant: Option<String>,
+    /// Inject a fault (repeatable): KIND:MAGNITUDE@START_S[+RAMP_S], times in s of emulated
+    /// time, a step or (with +RAMP_S) a linear ramp. KIND: pump.leakage, pump.friction,
+    /// motor.kt (MAGNITUDE a relative change in %, e.g. +60%); sensor.<field>.bias (an offset
+    /// in SI: rad, m^3/s, Pa), sensor.<field>.drift (SI per second), sensor.<field>.stuck (no
+    /// magnitude: sensor.swash_angle.stuck@90) with <field> swash_angle, flow_a, flow_b,
+    /// pressure_a, pressure_b. E.g. `pump.leakage:+60%@120+300`, `sensor.flow_a.bias:+2e-5@60`.
+    /// Listed in truth.toml.
+    #[arg(long = "fault", value_name = "SPEC")]
+    pub faults: Vec<String>,
     /// Record the emulated rig's samples to this MCAP file.
     #[arg(long)]
     pub record: Option<PathBuf>,
@@ -247,6 +256,12 @@ pub fn prepare_emulation(a: &EmulateArgs) -> CliResult<EmulationSetup> {
     }
     if let Some(v) = &a.variant {
         truth.variant = rig_io::variant::Variant::named(v).map_err(bad_input)?;
+    }
+    for f in &a.faults {
+        truth.faults.push(
+            rig_io::faults::FaultSpec::parse(f)
+                .map_err(|e| bad_input(anyhow!("--fault {f}: {e}")))?,
+        );
     }
     if a.speed.is_some() && a.bus != "none" {
         return Err(bad_input(anyhow!(
@@ -422,8 +437,44 @@ pub struct ReplayArgs {
     pub timing: bool,
     #[command(flatten)]
     pub follow: crate::cli_follow::FollowArgs,
+    #[command(flatten)]
+    pub faults: FaultArgs,
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// The fault detector's options (`replay`; issue 15).
+#[derive(Args, Debug, Clone)]
+pub struct FaultArgs {
+    /// Configured false-alarm rate of the fault detector, all its tests together, per hour of
+    /// operation (0 < rate <= 3600; default 0.01, one false alarm in 100 h): the CUSUM
+    /// thresholds are derived from it and from the healthy warm-up's statistics.
+    #[arg(long, value_name = "PER_HOUR", default_value_t = 0.01)]
+    pub false_alarm_per_hour: f64,
+    /// Healthy warm-up of the fault detector, s from the first sample (at least 10 s; default
+    /// 90 s: two cycles of the flow-pressure protocol): baseline, noise and thresholds. No
+    /// decision before its end.
+    #[arg(long, value_name = "S", default_value_t = 90.0)]
+    pub fault_warmup: f64,
+}
+
+impl FaultArgs {
+    /// The detector configuration (exit 2 naming the option, the value and its unit).
+    pub fn config(&self) -> CliResult<rig_io::faults::DetectorConfig> {
+        let c = rig_io::faults::DetectorConfig {
+            false_alarm_per_hour: self.false_alarm_per_hour,
+            warmup_s: self.fault_warmup,
+            ..Default::default()
+        };
+        c.validate().map_err(|e| {
+            bad_input(anyhow!(
+                "--false-alarm-per-hour {} /h, --fault-warmup {} s: {e}",
+                self.false_alarm_per_hour,
+                self.fault_warmup
+            ))
+        })?;
+        Ok(c)
+    }
 }
 
 /// The model of a recording: `--preset`/`--config` when given, else its `params.toml`.
@@ -483,6 +534,10 @@ pub struct ResidualStats {
     /// the end.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stopped_by: Option<String>,
+    /// Faults detected and isolated (CONTRACT 5), the parameters tracked online and how the
+    /// detector decided (absent: no detector ran).
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub fault_detection: Option<rig_io::faults::FaultSummary>,
 }
 
 /// `evdp replay` resamples recordings slower than this (Hz) before the runner, as the
@@ -510,11 +565,13 @@ pub fn replay_through(
     quiet: bool,
     keep_payloads: bool,
     range_ns: Option<(u64, u64)>,
+    detector: Option<rig_io::faults::DetectorConfig>,
     sink: &mut dyn FnMut(
         &Recorded,
         Option<Vec<u8>>,
         &recordings::msgs::TwinPrediction,
         &recordings::msgs::Residual,
+        &[rig_io::faults::FaultDecision],
     ) -> CliResult<()>,
 ) -> CliResult<ResidualStats> {
     let mut read_options = ReadOptions::default().topics([topic.to_string()]);
@@ -524,6 +581,11 @@ pub fn replay_through(
     let reader = Reader::open(input, read_options).map_err(bad_input)?;
     let size = std::fs::metadata(input).map(|m| m.len()).unwrap_or(1);
     let mut runner = Runner::new(mp, opts).map_err(bad_input)?;
+    if let Some(c) = detector {
+        runner.set_fault_detector(
+            rig_io::faults::FaultDetector::new(c).map_err(|e| bad_input(anyhow!("{e}")))?,
+        );
+    }
     let pb = if quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -695,7 +757,10 @@ pub fn replay_through(
                         counts[i] += 1;
                     }
                 }
-                sink(&m, data, &pred, &res)?;
+                let new = runner
+                    .fault_detector_mut()
+                    .map_or(&[][..], |d| d.take_new());
+                sink(&m, data, &pred, &res, new)?;
                 idx += 1;
                 if idx % 2000 == 0 {
                     pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
@@ -754,8 +819,45 @@ pub fn replay_through(
     }
     stats.samples = idx;
     stats.alarms_raised = runner.stats().alarms_raised;
+    stats.fault_detection = runner.fault_detector().map(|d| d.summary());
     stats.stopped_by = stop.reason().map(str::to_string);
     Ok(stats)
+}
+
+/// The `/evdp/twin/faults` message of a decision.
+pub fn fault_event(
+    f: &rig_io::faults::FaultDecision,
+    stamp: recordings::msgs::Time,
+) -> recordings::msgs::FaultEvent {
+    recordings::msgs::FaultEvent {
+        header: Header {
+            stamp,
+            frame_id: rig_io::runner::TWIN_FRAME_ID.into(),
+        },
+        kind: f.kind.clone(),
+        detected_at_s: f.detected_at_s,
+        isolated_as: f.isolated_as.clone(),
+        isolated_at_s: f.isolated_at_s,
+        change_at_s: f.change_at_s,
+        estimate: f.estimate,
+        unit: f.unit.clone(),
+        statistic: f.statistic,
+        threshold: f.threshold,
+    }
+}
+
+/// The diagnostics status of new fault decisions: `fault: KIND (estimate UNIT) at T s; ...`.
+pub fn fault_status(faults: &[rig_io::faults::FaultDecision]) -> String {
+    let v: Vec<String> = faults
+        .iter()
+        .map(|f| {
+            format!(
+                "fault: {} ({:.4e} {}) detected at {:.1} s",
+                f.isolated_as, f.estimate, f.unit, f.detected_at_s
+            )
+        })
+        .collect();
+    v.join("; ")
 }
 
 pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
@@ -807,11 +909,21 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let mut step_max = Duration::ZERO;
     let mut t_prev = Instant::now();
     let timing = a.timing;
+    let quiet = a.quiet;
     let mut sink = |m: &Recorded,
                     data: Option<Vec<u8>>,
                     pred: &recordings::msgs::TwinPrediction,
-                    res: &recordings::msgs::Residual|
+                    res: &recordings::msgs::Residual,
+                    faults: &[rig_io::faults::FaultDecision]|
      -> CliResult<()> {
+        for f in faults {
+            if !quiet {
+                eprintln!(
+                    "fault: {} isolated at {:.1} s (detected at {:.1} s by the {} test), estimate {:.4e} {}",
+                    f.isolated_as, f.isolated_at_s, f.detected_at_s, f.kind, f.estimate, f.unit
+                );
+            }
+        }
         n += 1;
         if timing {
             let now = Instant::now();
@@ -835,7 +947,12 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                 .map_err(fail)?;
             w.push_wait(topics::TWIN_RESIDUAL, m.log_time, stamp, res)
                 .map_err(fail)?;
-            if last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
+            for f in faults {
+                let ev = fault_event(f, pred.header.stamp);
+                w.push_wait(topics::TWIN_FAULTS, m.log_time, stamp, &ev)
+                    .map_err(fail)?;
+            }
+            if !faults.is_empty() || last_diag_ns.is_none_or(|t| m.log_time >= t + 1_000_000_000) {
                 last_diag_ns = Some(m.log_time);
                 let d = Diagnostics {
                     header: Header {
@@ -860,7 +977,11 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
                     unknown_frames: 0,
                     error_frames: 0,
                     real_time_factor: f64::NAN,
-                    status: "replay".into(),
+                    status: if faults.is_empty() {
+                        "replay".into()
+                    } else {
+                        fault_status(faults)
+                    },
                 };
                 w.push_wait(topics::TWIN_DIAGNOSTICS, m.log_time, stamp, &d)
                     .map_err(fail)?;
@@ -893,6 +1014,7 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
         a.quiet,
         a.record.is_some(),
         range_ns,
+        Some(a.faults.config()?),
         &mut sink,
     );
     // the writer's own error (disk full, ...) comes first: it is why a push failed

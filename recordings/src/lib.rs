@@ -20,8 +20,8 @@ pub mod writer;
 pub use damage::{DamageEntry, DamageLog};
 pub use error::{Error, Result};
 pub use msgs::{
-    CanFrame, DecodeError, Diagnostics, EncodeError, Header, Residual, RigSample, RosMessage, Time,
-    TwinPrediction,
+    CanFrame, DecodeError, Diagnostics, EncodeError, FaultEvent, Header, Residual, RigSample,
+    RosMessage, Time, TwinPrediction,
 };
 pub use reader::{read_all, ReadOptions, ReadStatus, Reader, RecordedMessage, Recording};
 pub use threaded::ThreadedRecorder;

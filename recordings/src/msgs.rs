@@ -28,6 +28,8 @@ pub mod topics {
     pub const TWIN_RESIDUAL: &str = "/evdp/twin/residual";
     /// `evdp_msgs/msg/Diagnostics`: runner timing and counters.
     pub const TWIN_DIAGNOSTICS: &str = "/evdp/twin/diagnostics";
+    /// `evdp_msgs/msg/FaultEvent`: the fault detector's decisions, as they happen.
+    pub const TWIN_FAULTS: &str = "/evdp/twin/faults";
     /// Protocol commands to the rig.
     pub const RIG_COMMAND: &str = "/evdp/rig/command";
     /// `can_msgs/msg/Frame`: raw frames received.
@@ -565,6 +567,45 @@ impl RosMessage for Diagnostics {
         ("uint64", "error_frames"),
         ("float64", "real_time_factor"),
         ("string", "status"),
+    ];
+}
+
+/// `evdp_msgs/msg/FaultEvent`: one decision of the fault detector (issue 15).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FaultEvent {
+    pub header: Header,
+    /// The test that crossed its threshold first (a fault kind name).
+    pub kind: String,
+    /// s after the first sample
+    pub detected_at_s: f64,
+    /// The isolated fault kind.
+    pub isolated_as: String,
+    /// s
+    pub isolated_at_s: f64,
+    /// s
+    pub change_at_s: f64,
+    /// in `unit`
+    pub estimate: f64,
+    pub unit: String,
+    /// log-likelihood ratio
+    pub statistic: f64,
+    /// log-likelihood ratio
+    pub threshold: f64,
+}
+
+impl RosMessage for FaultEvent {
+    const TYPE_NAME: &'static str = "evdp_msgs/msg/FaultEvent";
+    const FIELDS: &'static [(&'static str, &'static str)] = &[
+        ("std_msgs/Header", "header"),
+        ("string", "kind"),
+        ("float64", "detected_at_s"),
+        ("string", "isolated_as"),
+        ("float64", "isolated_at_s"),
+        ("float64", "change_at_s"),
+        ("float64", "estimate"),
+        ("string", "unit"),
+        ("float64", "statistic"),
+        ("float64", "threshold"),
     ];
 }
 

@@ -30,6 +30,10 @@ const DEFINITIONS: &[(&str, &str)] = &[
         include_str!("../msg/evdp_msgs/msg/Diagnostics.msg"),
     ),
     (
+        "evdp_msgs/msg/FaultEvent",
+        include_str!("../msg/evdp_msgs/msg/FaultEvent.msg"),
+    ),
+    (
         "can_msgs/msg/Frame",
         include_str!("../msg/can_msgs/msg/Frame.msg"),
     ),

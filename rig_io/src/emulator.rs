@@ -683,8 +683,7 @@ impl Emulator {
             return Ok(());
         };
         let f = fs.factors(t_s);
-        if f
-            .iter()
+        if f.iter()
             .zip(fs.applied)
             .all(|(a, b)| (a - b).abs() <= FAULT_FACTOR_STEP * b.abs())
         {

@@ -494,7 +494,12 @@ impl FaultDetector {
         // channel scales for the joint least squares: the spread of each channel's block means
         let mut scale = [1.0; NC];
         for (c, sc) in scale.iter_mut().enumerate() {
-            let v: Vec<f64> = self.warm.iter().map(|b| b.r[c]).filter(|x| x.is_finite()).collect();
+            let v: Vec<f64> = self
+                .warm
+                .iter()
+                .map(|b| b.r[c])
+                .filter(|x| x.is_finite())
+                .collect();
             if v.len() > 1 {
                 let m = v.iter().sum::<f64>() / v.len() as f64;
                 let sd = (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (v.len() - 1) as f64)
@@ -552,7 +557,11 @@ impl FaultDetector {
                 .map_or(1, |b| b.phi[c].iter().filter(|v| **v != 0.0).count().max(1));
             let infl = (m / (m - p_c as f64).max(1.0)).sqrt();
             let s = rms * infl;
-            self.sigma[c] = if s.is_finite() && s > 0.0 { s } else { f64::INFINITY };
+            self.sigma[c] = if s.is_finite() && s > 0.0 {
+                s
+            } else {
+                f64::INFINITY
+            };
         }
         // noise floor of each parameter: sd of its one-block estimate, 1/sqrt(mean |s|^2)
         for k in 0..NP {
@@ -562,7 +571,11 @@ impl FaultDetector {
                 ss += (0..NC).map(|c| s[c][k] * s[c][k]).sum::<f64>();
             }
             let mean = ss / n.max(1) as f64;
-            self.floor[k] = if mean > 0.0 { 1.0 / mean.sqrt() } else { f64::INFINITY };
+            self.floor[k] = if mean > 0.0 {
+                1.0 / mean.sqrt()
+            } else {
+                f64::INFINITY
+            };
             self.delta[k] = self.cfg.shift_in_noise_floors * self.floor[k];
             self.p0[k] = (10.0 * self.floor[k]).powi(2);
         }
@@ -570,7 +583,11 @@ impl FaultDetector {
         self.theta0_at_arm = self.theta0;
         self.p = [[0.0; NP]; NP];
         for k in 0..NP {
-            self.p[k][k] = if self.p0[k].is_finite() { self.p0[k] } else { 0.0 };
+            self.p[k][k] = if self.p0[k].is_finite() {
+                self.p0[k]
+            } else {
+                0.0
+            };
         }
         self.h = self.threshold();
         // stuck tests: healthy repeat probability
@@ -662,12 +679,13 @@ impl FaultDetector {
                     self.cusum[k][side] = v;
                 }
                 if self.pending.is_none() && self.cusum[k][side] > self.h {
+                    let from = self.cusum_start[k][side].min(idx);
                     self.pending = Some(Pending {
                         test: k,
                         detected_at_s: t_s,
                         stamp_ns: stamp,
                         statistic: self.cusum[k][side],
-                        change_block: self.cusum_start[k][side].min(idx),
+                        change_block: self.change_point(k, from),
                     });
                 }
             }
@@ -677,6 +695,28 @@ impl FaultDetector {
                 self.isolate(p, t_s);
             }
         }
+    }
+
+    /// The change time of a step along parameter `k`'s signature: the start (from block `from`
+    /// of `post` on) that maximises the GLR of the blocks after it.
+    fn change_point(&self, k: usize, from: usize) -> usize {
+        let n = self.post.len();
+        let (mut se, mut ss) = (vec![0.0; n + 1], vec![0.0; n + 1]);
+        for i in (from..n).rev() {
+            let (e, s) = self.whiten(&self.post[i]);
+            se[i] = se[i + 1] + (0..NC).map(|c| s[c][k] * e[c]).sum::<f64>();
+            ss[i] = ss[i + 1] + (0..NC).map(|c| s[c][k] * s[c][k]).sum::<f64>();
+        }
+        let mut best = (f64::NEG_INFINITY, from);
+        for i in from..n {
+            if ss[i] > 0.0 {
+                let g = se[i] * se[i] / ss[i];
+                if g > best.0 {
+                    best = (g, i);
+                }
+            }
+        }
+        best.1
     }
 
     fn isolate(&mut self, p: Pending, t_s: f64) {
@@ -725,10 +765,7 @@ impl FaultDetector {
             self.pending = None;
             return;
         };
-        let runner_up = scored
-            .iter()
-            .find(|x| x.2 != best.2)
-            .map_or(0.0, |x| x.0);
+        let runner_up = scored.iter().find(|x| x.2 != best.2).map_or(0.0, |x| x.0);
         let (estimate, unit) = self.magnitude_of(best.2, best.3, best.1);
         let kind = PARAMS[p.test].name();
         let isolated = best.2.name();

@@ -243,7 +243,11 @@ impl FaultSpec {
                 return Err(FaultSpecError::Magnitude {
                     spec: spec_s.clone(),
                     text: m.to_string(),
-                    expected: format!("{} takes no magnitude (write {}@START_S)", kind.name(), kind.name()),
+                    expected: format!(
+                        "{} takes no magnitude (write {}@START_S)",
+                        kind.name(),
+                        kind.name()
+                    ),
                 })
             }
             (_, None) => return Err(syntax()),
@@ -256,7 +260,9 @@ impl FaultSpec {
                         kind.name()
                     ),
                 };
-                let num = m.strip_suffix('%').ok_or_else(|| bad("the % sign is missing"))?;
+                let num = m
+                    .strip_suffix('%')
+                    .ok_or_else(|| bad("the % sign is missing"))?;
                 let v = num
                     .parse::<f64>()
                     .ok()
@@ -364,7 +370,10 @@ mod tests {
         assert!((f.factor(270.0) - 1.3).abs() < 1e-12);
         assert!((f.factor(1000.0) - 1.6).abs() < 1e-12);
         let f = FaultSpec::parse("sensor.flow_a.bias:+2e-5@60").expect("bias");
-        assert_eq!(f.fault_kind().expect("k"), FaultKind::Bias(SensorField::FlowA));
+        assert_eq!(
+            f.fault_kind().expect("k"),
+            FaultKind::Bias(SensorField::FlowA)
+        );
         assert_eq!(f.unit, "m^3/s");
         assert_eq!(f.offset(FaultKind::Bias(SensorField::FlowA), 59.9), 0.0);
         assert_eq!(f.offset(FaultKind::Bias(SensorField::FlowA), 60.0), 2e-5);
