@@ -5,6 +5,10 @@
 # (about 60 + 540 s of CPU per variant on an idle core).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# `scripts/bench-faults.sh cost`: the detector's per-sample cost beside the twin.
+if [ "${1:-}" = cost ]; then
+    exec cargo run --release --locked -q -p rig_io --example bench_faults -- cost
+fi
 SEEDS=${1:-5}
 HOURS=${2:-10}
 VARIANT=${3:-default}

@@ -4,7 +4,7 @@
 //! accuracy (the first decision names the injected kind), median detection delay and false
 //! alarms per hour. Prints a Markdown table.
 //!
-//! `bench_faults [SEEDS] [HEALTHY_HOURS] [VARIANT] [FAULT_RUN_S]`
+//! `bench_faults [SEEDS] [HEALTHY_HOURS] [VARIANT] [FAULT_RUN_S]`, `bench_faults cost`
 use rig_io::emulator::{Emulator, Truth, DEFAULT_EPOCH_NS};
 use rig_io::faults::{DetectorConfig, FaultDetector, FaultSpec, FaultSummary};
 use rig_io::runner::{Runner, RunnerOptions};
@@ -49,8 +49,54 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// Per-sample cost of the detector beside the twin: the same 120 s of samples (past the
+/// warm-up, so every test runs) through the runner with and without it, best of 3.
+fn cost() {
+    let p = estimate(&Config::preset("prototype").expect("p")).expect("e");
+    let truth = Truth::nominal();
+    let tp = truth.apply(&p, "t").expect("t");
+    let mut em = Emulator::for_truth(&truth, &tp, vec![duty(120.0)], DEFAULT_EPOCH_NS).expect("em");
+    let mut samples = Vec::new();
+    while let Some(e) = em.next_sample().expect("sample") {
+        samples.push(e.sample);
+    }
+    let cfg = DetectorConfig {
+        warmup_s: 20.0,
+        ..DetectorConfig::default()
+    };
+    let time = |with: bool| {
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let mut r = Runner::new(&p, RunnerOptions::default()).expect("runner");
+            if with {
+                r.set_fault_detector(FaultDetector::new(cfg).expect("det"));
+            }
+            let (mut pred, mut res) = Default::default();
+            let t = Instant::now();
+            for s in &samples {
+                r.on_sample_into(s, &mut pred, &mut res).expect("runner");
+            }
+            best = best.min(t.elapsed().as_secs_f64() / samples.len() as f64);
+        }
+        best
+    };
+    let (without, with) = (time(false), time(true));
+    println!(
+        "per sample (1 kHz, {} samples, best of 3): twin {:.2} us, twin + detector {:.2} us: detector {:.3} us = {:.2} % of the twin's",
+        samples.len(),
+        without * 1e6,
+        with * 1e6,
+        (with - without) * 1e6,
+        100.0 * (with - without) / without
+    );
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("cost") {
+        cost();
+        return;
+    }
     let seeds: u64 = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5);
     let healthy_h: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10.0);
     let variant = args.get(3).cloned().unwrap_or_else(|| "default".into());
@@ -76,7 +122,14 @@ fn main() {
     println!("|---|---|---|---|---|---|---|");
     let wall = Instant::now();
     let (mut tot, mut det_all, mut iso_all) = (0u32, 0u32, 0u32);
+    // BENCH_KINDS=a,b: only these kinds (to rerun part of the table)
+    let only: Option<Vec<String>> = std::env::var("BENCH_KINDS")
+        .ok()
+        .map(|v| v.split(',').map(String::from).collect());
     for (kind, mags) in kinds {
+        if only.as_ref().is_some_and(|o| !o.iter().any(|x| x == kind)) {
+            continue;
+        }
         let stuck = kind.ends_with(".stuck");
         for m in mags.iter().take(if stuck { 1 } else { 3 }) {
             let spec = if stuck {
@@ -125,6 +178,9 @@ fn main() {
     );
     // healthy hours: runs of one hour each (the warm-up excluded from the monitored time)
     let wall = Instant::now();
+    if healthy_h <= 0.0 {
+        return;
+    }
     let runs = healthy_h.ceil().max(1.0) as u64;
     let each = healthy_h * 3600.0 / runs as f64;
     let (mut alarms, mut monitored_s) = (0usize, 0.0);

@@ -12,7 +12,9 @@ use std::fmt;
 use serde::de::{Deserializer, IgnoredAny, MapAccess, Visitor};
 use serde_json::{json, Value};
 
-use recordings::msgs::{CanFrame, Diagnostics, Header, Residual, RigSample, Time, TwinPrediction};
+use recordings::msgs::{
+    CanFrame, Diagnostics, FaultEvent, Header, Residual, RigSample, Time, TwinPrediction,
+};
 use recordings::schema::{self, MsgField};
 use recordings::RosMessage;
 
@@ -241,6 +243,11 @@ fn diagnostics_matches_its_msg_file() {
 }
 
 #[test]
+fn fault_event_matches_its_msg_file() {
+    check::<FaultEvent>();
+}
+
+#[test]
 fn can_frame_matches_its_msg_file() {
     check::<CanFrame>();
 }
@@ -313,6 +320,7 @@ fn every_evdp_field_line_has_a_unit_comment() {
         TwinPrediction::TYPE_NAME,
         Residual::TYPE_NAME,
         Diagnostics::TYPE_NAME,
+        FaultEvent::TYPE_NAME,
     ] {
         let text = schema::definition(name).unwrap();
         for line in text

@@ -39,7 +39,8 @@
 //! at most the configured false-alarm rate for the 16 tests together. After a CUSUM crosses,
 //! the change time is where it last left zero; after `isolation_blocks` blocks from there (8), the
 //! fault is isolated as the signature (13 hypotheses: the 8 parameters and the 5 drifts) with
-//! the largest generalised likelihood ratio over those blocks.
+//! the largest generalised likelihood ratio over those blocks (a leakage hypothesis only with a
+//! growing leakage: wear opens the gaps; a drift must explain 1.25 times its bias's GLR).
 //!
 //! **Stuck sensors.** A reading repeated exactly for N samples: the healthy probability p that
 //! a reading equals the previous one is counted in the warm-up, and N = 2 ln(alpha) / ln(p)
@@ -751,6 +752,11 @@ impl FaultDetector {
         for k in 0..NP {
             if sums_ss[k] > 0.0 && sums_ss[k].is_finite() {
                 let m = sums_se[k] / sums_ss[k];
+                // wear opens the leakage gaps: a leakage that falls is not a pump fault (a
+                // falling flow reading is a sensor's)
+                if PARAMS[k] == FaultKind::Leakage && m < 0.0 {
+                    continue;
+                }
                 scored.push((sums_se[k] * m, m, PARAMS[k], k, false));
             }
         }
