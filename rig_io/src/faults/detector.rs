@@ -423,13 +423,36 @@ impl FaultDetector {
         phi[3][6] = -dt_dpa;
         phi[3][7] = dt_dpa;
         phi[4][5] = out.current_a;
+        // only the non-zero entries of the signature matrix (the same sums, fewer adds)
+        const NZ: [(usize, usize); 11] = [
+            (0, 0),
+            (1, 1),
+            (1, 3),
+            (1, 6),
+            (2, 2),
+            (2, 3),
+            (2, 7),
+            (3, 4),
+            (3, 6),
+            (3, 7),
+            (4, 5),
+        ];
+        let mut ok = [false; NC];
+        for (c, o) in ok.iter_mut().enumerate() {
+            *o = r[c].is_finite();
+        }
+        for &(c, k) in &NZ {
+            ok[c] &= phi[c][k].is_finite();
+        }
         for c in 0..NC {
-            if r[c].is_finite() && phi[c].iter().all(|v| v.is_finite()) {
+            if ok[c] {
                 self.acc.n[c] += 1;
                 self.acc.r[c] += r[c];
-                for k in 0..NP {
-                    self.acc.phi[c][k] += phi[c][k];
-                }
+            }
+        }
+        for &(c, k) in &NZ {
+            if ok[c] {
+                self.acc.phi[c][k] += phi[c][k];
             }
         }
         if t_s - self.acc.t0_s >= self.cfg.block_s - 1e-9 {
