@@ -10,6 +10,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TwinPrediction.msg"
   "msg/Residual.msg"
   "msg/Diagnostics.msg"
+  "msg/FaultEvent.msg"
   DEPENDENCIES std_msgs
 )
 

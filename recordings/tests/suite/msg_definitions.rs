@@ -357,5 +357,5 @@ fn msg_package_files_exist_and_list_every_message() {
             "{type_name} is not embedded"
         );
     }
-    assert_eq!(on_disk.len(), 4);
+    assert_eq!(on_disk.len(), 5);
 }
