@@ -207,6 +207,20 @@ pub fn emulate_inputs(a: &EmulateArgs) -> Vec<&Path> {
     v
 }
 
+/// What `replay_through` hands on for each answered sample: the recorded message, its payload
+/// (when kept), the prediction, the residual and the fault decisions made at that sample.
+pub type ReplaySink<'a> = dyn FnMut(
+        &Recorded,
+        Option<Vec<u8>>,
+        &recordings::msgs::TwinPrediction,
+        &recordings::msgs::Residual,
+        &[rig_io::faults::FaultDecision],
+    ) -> CliResult<()>
+    + 'a;
+
+/// A recorded message and, when kept, its payload bytes.
+type RecordedPayload = (Recorded, Option<Vec<u8>>);
+
 pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
     crate::cli_output::refuse_inputs(&[("--record", a.record.as_deref())], &emulate_inputs(a))?;
     let fox_opts = crate::cli_foxglove::check(&a.foxglove)?;
@@ -294,7 +308,7 @@ pub fn cmd_emulate(a: &EmulateArgs) -> CliResult<()> {
             .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
         }
         n += 1;
-        if n % 1000 == 0 {
+        if n.is_multiple_of(1000) {
             pb.set_position((em.time_s() * 1000.0) as u64);
         }
     }
@@ -474,6 +488,9 @@ pub struct Recorded {
 /// prediction, residual). Used by `evdp replay`; `calibrate`, `report` and `demo` replay
 /// loaded recordings through `calibration::data::replay_resampled_with`, with the same
 /// [`Resampler`].
+// the replay's settings are each independent and named at the call sites; a struct would only
+// rename them
+#[allow(clippy::too_many_arguments)]
 pub fn replay_through(
     input: &Path,
     topic: &str,
@@ -485,13 +502,7 @@ pub fn replay_through(
     keep_payloads: bool,
     range_ns: Option<(u64, u64)>,
     detector: Option<rig_io::faults::DetectorConfig>,
-    sink: &mut dyn FnMut(
-        &Recorded,
-        Option<Vec<u8>>,
-        &recordings::msgs::TwinPrediction,
-        &recordings::msgs::Residual,
-        &[rig_io::faults::FaultDecision],
-    ) -> CliResult<()>,
+    sink: &mut ReplaySink<'_>,
 ) -> CliResult<ResidualStats> {
     let mut read_options = ReadOptions::default().topics([topic.to_string()]);
     if let Some((a, b)) = range_ns {
@@ -597,7 +608,7 @@ pub fn replay_through(
         // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
         // as the calibration does (same Resampler); at 1 kHz and faster they pass unchanged
         let mut resampler = Resampler::new(RESAMPLE_MIN_RATE_HZ);
-        let mut ready: Vec<(RigSample, Option<(Recorded, Option<Vec<u8>>)>)> =
+        let mut ready: Vec<(RigSample, Option<RecordedPayload>)> =
             Vec::with_capacity(16);
         let (mut pred, mut res) = (
             recordings::msgs::TwinPrediction::default(),
@@ -681,7 +692,7 @@ pub fn replay_through(
                     .map_or(&[][..], |d| d.take_new());
                 sink(&m, data, &pred, &res, new)?;
                 idx += 1;
-                if idx % 2000 == 0 {
+                if idx.is_multiple_of(2000) {
                     pb.set_position(bytes.load(std::sync::atomic::Ordering::Relaxed));
                 }
             }

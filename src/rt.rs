@@ -220,7 +220,7 @@ mod tests {
             assert_eq!(parse_cpu_list("1,0-1").ok(), Some(vec![0, 1]));
         }
         for bad in ["", "x", "1-0", "4096", "0,,1"] {
-            let e = parse_cpu_list(bad).err().expect(bad);
+            let e = parse_cpu_list(bad).expect_err(bad);
             assert_eq!(e.code, 2, "{bad}");
             assert!(e.err.to_string().contains("--cpu"), "{}", e.err);
         }
@@ -233,7 +233,7 @@ mod tests {
                 rt_priority: Some(p),
                 ..RtArgs::default()
             };
-            let e = a.options().err().expect("refused");
+            let e = a.options().expect_err("refused");
             assert_eq!(e.code, 2);
             assert!(e.err.to_string().contains(&format!("--rt-priority {p}")));
         }

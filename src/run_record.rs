@@ -49,10 +49,12 @@ pub fn run_info(
 
 /// Recorder options: deterministic output (no wall-clock chunking) when `deterministic`.
 pub fn recorder_options(deterministic: bool) -> RecorderOptions {
-    let mut o = RecorderOptions::default();
     // zstd level 1: about 2x faster than the default level for ~10 % larger files of noisy
     // float data (measured on replay outputs)
-    o.compression_level = 1;
+    let mut o = RecorderOptions {
+        compression_level: 1,
+        ..RecorderOptions::default()
+    };
     if deterministic {
         o.flush_wall_interval = None;
     }

@@ -109,7 +109,7 @@ fn fft(files: &[PathBuf], f1: f64, f2: f64) -> Option<Vec<serde_json::Value>> {
     }
 }
 
-fn col<'a>(r: &'a serde_json::Value, c: &str, k: &str) -> f64 {
+fn col(r: &serde_json::Value, c: &str, k: &str) -> f64 {
     r["columns"][c][k].as_f64().unwrap_or(f64::NAN)
 }
 

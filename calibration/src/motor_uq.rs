@@ -68,6 +68,9 @@ pub fn aicc(n: usize, k: usize, rss: f64) -> f64 {
     nf * (rss / nf).ln() + 2.0 * kf + 2.0 * kf * (kf + 1.0) / (nf - kf - 1.0).max(1e-9)
 }
 
+/// One candidate of the model selection: its free columns, its step and its score.
+type ScoredCandidate = (Vec<usize>, Option<Step>, f64);
+
 impl Linearised<'_> {
     /// Candidate column sets: the required columns plus every subset of the optional ones.
     pub fn candidate_sets(&self) -> Vec<Vec<usize>> {
@@ -159,7 +162,7 @@ impl Linearised<'_> {
     pub fn model_selection(
         &self,
         rss_of: &dyn Fn(&[usize], &Step) -> Option<f64>,
-    ) -> (ModelSelection, Vec<(Vec<usize>, Option<Step>, f64)>) {
+    ) -> (ModelSelection, Vec<ScoredCandidate>) {
         let m = self.r.len();
         let rows: Vec<usize> = (0..m).collect();
         let sets = self.candidate_sets();

@@ -768,7 +768,7 @@ impl Evdp {
             "controller.position_sample_hz",
         )?;
         let n_th_f = g("thermal.decimation")?;
-        if !(n_th_f >= 1.0 && n_th_f <= 1e5 && n_th_f.fract() == 0.0) {
+        if !((1.0..=1e5).contains(&n_th_f) && n_th_f.fract() == 0.0) {
             return Err(ModelError::BadParam {
                 name: "thermal.decimation",
                 value: n_th_f,
@@ -1218,6 +1218,7 @@ impl Evdp {
     fn refresh_cache(&self, st: &mut State) {
         let f = &self.fluid;
         let mut mu_p0 = [0.0; 6];
+        #[allow(clippy::needless_range_loop)] // n indexes three node arrays at once
         for n in 0..6 {
             let (p, t) = (st.p_pa[n], st.t_fluid_k[n]);
             st.cache.bulk_pa[n] = f.bulk_modulus(p, t);

@@ -1763,6 +1763,79 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     Ok(mp)
 }
 
+
+/// The configuration and every generated value as TOML that `--config` accepts: actives,
+/// options and the configuration's own overrides are live; every other generated value is
+/// listed as a commented-out override (value, unit, class, source) so the file documents the
+/// whole set and reproduces it exactly when loaded.
+pub fn config_toml(cfg: &Config, mp: &ModelParams) -> String {
+    let a = &cfg.active;
+    let mut s = String::new();
+    s.push_str(&format!(
+        "# evdp-twin parameter set `{}` ({})\n",
+        cfg.name, cfg.origin
+    ));
+    s.push_str(&format!("name = {:?}\n", cfg.name));
+    if !cfg.description.is_empty() {
+        s.push_str(&format!("description = {:?}\n", cfg.description));
+    }
+    s.push_str("\n[active]\n");
+    s.push_str(&format!("pistons = {}\n", a.pistons));
+    s.push_str(&format!(
+        "displacement_max_m3_per_rev = {:e}\n",
+        a.displacement_max_m3_per_rev
+    ));
+    s.push_str(&format!(
+        "swash_angle_max_deg = {:?}\n",
+        a.swash_angle_max_rad.to_degrees()
+    ));
+    s.push_str(&format!(
+        "speed_nominal_rpm = {:?}\n",
+        a.speed_nominal_rad_s * 30.0 / PI
+    ));
+    s.push_str(&format!(
+        "pressure_nominal_pa = {:e}\n",
+        a.pressure_nominal_pa
+    ));
+    s.push_str(&format!(
+        "motor_torque_nominal_nm = {:?}\n",
+        a.motor_torque_nominal_nm
+    ));
+    s.push_str(&format!(
+        "motor_voltage_nominal_v = {:?}\n",
+        a.motor_voltage_nominal_v
+    ));
+    s.push_str(&format!("gear_ratio = {:?}\n", a.gear_ratio));
+    s.push_str(&format!("ballscrew_lead_m = {:e}\n", a.ballscrew_lead_m));
+    if let Some(f) = a.ballscrew_force_nominal_n {
+        s.push_str(&format!("ballscrew_force_nominal_n = {f:?}\n"));
+    }
+    let opt = |v: &dyn std::fmt::Debug| {
+        format!("{v:?}")
+            .to_lowercase()
+            .replace("perpiston", "per_piston")
+    };
+    s.push_str(&format!(
+        "\n[options]\nmotor_model = \"{}\"\nload_moment = \"{}\"\n",
+        opt(&cfg.options.motor_model),
+        opt(&cfg.options.load_moment)
+    ));
+    s.push_str("\n# Every generated value (SI). Lines without '#' are this configuration's overrides;\n# uncomment a line to pin that value.\n[overrides]\n");
+    for p in &mp.params {
+        let live = cfg.overrides.contains_key(&p.name);
+        s.push_str(&format!(
+            "{}\"{}\" = {:e}  # {} | {:?} | {}\n",
+            if live { "" } else { "# " },
+            p.name,
+            p.value,
+            p.unit,
+            p.class,
+            p.source.replace('\n', " ")
+        ));
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1900,76 +1973,4 @@ mod tests {
             assert!(msg.contains("bad.toml"), "{msg}");
         }
     }
-}
-
-/// The configuration and every generated value as TOML that `--config` accepts: actives,
-/// options and the configuration's own overrides are live; every other generated value is
-/// listed as a commented-out override (value, unit, class, source) so the file documents the
-/// whole set and reproduces it exactly when loaded.
-pub fn config_toml(cfg: &Config, mp: &ModelParams) -> String {
-    let a = &cfg.active;
-    let mut s = String::new();
-    s.push_str(&format!(
-        "# evdp-twin parameter set `{}` ({})\n",
-        cfg.name, cfg.origin
-    ));
-    s.push_str(&format!("name = {:?}\n", cfg.name));
-    if !cfg.description.is_empty() {
-        s.push_str(&format!("description = {:?}\n", cfg.description));
-    }
-    s.push_str("\n[active]\n");
-    s.push_str(&format!("pistons = {}\n", a.pistons));
-    s.push_str(&format!(
-        "displacement_max_m3_per_rev = {:e}\n",
-        a.displacement_max_m3_per_rev
-    ));
-    s.push_str(&format!(
-        "swash_angle_max_deg = {:?}\n",
-        a.swash_angle_max_rad.to_degrees()
-    ));
-    s.push_str(&format!(
-        "speed_nominal_rpm = {:?}\n",
-        a.speed_nominal_rad_s * 30.0 / PI
-    ));
-    s.push_str(&format!(
-        "pressure_nominal_pa = {:e}\n",
-        a.pressure_nominal_pa
-    ));
-    s.push_str(&format!(
-        "motor_torque_nominal_nm = {:?}\n",
-        a.motor_torque_nominal_nm
-    ));
-    s.push_str(&format!(
-        "motor_voltage_nominal_v = {:?}\n",
-        a.motor_voltage_nominal_v
-    ));
-    s.push_str(&format!("gear_ratio = {:?}\n", a.gear_ratio));
-    s.push_str(&format!("ballscrew_lead_m = {:e}\n", a.ballscrew_lead_m));
-    if let Some(f) = a.ballscrew_force_nominal_n {
-        s.push_str(&format!("ballscrew_force_nominal_n = {f:?}\n"));
-    }
-    let opt = |v: &dyn std::fmt::Debug| {
-        format!("{v:?}")
-            .to_lowercase()
-            .replace("perpiston", "per_piston")
-    };
-    s.push_str(&format!(
-        "\n[options]\nmotor_model = \"{}\"\nload_moment = \"{}\"\n",
-        opt(&cfg.options.motor_model),
-        opt(&cfg.options.load_moment)
-    ));
-    s.push_str("\n# Every generated value (SI). Lines without '#' are this configuration's overrides;\n# uncomment a line to pin that value.\n[overrides]\n");
-    for p in &mp.params {
-        let live = cfg.overrides.contains_key(&p.name);
-        s.push_str(&format!(
-            "{}\"{}\" = {:e}  # {} | {:?} | {}\n",
-            if live { "" } else { "# " },
-            p.name,
-            p.value,
-            p.unit,
-            p.class,
-            p.source.replace('\n', " ")
-        ));
-    }
-    s
 }

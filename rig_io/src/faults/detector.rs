@@ -47,6 +47,10 @@
 //! (alpha the per-sample share of the false-alarm rate; the factor 2 allows for the dependence
 //! of consecutive pairs). A sensor with p > 0.9 in the warm-up (ideal or coarse) is not tested.
 
+// The estimator's kernels are small dense matrices indexed by parameter and channel: index
+// loops read as the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 use crate::faults::spec::{FaultKind, SensorField};
 use recordings::msgs::{Residual, RigSample};
 use serde::{Deserialize, Serialize};
@@ -486,7 +490,7 @@ impl FaultDetector {
         }
         self.post.push(b);
         self.rls(&b);
-        if self.blocks % TRAJECTORY_EVERY_BLOCKS == 0 {
+        if self.blocks.is_multiple_of(TRAJECTORY_EVERY_BLOCKS) {
             for k in 0..NP {
                 let (v, hw) = self.value_of(k, self.theta[k], self.p[k][k].max(0.0).sqrt());
                 self.trajectory[k].push([t_s, v, hw]);

@@ -80,11 +80,14 @@ struct Run {
     link: MemoryLink<ManualClock>,
     log: Vec<String>,
     last: Diagnostics,
-    taps: Arc<Mutex<Vec<(String, u64, bool, String)>>>,
+    taps: Collected,
 }
 
 /// Collects (topic, stamp, last, type) of every tapped message.
-struct Collect(Arc<Mutex<Vec<(String, u64, bool, String)>>>);
+struct Collect(Collected);
+
+/// (topic, stamp, last, type) of each tapped message.
+type Collected = Arc<Mutex<Vec<(String, u64, bool, String)>>>;
 
 impl MessageSink for Collect {
     fn name(&self) -> &str {

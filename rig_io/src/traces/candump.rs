@@ -39,6 +39,9 @@ pub struct CandumpReader<R: Read> {
     scratch: Vec<u8>,
 }
 
+/// One parsed line: (time ns, frame, kind), or what was wrong with it.
+type LineResult = Result<(u64, RawFrame, FrameKind), ParseError>;
+
 impl<R: Read> CandumpReader<R> {
     /// Reads the log from `r` (unbuffered: this reader buffers); `file` names it in errors.
     pub fn new(r: R, file: String) -> Self {
@@ -206,7 +209,7 @@ impl<R: Read> CandumpReader<R> {
     /// The next line's parse (None at the end of the file).
     fn next_line(
         &mut self,
-    ) -> Result<Option<Result<(u64, RawFrame, FrameKind), ParseError>>, TraceError> {
+    ) -> Result<Option<LineResult>, TraceError> {
         self.scratch.clear();
         loop {
             let buf = match self.r.fill_buf() {
