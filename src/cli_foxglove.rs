@@ -56,8 +56,8 @@ pub fn start(
     let Some(opts) = opts else {
         return Ok(None);
     };
-    let sink = FoxgloveSink::start(&opts, channels)
-        .map_err(|e| Failure::from(anyhow::Error::from(e)))?;
+    let sink =
+        FoxgloveSink::start(&opts, channels).map_err(|e| Failure::from(anyhow::Error::from(e)))?;
     // printed even under --quiet: with port 0 it is the only way to learn the port
     eprintln!("foxglove: serving ws://{}", sink.local_addr());
     if let Some(w) = a.foxglove_wait {

@@ -414,7 +414,11 @@ fn run_loop<L: Link + Send + 'static>(
 }
 
 /// Start-up commands: only the CAN link carries them (checked in `options`).
-fn send_commands<L: Link + 'static>(link: &mut L, cx: &mut Ctx, cmds: &[StartCommand]) -> CliResult<()> {
+fn send_commands<L: Link + 'static>(
+    link: &mut L,
+    cx: &mut Ctx,
+    cmds: &[StartCommand],
+) -> CliResult<()> {
     let Some(can) = (link as &mut dyn std::any::Any).downcast_mut::<CanLink>() else {
         return Ok(());
     };

@@ -608,8 +608,7 @@ pub fn replay_through(
         // recordings slower than 1 kHz are resampled (cubic command, one sample of look-ahead)
         // as the calibration does (same Resampler); at 1 kHz and faster they pass unchanged
         let mut resampler = Resampler::new(RESAMPLE_MIN_RATE_HZ);
-        let mut ready: Vec<(RigSample, Option<RecordedPayload>)> =
-            Vec::with_capacity(16);
+        let mut ready: Vec<(RigSample, Option<RecordedPayload>)> = Vec::with_capacity(16);
         let (mut pred, mut res) = (
             recordings::msgs::TwinPrediction::default(),
             recordings::msgs::Residual::default(),
@@ -839,8 +838,8 @@ pub fn cmd_replay(a: &ReplayArgs) -> CliResult<()> {
     let signals = rig_io::signals::SignalWatch::start()
         .map_err(|e| Failure::from(anyhow!("cannot handle signals: {e}")))?;
     let fox = {
-        use rig_io::foxglove::ChannelSpec;
         use recordings::msgs::{Residual, TwinPrediction};
+        use rig_io::foxglove::ChannelSpec;
         let stop = signals.stop_signal();
         crate::cli_foxglove::start(
             &a.foxglove,

@@ -110,4 +110,3 @@ pub fn finish_recorder<W: Write + Seek>(
     }
     Ok(())
 }
-

@@ -225,9 +225,14 @@ fn replay_serves_the_recordings_topics_schemas_and_cdr_payloads() {
     assert!(rep["time_first"].as_u64() >= range[0].as_u64(), "{rep}");
     // the decoded sample is a real measurement (angle within +-20 deg, pressure in bar range)
     let s0 = &rep["first_decoded"]["/evdp/rig/sample"];
-    assert!(s0["swash_angle"].as_f64().is_some_and(|a| a.abs() < 0.35), "{s0}");
     assert!(
-        s0["pressure_a"].as_f64().is_some_and(|p| p > 1e4 && p < 1e8),
+        s0["swash_angle"].as_f64().is_some_and(|a| a.abs() < 0.35),
+        "{s0}"
+    );
+    assert!(
+        s0["pressure_a"]
+            .as_f64()
+            .is_some_and(|p| p > 1e4 && p < 1e8),
         "{s0}"
     );
     // the summary counts what was sent
@@ -315,7 +320,10 @@ fn emulate_serves_the_rig_samples_it_records() {
     );
     assert_eq!(r.code, Some(0), "{}", r.stderr);
     let rep = r.report.expect("report");
-    assert_eq!(rep["advertised"]["/evdp/rig/sample"]["schema_equal_to_mcap"], true);
+    assert_eq!(
+        rep["advertised"]["/evdp/rig/sample"]["schema_equal_to_mcap"],
+        true
+    );
     assert_eq!(rep["received"], rep["mcap"], "{rep}");
     let n = total(&rep["received"]);
     assert!(n >= 700, "{rep}");
@@ -415,7 +423,8 @@ fn bad_addresses_are_refused_with_the_value() {
 #[test]
 fn the_layout_plots_fields_that_exist() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples/foxglove/evdp-layout.json");
-    let v: Value = serde_json::from_str(&std::fs::read_to_string(&p).expect("layout")).expect("JSON");
+    let v: Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).expect("layout")).expect("JSON");
     let types = [
         ("/evdp/rig/sample", "evdp_msgs/msg/RigSample"),
         ("/evdp/twin/prediction", "evdp_msgs/msg/TwinPrediction"),

@@ -22,7 +22,14 @@ fn rig_recording(d: &Path, secs: &str) -> PathBuf {
     let p = d.join("rig.mcap");
     let o = Command::new(EVDP)
         .args(["rig", "emulate", "--bus", "none", "--preset", "prototype"])
-        .args(["--protocol", "flow-angle", "--duration", secs, "--quiet", "--record"])
+        .args([
+            "--protocol",
+            "flow-angle",
+            "--duration",
+            secs,
+            "--quiet",
+            "--record",
+        ])
         .arg(&p)
         .output()
         .expect("emulate");
@@ -74,7 +81,9 @@ fn live_over_a_recording_answers_every_sample_and_records_them() {
     assert_eq!(c["/evdp/twin/residual"], n);
     let diags: Vec<recordings::msgs::Diagnostics> =
         l.decode_topic("/evdp/twin/diagnostics").expect("diag");
-    assert!(diags.last().is_some_and(|d| d.status.starts_with("stopped")));
+    assert!(diags
+        .last()
+        .is_some_and(|d| d.status.starts_with("stopped")));
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -146,9 +155,7 @@ fn rt_options_put_the_twin_thread_alone_under_sched_fifo_where_permitted() {
     assert_eq!(twin.1, 1, "SCHED_FIFO (1): {seen:?}");
     assert_eq!(twin.2, "0", "{seen:?}");
     assert!(
-        seen.iter()
-            .filter(|t| t.0 != "evdp-twin")
-            .all(|t| t.1 == 0),
+        seen.iter().filter(|t| t.0 != "evdp-twin").all(|t| t.1 == 0),
         "the other threads stay SCHED_OTHER: {seen:?}"
     );
     let s: Value = serde_json::from_str(&std::fs::read_to_string(&sum).expect("s")).expect("j");
@@ -205,7 +212,11 @@ fn rt_options_the_system_refuses_are_clear_errors() {
             .args(&args);
         let o = c.output().expect("setpriv");
         let err = text(&o);
-        if err.contains("prlimit") && !err.contains("evdp") && !o.status.success() && !err.contains("refused") {
+        if err.contains("prlimit")
+            && !err.contains("evdp")
+            && !o.status.success()
+            && !err.contains("refused")
+        {
             println!("skipped {cap}: prlimit failed: {err}");
             continue;
         }

@@ -520,7 +520,14 @@ mod tests {
         let o = FoxgloveOptions::parse("[::1]:0").expect("v6");
         assert_eq!((o.host.as_str(), o.port), ("::1", 0));
         assert_eq!(o.addr(), "[::1]:0");
-        for bad in ["8765", "127.0.0.1:", "127.0.0.1:65536", ":8765", "host:-1", "a b:1"] {
+        for bad in [
+            "8765",
+            "127.0.0.1:",
+            "127.0.0.1:65536",
+            ":8765",
+            "host:-1",
+            "a b:1",
+        ] {
             let e = FoxgloveOptions::parse(bad).expect_err(bad).to_string();
             assert!(e.contains(bad), "{e}");
         }

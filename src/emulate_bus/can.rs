@@ -22,7 +22,6 @@ use std::sync::atomic::Ordering;
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-
 enum EmuCommand {
     Start(Option<String>, Option<f64>, u8),
     Stop(u8),
@@ -287,4 +286,3 @@ pub fn emulate(a: &EmulateArgs, iface: &str) -> CliResult<()> {
     result?;
     fin
 }
-

@@ -15,7 +15,6 @@ fn ros2_failure(e: rig_io::ros2::Ros2Error) -> Failure {
     Failure::from(anyhow::Error::from(e))
 }
 
-
 /// `evdp rig emulate --bus ros2[:ID]`: the emulator's samples published in real time, from the
 /// moment a subscriber matched (at most [`SUBSCRIBER_WAIT`] later). Stamps are wall-clock times
 /// (the emulated clock starts then, unless `--epoch-ns` is given). Commands on

@@ -1763,7 +1763,6 @@ pub fn estimate(cfg: &Config) -> Result<ModelParams, ParamError> {
     Ok(mp)
 }
 
-
 /// The configuration and every generated value as TOML that `--config` accepts: actives,
 /// options and the configuration's own overrides are live; every other generated value is
 /// listed as a commented-out override (value, unit, class, source) so the file documents the

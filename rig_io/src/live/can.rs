@@ -17,11 +17,11 @@
 
 use super::{Ctx, Extra, Incoming, Link, LinkEvent, LinkStatus, LoopStatus, Tapped};
 use crate::can::bus::{iface_up, link_problem, now_ns, LinkProblem};
-use crate::can::{
-    BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role, SampleAssembler,
-    SyncBus, TimestampSource, TwinStatusValues, DBC_FILE_NAME,
-};
 use crate::can::rig::RigCodecError;
+use crate::can::{
+    BusEvent, Command, CommandKind, FrameClass, RawFrame, RigCodec, Role, SampleAssembler, SyncBus,
+    TimestampSource, TwinStatusValues, DBC_FILE_NAME,
+};
 use recordings::msgs::{topics, CanFrame, Header, Residual, TwinPrediction};
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -128,7 +128,8 @@ impl CanLink {
         if cx.taps.active() {
             let log = self.clock.now();
             let m = ros_frame(f, stamp_ns, is_error, is_rtr);
-            cx.taps.offer(topic, log, stamp_ns, Tapped::Frame(&m), false);
+            cx.taps
+                .offer(topic, log, stamp_ns, Tapped::Frame(&m), false);
         }
     }
 
@@ -336,7 +337,8 @@ impl Link for CanLink {
     fn publish(&mut self, inc: &Incoming, pred: &TwinPrediction, res: &Residual, cx: &mut Ctx) {
         let mut buf = std::mem::take(&mut self.tx_buf);
         buf.clear();
-        self.codec.twin_sample_frames(inc.counter, pred, res, &mut buf);
+        self.codec
+            .twin_sample_frames(inc.counter, pred, res, &mut buf);
         let stamp = inc.sample.header.stamp.to_nanos();
         if stamp >= self.next_slow_ns {
             self.codec.twin_slow_frames(pred, res, &mut buf);
@@ -382,7 +384,8 @@ impl Link for CanLink {
         match self.send_command(CommandKind::Stop, None, None, cx) {
             Ok(sent) => sent,
             Err(e) => {
-                cx.log.warn(format!("the Stop command does not encode: {e}"));
+                cx.log
+                    .warn(format!("the Stop command does not encode: {e}"));
                 false
             }
         }

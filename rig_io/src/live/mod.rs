@@ -44,7 +44,6 @@ pub mod can;
 #[cfg(feature = "bus")]
 pub mod ros2;
 
-
 use crate::runner::{Runner, RunnerError, RunnerOptions, TWIN_FRAME_ID};
 use crate::stats::Durations;
 use crate::stop::StopSignal;
@@ -739,7 +738,10 @@ impl<'a, L: Link, C: Clock> LiveLoop<'a, L, C> {
             if let Some(t) = end {
                 wait = wait.min(t.saturating_sub(now));
             }
-            if let Some(ev) = self.link.recv(wait.max(Duration::from_micros(1)), &mut self.cx) {
+            if let Some(ev) = self
+                .link
+                .recv(wait.max(Duration::from_micros(1)), &mut self.cx)
+            {
                 self.on_event(ev)?;
             }
         };
@@ -1059,11 +1061,7 @@ impl<'a, L: Link, C: Clock> LiveLoop<'a, L, C> {
         LiveSummary {
             bus: self.link.name(),
             stop_reason,
-            wall_s: self
-                .clock
-                .mono()
-                .saturating_sub(self.wall0)
-                .as_secs_f64(),
+            wall_s: self.clock.mono().saturating_sub(self.wall0).as_secs_f64(),
             samples: self.received,
             samples_missing: self.link.status().lost,
             samples_rejected: self.rejected,

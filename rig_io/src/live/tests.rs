@@ -157,7 +157,11 @@ fn every_sample_is_answered_in_order_and_counted() {
     assert!(s.steps >= 500, "{}", s.steps);
     assert_eq!(s.period_s, Some(1e-3));
     assert_eq!(s.stop_reason, "stop requested");
-    assert!(r.last.status.starts_with("stopped: 500 samples"), "{}", r.last.status);
+    assert!(
+        r.last.status.starts_with("stopped: 500 samples"),
+        "{}",
+        r.last.status
+    );
     assert_eq!(r.last.samples_received, 500);
     // the twin holds the measured 10 deg: residual far below the 0.3 deg clear level
     let worst = r
@@ -173,7 +177,10 @@ fn every_sample_is_answered_in_order_and_counted() {
     let per: Vec<&str> = taps.iter().take(3).map(|t| t.0.as_str()).collect();
     assert_eq!(per, [SAMPLE_TOPIC, PREDICTION_TOPIC, RESIDUAL_TOPIC]);
     let n = |t: &str| taps.iter().filter(|x| x.0 == t).count();
-    assert_eq!((n(SAMPLE_TOPIC), n(PREDICTION_TOPIC), n(RESIDUAL_TOPIC)), (500, 500, 500));
+    assert_eq!(
+        (n(SAMPLE_TOPIC), n(PREDICTION_TOPIC), n(RESIDUAL_TOPIC)),
+        (500, 500, 500)
+    );
     let last = taps.last().expect("a message");
     assert!(last.0 == DIAGNOSTICS_TOPIC && last.2, "{last:?}");
     assert_eq!(last.3, "evdp_msgs/msg/Diagnostics");
@@ -204,8 +211,16 @@ fn a_silence_is_one_gap_with_its_duration_and_missed_samples() {
     assert_eq!(logged(&r, "gap: no rig samples"), 1, "{:?}", r.log);
     assert_eq!(logged(&r, "resumed after a 0.401 s gap"), 1, "{:?}", r.log);
     // the gap's diagnostics say so
-    let diags: Vec<&str> = r.link.diagnostics().iter().map(|d| d.status.as_str()).collect();
-    assert!(diags.iter().any(|d| d.starts_with("gap: no rig samples")), "{diags:?}");
+    let diags: Vec<&str> = r
+        .link
+        .diagnostics()
+        .iter()
+        .map(|d| d.status.as_str())
+        .collect();
+    assert!(
+        diags.iter().any(|d| d.starts_with("gap: no rig samples")),
+        "{diags:?}"
+    );
 }
 
 #[test]
@@ -248,11 +263,18 @@ fn a_forward_stamp_jump_restarts_the_twin() {
     let s = &r.summary;
     assert_eq!(s.resyncs, 1);
     assert_eq!((s.answered, s.samples_rejected), (400, 0));
-    assert_eq!(logged(&r, "sample stamps jumped by 5.000 s"), 1, "{:?}", r.log);
+    assert_eq!(
+        logged(&r, "sample stamps jumped by 5.000 s"),
+        1,
+        "{:?}",
+        r.log
+    );
     // the 5 s silence is also a gap (idle for more than 100 sample periods)
     assert_eq!(s.gaps.len(), 1);
     // the restarted twin integrates 200 ms, not 5.2 s: fewer steps than across the jump
-    let dt = Runner::new(&params(), RunnerOptions::default()).expect("r").dt();
+    let dt = Runner::new(&params(), RunnerOptions::default())
+        .expect("r")
+        .dt();
     let per_ms = (1e-3 / dt).round() as u64;
     assert!(s.steps < 420 * per_ms, "steps {} ({per_ms} a ms)", s.steps);
 }
@@ -261,14 +283,10 @@ fn a_forward_stamp_jump_restarts_the_twin() {
 fn a_backward_stamp_jump_restarts_the_twin_and_a_small_step_back_is_rejected() {
     // a rig clock set back by 3 s after 200 samples: restart, no rejection
     let mut ev = run_of(T0 + 10_000 * MS, 200);
-    ev.extend(
-        run_of(T0 + 7_199 * MS, 100)
-            .into_iter()
-            .map(|mut e| {
-                e.at_ns += 3_001 * MS;
-                e
-            }),
-    );
+    ev.extend(run_of(T0 + 7_199 * MS, 100).into_iter().map(|mut e| {
+        e.at_ns += 3_001 * MS;
+        e
+    }));
     // then one sample 0.2 s back (below the 1 s resync threshold): refused and counted
     let back = T0 + 7_298 * MS - 200 * MS;
     ev.push(at(T0 + 10_300 * MS, sample(back, 0.0)));
@@ -276,7 +294,12 @@ fn a_backward_stamp_jump_restarts_the_twin_and_a_small_step_back_is_rejected() {
     let s = &r.summary;
     assert_eq!(s.resyncs, 1, "{:?}", r.log);
     assert_eq!((s.samples, s.answered, s.samples_rejected), (301, 300, 1));
-    assert_eq!(logged(&r, "sample stamps jumped by -3.000 s"), 1, "{:?}", r.log);
+    assert_eq!(
+        logged(&r, "sample stamps jumped by -3.000 s"),
+        1,
+        "{:?}",
+        r.log
+    );
     assert_eq!(logged(&r, "sample rejected"), 1, "{:?}", r.log);
     assert!(r.last.status.contains("rejected 1"), "{}", r.last.status);
     assert_eq!(r.last.samples_dropped, 1);
@@ -323,7 +346,10 @@ fn alarms_rise_after_the_debounce_hold_between_clear_and_raise_and_clear_below()
         .collect();
     assert_eq!(edges, [(319, true), (500, false), (619, true)]);
     assert_eq!(r.summary.alarms_raised, 2);
-    assert_eq!(r.link.answers().last().map(|a| a.residual.alarm_count), Some(2));
+    assert_eq!(
+        r.link.answers().last().map(|a| a.residual.alarm_count),
+        Some(2)
+    );
     assert_eq!(r.link.stop_requests(), 0, "not without --stop-on-alarm");
 }
 
@@ -341,7 +367,10 @@ fn stop_on_alarm_asks_the_rig_to_stop_once() {
     assert_eq!(r.link.stop_requests(), 1, "two alarms, one Stop");
     assert!(r.summary.stop_sent_on_alarm);
     assert_eq!(
-        logged(&r, "residual alarm raised (count 1): --stop-on-alarm sends Stop"),
+        logged(
+            &r,
+            "residual alarm raised (count 1): --stop-on-alarm sends Stop"
+        ),
         1,
         "{:?}",
         r.log
@@ -358,12 +387,18 @@ fn a_stop_drains_what_was_received_before_it_and_nothing_after() {
     let mut ev = run_of(T0, 60);
     ev.extend((60..70).map(|k| at(T0 + 59 * MS, sample(T0 + k * MS, 0.0))));
     ev.extend(run_of(T0 + 70 * MS, 30));
-    let r = run_with(ev, LiveConfig::default(), |l, stop| l.stop_after(60, stop.clone()));
+    let r = run_with(ev, LiveConfig::default(), |l, stop| {
+        l.stop_after(60, stop.clone())
+    });
     let s = &r.summary;
     assert_eq!(s.stop_reason, "stop requested");
     assert_eq!((s.samples, s.answered, s.drained_at_stop), (70, 70, 10));
     assert_eq!(r.link.pending(), 30);
-    assert!(r.last.status.starts_with("stopped: 70 samples"), "{}", r.last.status);
+    assert!(
+        r.last.status.starts_with("stopped: 70 samples"),
+        "{}",
+        r.last.status
+    );
 }
 
 #[test]
@@ -374,11 +409,19 @@ fn duration_stops_the_run_and_a_quiet_rig_is_waiting() {
     };
     let r = run(Vec::new(), cfg);
     assert_eq!(r.summary.stop_reason, "--duration");
-    assert!((r.summary.wall_s - 3.0).abs() < 0.05, "{}", r.summary.wall_s);
+    assert!(
+        (r.summary.wall_s - 3.0).abs() < 0.05,
+        "{}",
+        r.summary.wall_s
+    );
     let diags = r.link.diagnostics();
     // once a second (1 s, 2 s), then the final one
     assert_eq!(diags.len(), 3, "{diags:?}");
-    assert!(diags[0].status.starts_with("waiting"), "{}", diags[0].status);
+    assert!(
+        diags[0].status.starts_with("waiting"),
+        "{}",
+        diags[0].status
+    );
     assert!(diags[2].status.starts_with("stopped: 0 samples"));
     assert!(r.summary.gaps.is_empty(), "no gap before the first sample");
 }

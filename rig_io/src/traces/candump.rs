@@ -207,9 +207,7 @@ fn parse(line: &[u8]) -> Result<(u64, RawFrame, FrameKind), ParseError> {
 
 impl<R: Read> CandumpReader<R> {
     /// The next line's parse (None at the end of the file).
-    fn next_line(
-        &mut self,
-    ) -> Result<Option<LineResult>, TraceError> {
+    fn next_line(&mut self) -> Result<Option<LineResult>, TraceError> {
         self.scratch.clear();
         loop {
             let buf = match self.r.fill_buf() {
