@@ -249,10 +249,19 @@ impl LiveArgs {
 pub fn cmd_live(a: &LiveArgs) -> CliResult<()> {
     let o = a.options()?;
     crate::rt::apply_process(&o.rt)?;
+    // the live view starts (and waits for a client, --foxglove-wait) before the link opens, so
+    // that a recording fed in real time starts when the viewer is there
+    let fox = crate::cli_foxglove::start(
+        &o.foxglove_args,
+        o.foxglove.clone(),
+        &live_channels(),
+        &|| false,
+    )?
+    .map(Arc::new);
     match o.bus.clone() {
-        BusArg::Can(iface) => live_can(&o, &iface),
-        BusArg::Ros2(domain) => live_ros2(&o, domain),
-        BusArg::Mcap(path) => live_mcap(&o, &path),
+        BusArg::Can(iface) => live_can(&o, &iface, fox),
+        BusArg::Ros2(domain) => live_ros2(&o, domain, fox),
+        BusArg::Mcap(path) => live_mcap(&o, &path, fox),
         BusArg::None => Err(bad_input(anyhow!("--bus none: live needs a rig"))),
     }
 }
@@ -362,18 +371,12 @@ fn run_loop<L: Link + Send + 'static>(
     rec: Option<&Arc<Mutex<Option<FileRecorder>>>>,
     stop: &StopSignal,
     name: &str,
+    fox: Option<Arc<rig_io::foxglove::FoxgloveSink>>,
 ) -> CliResult<(LiveOutcome<L>, Option<rig_io::foxglove::FoxgloveStats>)> {
     let mut taps = Taps::default();
     if let Some(r) = rec {
         taps.push(Box::new(RecorderSink(Arc::clone(r))));
     }
-    let fox = crate::cli_foxglove::start(
-        &o.foxglove_args,
-        o.foxglove.clone(),
-        &live_channels(),
-        &|| stop.is_set(),
-    )?
-    .map(Arc::new);
     if let Some(f) = &fox {
         taps.push(Box::new(FoxgloveTap {
             sink: Arc::clone(f),
@@ -498,7 +501,11 @@ fn rt_note(o: &LiveOptions) -> String {
 
 // ------------------------------------------------------------------------------ the buses
 
-fn live_can(o: &LiveOptions, iface: &str) -> CliResult<()> {
+fn live_can(
+    o: &LiveOptions,
+    iface: &str,
+    fox: Option<Arc<rig_io::foxglove::FoxgloveSink>>,
+) -> CliResult<()> {
     let bus_name = format!("can:{iface}");
     let link =
         CanLink::open(iface, codec()?, o.allow_commands).map_err(|e| open_error(iface, &e))?;
@@ -528,13 +535,17 @@ fn live_can(o: &LiveOptions, iface: &str) -> CliResult<()> {
             rt_note(o)
         );
     }
-    let out = run_loop(o, link, rec.as_ref(), &stop, &bus_name);
+    let out = run_loop(o, link, rec.as_ref(), &stop, &bus_name, fox);
     signals.finish();
     let out = out?;
     finish(o, &out, rec)
 }
 
-fn live_ros2(o: &LiveOptions, domain_id: u16) -> CliResult<()> {
+fn live_ros2(
+    o: &LiveOptions,
+    domain_id: u16,
+    fox: Option<Arc<rig_io::foxglove::FoxgloveSink>>,
+) -> CliResult<()> {
     let bus = format!("ros2:{domain_id}");
     let rec = recorder(
         o,
@@ -561,13 +572,24 @@ fn live_ros2(o: &LiveOptions, domain_id: u16) -> CliResult<()> {
             rt_note(o)
         );
     }
-    let out = run_loop(o, Ros2Link::new(node, domain_id), rec.as_ref(), &stop, &bus);
+    let out = run_loop(
+        o,
+        Ros2Link::new(node, domain_id),
+        rec.as_ref(),
+        &stop,
+        &bus,
+        fox,
+    );
     let mut out = out?;
     out.0.link.shutdown();
     finish(o, &out, rec)
 }
 
-fn live_mcap(o: &LiveOptions, path: &Path) -> CliResult<()> {
+fn live_mcap(
+    o: &LiveOptions,
+    path: &Path,
+    fox: Option<Arc<rig_io::foxglove::FoxgloveSink>>,
+) -> CliResult<()> {
     let r = recordings::read_all(
         path,
         recordings::ReadOptions::default().topics([recordings::msgs::topics::RIG_SAMPLE]),
@@ -607,7 +629,7 @@ fn live_mcap(o: &LiveOptions, path: &Path) -> CliResult<()> {
         .named(bus.clone())
         .counting_only()
         .stop_at_end(stop.clone());
-    let out = run_loop(o, link, rec.as_ref(), &stop, &bus);
+    let out = run_loop(o, link, rec.as_ref(), &stop, &bus, fox);
     signals.finish();
     let out = out?;
     finish(o, &out, rec)

@@ -333,6 +333,54 @@ fn emulate_serves_the_rig_samples_it_records() {
 }
 
 #[test]
+fn live_serves_what_it_records() {
+    // the one live loop on a recording fed in real time (`--bus mcap:`): the Foxglove tap
+    // serves every message the recorder tap writes, with the recording's payload bytes
+    if !client_available() {
+        return;
+    }
+    let d = dir("live");
+    let out = d.join("live.mcap");
+    let sum = d.join("live.json");
+    let input = sample("flow-angle.mcap");
+    let bus = format!("mcap:{}", s(&input));
+    let r = run(
+        &[
+            "live",
+            "--bus",
+            &bus,
+            "--duration",
+            "1.5",
+            "--record",
+            s(&out),
+            "--summary",
+            s(&sum),
+        ],
+        true,
+        &out,
+        &d,
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    let rep = r.report.expect("report");
+    for t in REPLAY_TOPICS {
+        assert_eq!(
+            rep["advertised"][t]["schema_equal_to_mcap"], true,
+            "{t}: {rep}"
+        );
+    }
+    assert_eq!(rep["received"], rep["mcap"], "{rep}");
+    let n = total(&rep["received"]);
+    // 1.5 s at 1 kHz: about 1500 samples, each answered by a prediction and a residual
+    assert!(n >= 3000, "{rep}");
+    assert_eq!(rep["payload_equal"], n);
+    assert_eq!(rep["values_equal"], n);
+    let f = &summary(&sum)["foxglove"];
+    assert_eq!(f["dropped"], 0, "{f}");
+    assert_eq!(f["clients_max"], 1, "{f}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
 fn without_a_client_the_replay_is_unchanged_and_nothing_is_sent() {
     let d = dir("noclient");
     let with = d.join("with.mcap");
