@@ -75,16 +75,19 @@ fn angle_only_alarms() -> AlarmConfig {
     }
 }
 
+/// (topic, stamp, last, type name) of every tapped message.
+type Seen = Arc<Mutex<Vec<(String, u64, bool, String)>>>;
+
 struct Run {
     summary: LiveSummary,
     link: MemoryLink<ManualClock>,
     log: Vec<String>,
     last: Diagnostics,
-    taps: Arc<Mutex<Vec<(String, u64, bool, String)>>>,
+    taps: Seen,
 }
 
 /// Collects (topic, stamp, last, type) of every tapped message.
-struct Collect(Arc<Mutex<Vec<(String, u64, bool, String)>>>);
+struct Collect(Seen);
 
 impl MessageSink for Collect {
     fn name(&self) -> &str {
