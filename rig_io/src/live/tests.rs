@@ -75,19 +75,19 @@ fn angle_only_alarms() -> AlarmConfig {
     }
 }
 
+/// (topic, stamp, last, type name) of every tapped message.
+type Seen = Arc<Mutex<Vec<(String, u64, bool, String)>>>;
+
 struct Run {
     summary: LiveSummary,
     link: MemoryLink<ManualClock>,
     log: Vec<String>,
     last: Diagnostics,
-    taps: Collected,
+    taps: Seen,
 }
 
 /// Collects (topic, stamp, last, type) of every tapped message.
-struct Collect(Collected);
-
-/// (topic, stamp, last, type) of each tapped message.
-type Collected = Arc<Mutex<Vec<(String, u64, bool, String)>>>;
+struct Collect(Seen);
 
 impl MessageSink for Collect {
     fn name(&self) -> &str {
