@@ -736,7 +736,9 @@ pub fn replay_through(
             .map_err(|_| Failure::from(anyhow!("the reader thread failed")))
     })?;
     pb.finish_and_clear();
-    if idx == 0 {
+    // stopped before the first sample (e.g. during `--foxglove-wait`): an empty replay, not a
+    // recording without samples
+    if idx == 0 && !stop.is_set() {
         let chans: Vec<String> = Reader::open(input, ReadOptions::default())
             .map(|mut r| {
                 let _ = r.read_to_end();

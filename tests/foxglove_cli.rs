@@ -461,3 +461,34 @@ fn the_layout_plots_fields_that_exist() {
         assert!(paths.iter().any(|p| p.ends_with(f)), "{f}");
     }
 }
+
+/// SIGTERM while waiting for a client ends the run as it ends any replay: exit 0, a summary
+/// with `stopped_by` and no sample.
+#[test]
+fn a_stop_during_the_wait_ends_the_replay_cleanly() {
+    let d = dir("stopwait");
+    let sum = d.join("summary.json");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_evdp"))
+        .args(["replay", s(&sample("flow-angle.mcap")), "--summary", s(&sum)])
+        .args(["--foxglove", "127.0.0.1:0", "--foxglove-wait", "60", "--quiet"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn evdp");
+    let stderr = child.stderr.take().expect("stderr");
+    let mut lines = BufReader::new(stderr).lines().map_while(Result::ok);
+    let line = lines.next().unwrap_or_default();
+    assert!(line.starts_with("foxglove: serving ws://127.0.0.1:"), "{line}");
+    let st = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .expect("kill");
+    assert!(st.success());
+    let rest: Vec<String> = lines.collect();
+    let st = wait_bounded(&mut child, Duration::from_secs(60), "evdp");
+    assert_eq!(st.code(), Some(0), "{rest:?}");
+    let v = summary(&sum);
+    assert_eq!(v["samples"], 0, "{v}");
+    assert_eq!(v["stopped_by"], "SIGTERM", "{v}");
+    assert_eq!(v["foxglove"]["clients_max"], 0, "{v}");
+    let _ = std::fs::remove_dir_all(&d);
+}
