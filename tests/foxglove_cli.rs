@@ -526,15 +526,29 @@ fn a_stop_during_the_wait_ends_the_replay_cleanly() {
     let d = dir("stopwait");
     let sum = d.join("summary.json");
     let mut child = Command::new(env!("CARGO_BIN_EXE_evdp"))
-        .args(["replay", s(&sample("flow-angle.mcap")), "--summary", s(&sum)])
-        .args(["--foxglove", "127.0.0.1:0", "--foxglove-wait", "60", "--quiet"])
+        .args([
+            "replay",
+            s(&sample("flow-angle.mcap")),
+            "--summary",
+            s(&sum),
+        ])
+        .args([
+            "--foxglove",
+            "127.0.0.1:0",
+            "--foxglove-wait",
+            "60",
+            "--quiet",
+        ])
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn evdp");
     let stderr = child.stderr.take().expect("stderr");
     let mut lines = BufReader::new(stderr).lines().map_while(Result::ok);
     let line = lines.next().unwrap_or_default();
-    assert!(line.starts_with("foxglove: serving ws://127.0.0.1:"), "{line}");
+    assert!(
+        line.starts_with("foxglove: serving ws://127.0.0.1:"),
+        "{line}"
+    );
     let st = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
