@@ -304,7 +304,6 @@ impl MessageSink for RecorderSink {
 /// bytes and handed to the server's bounded queue (never waits; full queue: dropped, counted).
 struct FoxgloveTap {
     sink: Arc<rig_io::foxglove::FoxgloveSink>,
-    buf: Vec<u8>,
 }
 
 impl MessageSink for FoxgloveTap {
@@ -313,10 +312,9 @@ impl MessageSink for FoxgloveTap {
     }
 
     fn offer(&mut self, m: &TapMessage<'_>) {
-        self.buf.clear();
-        if m.msg.encode_into(&mut self.buf).is_ok() {
-            self.sink.publish(m.topic, m.log_ns, &self.buf);
-        }
+        // encoded only while a client is subscribed to the topic
+        self.sink
+            .publish_encoded(m.topic, m.log_ns, |buf| m.msg.encode_into(buf).is_ok());
     }
 
     fn dropped(&self) -> u64 {
@@ -380,7 +378,6 @@ fn run_loop<L: Link + Send + 'static>(
     if let Some(f) = &fox {
         taps.push(Box::new(FoxgloveTap {
             sink: Arc::clone(f),
-            buf: Vec::with_capacity(1024),
         }));
     }
     let cx = Ctx {

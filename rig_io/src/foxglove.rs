@@ -292,6 +292,40 @@ impl FoxgloveSink {
     /// with `stamp_ns` (ns since the Unix epoch) as its log time and the server time. Never
     /// waits; see the module documentation for what is dropped and counted.
     pub fn publish(&self, topic: &str, stamp_ns: u64, cdr: &[u8]) {
+        self.publish_encoded(topic, stamp_ns, |buf| {
+            buf.extend_from_slice(cdr);
+            true
+        });
+    }
+
+    /// Hand one message to the server thread's bounded queue (full: dropped, counted).
+    fn enqueue(&self, channel: usize, stamp_ns: u64, data: Vec<u8>) {
+        let item = Item {
+            channel,
+            stamp_ns,
+            data,
+        };
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.try_send(item).is_ok());
+        if !sent {
+            self.shared.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    /// Encode `msg` and [`publish`](Self::publish) it, only when a client is subscribed to
+    /// `topic` (no encoding otherwise). A message that does not encode is counted as dropped.
+    pub fn publish_message<M: RosMessage>(&self, topic: &str, stamp_ns: u64, msg: &M) {
+        self.publish_encoded(topic, stamp_ns, |buf| msg.encode_into(buf).is_ok());
+    }
+
+    /// Count the message, and only when a client is subscribed to `topic` (checked once),
+    /// let `encode` write its CDR bytes and queue them; `encode` returning false counts the
+    /// message as dropped. Without a subscriber nothing is encoded or copied.
+    pub fn publish_encoded(
+        &self,
+        topic: &str,
+        stamp_ns: u64,
+        encode: impl FnOnce(&mut Vec<u8>) -> bool,
+    ) {
         let s = &*self.shared;
         s.published.fetch_add(1, Ordering::Relaxed);
         s.now_ns.fetch_max(stamp_ns, Ordering::Relaxed);
@@ -302,32 +336,12 @@ impl FoxgloveSink {
         if s.subscribed[channel].load(Ordering::Relaxed) == 0 {
             return;
         }
-        let item = Item {
-            channel,
-            stamp_ns,
-            data: cdr.to_vec(),
-        };
-        let sent = self.tx.as_ref().is_some_and(|tx| tx.try_send(item).is_ok());
-        if !sent {
+        let mut data = Vec::with_capacity(256);
+        if !encode(&mut data) {
             s.dropped.fetch_add(1, Ordering::Relaxed);
+            return;
         }
-    }
-
-    /// Encode `msg` and [`publish`](Self::publish) it, only when a client is subscribed to
-    /// `topic` (no encoding otherwise). A message that does not encode is counted as dropped.
-    pub fn publish_message<M: RosMessage>(&self, topic: &str, stamp_ns: u64, msg: &M) {
-        if self.is_subscribed(topic) {
-            let mut buf = Vec::with_capacity(256);
-            match msg.encode_into(&mut buf) {
-                Ok(()) => self.publish(topic, stamp_ns, &buf),
-                Err(_) => {
-                    self.shared.published.fetch_add(1, Ordering::Relaxed);
-                    self.shared.dropped.fetch_add(1, Ordering::Relaxed);
-                }
-            }
-        } else {
-            self.publish(topic, stamp_ns, &[]);
-        }
+        self.enqueue(channel, stamp_ns, data);
     }
 
     /// Whether a client is subscribed to `topic` now.
